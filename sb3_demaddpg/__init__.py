@@ -1,0 +1,6 @@
+"""DE-MADDPG and MADDPG for Stable-Baselines3."""
+
+import uav_cluster  # noqa: F401  (registers the Gymnasium ids)
+from sb3_demaddpg.version import __version__
+
+__all__ = ["__version__"]
