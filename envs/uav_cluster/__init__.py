@@ -1,1 +1,85 @@
-"""placeholder"""
+"""
+# UAV cluster: rebuild a connected communication network
+
+A cluster of ``n`` UAVs loses its communication network at the failure instant t0. Each UAV
+knows only its own position relative to a *virtual navigator*, the point that keeps flying the
+cluster's last common velocity v_o(t0) from its last common barycentre p_o(t0). The UAVs must
+move so that the network of links (two UAVs are linked when they are at most ``comm_range``
+apart) becomes connected again, inside a cube that moves with the navigator.
+
+| | |
+|---|---|
+| Import | ``import uav_cluster``; ``gym.make("uav_cluster:UAVCluster-v0")`` |
+| Gymnasium ids | ``UAVCluster-v0`` (training env, walls rebound), ``UAVClusterTest-v0`` (test env, a wall ends the episode as a failure) |
+| PettingZoo | ``uav_cluster.parallel_env(**config)``, ``uav_cluster.env(**config)`` (AEC) |
+| Batched core | ``uav_cluster.ClusterSim(config, num_clusters)`` |
+| Agents | ``n_uavs`` (default 8; 2..128) |
+| Joint observation | ``Box(-1, 1, (n, 3), float32)``: positions relative to the navigator in the cluster frame / half the cube |
+| Joint action | ``MultiDiscrete([6] * n)`` (default), or ``Box(-1, 1, (n, 3), float32)`` for ``action_mode="polar"`` / ``"cartesian"`` |
+| Reward | global (eq. 19) + sum of local (eq. 20); the parts in ``info["global_reward"]``, ``info["local_rewards"]`` |
+
+## Model
+
+Positions live in the cluster frame of the paper (eq. 1-6; :mod:`uav_cluster.frames`): x along
+v_o(t0), z down in the vertical plane, y to the right. An action is a UAV's velocity relative to
+the navigator in that frame; ``info["world_velocity_commands"]`` is the NED velocity a UAV's
+flight controller would be sent (``v = v_o + M^T v'``). Initial positions are uniform in the
+cube, redrawn while the network is already connected. An episode ends when the target is
+reached (``terminated``, ``is_success``), when a UAV hits the wall of the test env
+(``terminated``, not a success, even if the network connected in the same step), or after
+``max_steps`` steps (``truncated``).
+
+Discrete actions: 0 = +x, 1 = -x, 2 = +y, 3 = -y, 4 = +z (down), 5 = -z (up), at ``v_max``.
+
+Rewards of UAV i at distance d_i from the navigator, with l_max = ``shaping_radius`` (default:
+the link range): ``-exp(d_i / sigma1)`` if d_i > l_max and it did not get closer,
+``exp(d_i / sigma2)`` if d_i > l_max and it got closer, 0 inside l_max (eq. 18); plus ``r_c``
+if it tried to leave the cube (eq. 20). The global reward is ``r2`` on the step the target is
+reached (eq. 19). ``sigma1 <= sigma2`` is enforced: otherwise flying in and out of l_max earns
+reward forever.
+
+## Arguments
+
+Every field of :class:`~uav_cluster.config.ClusterConfig` is a keyword of every face:
+``n_uavs=8, cube_size=100.0, v_max=2.0, dt=1.0, comm_range=30.0 (or a RadioModel),
+shaping_radius=None, max_steps=200, action_mode="discrete", boundary="rebound",
+connectivity="connected", link_dropout=0.0, sigma1=50.0, sigma2=100.0, r2=100.0, r_c=-10.0,
+navigator_velocity=(2.0, 1.0, -0.5), navigator_position=(0.0, 0.0, -100.0),
+observation_units="normalized"``.
+
+## Version history
+
+- v0: initial release (paper Table 1 defaults).
+"""
+
+import gymnasium as gym
+
+from uav_cluster.config import ClusterConfig, RadioModel, make_config
+from uav_cluster.controllers import FlyToNavigator, RandomController
+from uav_cluster.evaluation import ClusterEvaluation, evaluate_cluster
+from uav_cluster.gym_env import UAVClusterEnv
+from uav_cluster.sim import ClusterSim, StepResult
+
+__all__ = [
+    "ClusterConfig",
+    "ClusterEvaluation",
+    "ClusterSim",
+    "FlyToNavigator",
+    "RadioModel",
+    "RandomController",
+    "StepResult",
+    "UAVClusterEnv",
+    "evaluate_cluster",
+    "make_config",
+]
+
+_IDS = {"UAVCluster-v0": {"boundary": "rebound"}, "UAVClusterTest-v0": {"boundary": "fail"}}
+for _env_id, _kwargs in _IDS.items():
+    if _env_id not in gym.registry:
+        # No max_episode_steps: ClusterConfig.max_steps alone truncates.
+        gym.register(id=_env_id, entry_point="uav_cluster.gym_env:UAVClusterEnv", kwargs=_kwargs)
+
+# PettingZoo faces (after the registration above, as they import nothing of it).
+from uav_cluster.parallel_env import UAVClusterParallelEnv, env, parallel_env  # noqa: E402
+
+__all__ += ["UAVClusterParallelEnv", "env", "parallel_env"]

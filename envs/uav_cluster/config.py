@@ -1,0 +1,203 @@
+"""Parameters of the UAV-cluster task (paper Table 1 and eq. 18-20).
+
+The defaults define the task ``UAVCluster-v0``; they never change. A different task is a new id.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Literal, get_args
+
+from uav_cluster.radio import RadioModel
+
+__all__ = ["ClusterConfig", "RadioModel", "make_config"]
+
+ActionMode = Literal["discrete", "polar", "cartesian"]
+BoundaryMode = Literal["rebound", "fail"]
+ConnectivityTarget = Literal["connected", "biconnected"]
+ObservationUnits = Literal["normalized", "metres"]
+
+#: Number of discrete moves: +x, -x, +y, -y, +z, -z of the cluster frame at v_max.
+N_DISCRETE_ACTIONS = 6
+#: Redraws of a cluster's initial positions allowed before a reset gives up.
+MAX_RESET_DRAWS = 100
+MIN_UAVS, MAX_UAVS = 2, 128
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _is_vector3(value: Any) -> bool:
+    try:
+        return len(value) == 3 and all(_is_number(float(v)) for v in value)
+    except (TypeError, ValueError):
+        return False
+
+
+@dataclass(frozen=True)
+class ClusterConfig:
+    """
+    One UAV cluster rebuilding its communication network after a failure at t0.
+
+    :param n_uavs: number of UAVs n (2..128; the paper uses 8, 10, 12)
+    :param cube_size: edge of the cubic state space S in metres, centred on the virtual navigator
+    :param v_max: maximum speed of a UAV relative to the navigator, m/s
+    :param dt: duration of one step in seconds; ``v_max * dt`` may not exceed half the cube
+    :param comm_range: link range d_max in metres, or a :class:`RadioModel` whose
+        ``max_range()`` (eq. 10) gives it
+    :param shaping_radius: l_max of the shaping reward (eq. 18) in metres; ``None`` means the
+        link range
+    :param max_steps: steps after which an episode is truncated
+    :param action_mode: ``"discrete"``: 6 moves at v_max along +-x, +-y, +-z of the cluster frame
+        (the distinct velocities of the paper's beta x zeta grid, 5.1);
+        ``"polar"``: (v, beta, zeta) from [-1, 1]^3 mapped to v in [0, v_max],
+        beta in [-pi/2, pi/2], zeta in [0, 2 pi] (4.4); ``"cartesian"``: a velocity vector from
+        [-1, 1]^3 times v_max, scaled down to norm v_max where longer
+    :param boundary: ``"rebound"`` (training env: a UAV leaving S is reflected back inside and
+        punished with r_c) or ``"fail"`` (test env: it stops at the wall, is punished with r_c,
+        and the episode ends as a failure, even if the network connects in the same step)
+    :param connectivity: the target: ``"connected"`` (the paper) or ``"biconnected"`` (its
+        future work: no single UAV whose loss disconnects the network)
+    :param link_dropout: probability that a link in range is down during a step (symmetric,
+        independent per link and step), in [0, 1)
+    :param sigma1: eq. (18) coefficient of the punishment ``-exp(d / sigma1)`` for not
+        approaching the navigator while outside l_max; ``0 < sigma1 <= sigma2``
+    :param sigma2: eq. (18) coefficient of the reward ``exp(d / sigma2)`` for approaching
+    :param r2: R2 of eq. (19), the global reward on the step the target is reached (>= 0)
+    :param r_c: r_c of eq. (20), added to the local reward of a UAV that tries to leave S (<= 0)
+    :param navigator_velocity: the navigator's world (NED) velocity v_o(t0) in m/s: non-zero and
+        not vertical (|beta| < pi/2), so that the cluster frame is defined
+    :param navigator_position: the navigator's world (NED) position p_o(t0) in metres
+    :param observation_units: ``"normalized"`` (positions divided by half the cube, in [-1, 1])
+        or ``"metres"``
+    """
+
+    n_uavs: int = 8
+    cube_size: float = 100.0
+    v_max: float = 2.0
+    dt: float = 1.0
+    comm_range: float | RadioModel = 30.0
+    shaping_radius: float | None = None
+    max_steps: int = 200
+    action_mode: ActionMode = "discrete"
+    boundary: BoundaryMode = "rebound"
+    connectivity: ConnectivityTarget = "connected"
+    link_dropout: float = 0.0
+    sigma1: float = 50.0
+    sigma2: float = 100.0
+    r2: float = 100.0
+    r_c: float = -10.0
+    navigator_velocity: tuple[float, float, float] = (2.0, 1.0, -0.5)
+    navigator_position: tuple[float, float, float] = (0.0, 0.0, -100.0)
+    observation_units: ObservationUnits = "normalized"
+
+    def __post_init__(self) -> None:
+        def fail(name: str, allowed: str) -> None:
+            raise ValueError(f"ClusterConfig.{name} must be {allowed}, got {getattr(self, name)!r}")
+
+        if not (isinstance(self.n_uavs, int) and not isinstance(self.n_uavs, bool) and MIN_UAVS <= self.n_uavs <= MAX_UAVS):
+            fail("n_uavs", f"an int in [{MIN_UAVS}, {MAX_UAVS}]")
+        for name in ("cube_size", "v_max", "dt"):
+            if not (_is_number(getattr(self, name)) and getattr(self, name) > 0):
+                fail(name, "a finite number > 0")
+        if self.v_max * self.dt > self.half_extent:
+            raise ValueError(
+                f"ClusterConfig.v_max * dt ({self.v_max * self.dt}) must be at most half the cube "
+                f"({self.half_extent}), so that one step never crosses more than one wall"
+            )
+        if not (isinstance(self.comm_range, RadioModel) or (_is_number(self.comm_range) and self.comm_range > 0)):
+            fail("comm_range", "a finite range in metres > 0 or a RadioModel")
+        if self.shaping_radius is not None and not (_is_number(self.shaping_radius) and self.shaping_radius > 0):
+            fail("shaping_radius", "None or a finite number > 0")
+        if not (isinstance(self.max_steps, int) and not isinstance(self.max_steps, bool) and self.max_steps >= 1):
+            fail("max_steps", "an int >= 1")
+        for name, mode_type in (
+            ("action_mode", ActionMode),
+            ("boundary", BoundaryMode),
+            ("connectivity", ConnectivityTarget),
+            ("observation_units", ObservationUnits),
+        ):
+            if getattr(self, name) not in get_args(mode_type):
+                fail(name, "one of " + ", ".join(repr(m) for m in get_args(mode_type)))
+        if not (_is_number(self.link_dropout) and 0.0 <= self.link_dropout < 1.0):
+            fail("link_dropout", "a probability in [0, 1)")
+        for name in ("sigma1", "sigma2"):
+            if not (_is_number(getattr(self, name)) and getattr(self, name) > 0):
+                fail(name, "a finite number > 0")
+        if self.sigma1 > self.sigma2:
+            raise ValueError(
+                f"ClusterConfig.sigma1 ({self.sigma1}) must be <= sigma2 ({self.sigma2}): otherwise the "
+                "punishment exp(d/sigma1) for retreating is smaller than the reward exp(d/sigma2) for "
+                "approaching, and a UAV earns shaping reward by flying in and out forever (eq. 18)"
+            )
+        if self.max_distance / self.sigma1 > 700.0:
+            fail("sigma1", f"large enough that exp(d / sigma1) stays finite for d up to {self.max_distance:.1f} m")
+        if not (_is_number(self.r2) and self.r2 >= 0):
+            fail("r2", "a finite number >= 0")
+        if not (_is_number(self.r_c) and self.r_c <= 0):
+            fail("r_c", "a finite number <= 0 (a punishment, added as in eq. 20)")
+        for name in ("navigator_velocity", "navigator_position"):
+            if not _is_vector3(getattr(self, name)):
+                fail(name, "a sequence of 3 finite numbers (north, east, down)")
+        object.__setattr__(self, "navigator_velocity", tuple(float(v) for v in self.navigator_velocity))
+        object.__setattr__(self, "navigator_position", tuple(float(v) for v in self.navigator_position))
+        speed = math.sqrt(sum(v * v for v in self.navigator_velocity))
+        if speed == 0.0:
+            fail("navigator_velocity", "non-zero (the cluster frame's x axis is its direction)")
+        if math.hypot(self.navigator_velocity[0], self.navigator_velocity[1]) <= 1e-9 * speed:
+            fail("navigator_velocity", "not vertical (|beta| < pi/2), so that the heading is defined")
+
+    @property
+    def half_extent(self) -> float:
+        """Half the cube's edge: S is [-h, h]^3 in the cluster frame."""
+        return self.cube_size / 2.0
+
+    @property
+    def max_distance(self) -> float:
+        """Largest distance from the navigator inside S (half the cube's diagonal)."""
+        return math.sqrt(3.0) * self.half_extent
+
+    @property
+    def link_range(self) -> float:
+        """The link range d_max in metres (eq. 10-11)."""
+        if isinstance(self.comm_range, RadioModel):
+            return self.comm_range.max_range()
+        return float(self.comm_range)
+
+    @property
+    def l_max(self) -> float:
+        """The radius l_max of the shaping reward (eq. 18)."""
+        return self.link_range if self.shaping_radius is None else float(self.shaping_radius)
+
+    @property
+    def farming_break_even_gamma(self) -> float:
+        """
+        Discount factor below which approaching and then retreating pays (eq. 18).
+
+        An approach at distance d earns at most ``exp(d / sigma2)``; the retreat one step later
+        costs ``gamma * exp(d / sigma1)``. For every d > l_max the pair loses when
+        ``gamma >= exp(-l_max (1/sigma1 - 1/sigma2))``, the value returned (1.0 when
+        sigma1 = sigma2: break-even only without discounting).
+        """
+        return math.exp(-self.l_max * (1.0 / self.sigma1 - 1.0 / self.sigma2))
+
+    def replace(self, **changes: Any) -> ClusterConfig:
+        """A copy with some fields changed (validated again)."""
+        unknown = set(changes) - {f.name for f in fields(self)}
+        if unknown:
+            raise TypeError(f"unknown ClusterConfig field(s): {sorted(unknown)}; known: {[f.name for f in fields(self)]}")
+        return ClusterConfig(**{**{f.name: getattr(self, f.name) for f in fields(self)}, **changes})
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a plain dict (a RadioModel stays a RadioModel)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)} if isinstance(self.comm_range, RadioModel) else asdict(self)
+
+
+def make_config(config: ClusterConfig | None = None, **kwargs: Any) -> ClusterConfig:
+    """A ClusterConfig from an optional base config and field keywords (unknown keys raise TypeError)."""
+    base = config if config is not None else ClusterConfig()
+    if config is not None and not isinstance(config, ClusterConfig):
+        raise TypeError(f"config must be a ClusterConfig or None, got {type(config).__name__}")
+    return base.replace(**kwargs) if kwargs else base

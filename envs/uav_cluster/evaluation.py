@@ -1,0 +1,131 @@
+"""The one definition of the task's metrics, computed on many episodes at once."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+
+from uav_cluster.config import ClusterConfig, make_config
+from uav_cluster.sim import ClusterSim
+
+
+class Predictor(Protocol):
+    """Anything with SB3's ``predict``: models, policies, scripted controllers."""
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]: ...
+
+
+class ClusterEvaluation(NamedTuple):
+    """Metrics of a set of test episodes (per-episode arrays have one entry per episode)."""
+
+    n_episodes: int
+    success_rate: float  # fraction of episodes that reached the target without a boundary failure
+    mean_steps_to_connect: float  # mean length of the successful episodes (paper Fig. 8); NaN if none
+    exceed_rate: float  # fraction of episodes in which some UAV tried to leave the state space
+    mean_team_return: float  # mean undiscounted team return (global + sum of local rewards)
+    std_team_return: float
+    success: np.ndarray  # (episodes,) bool
+    steps: np.ndarray  # (episodes,) int: episode lengths
+    exceeded: np.ndarray  # (episodes,) bool
+    team_return: np.ndarray  # (episodes,) float
+
+    def summary(self) -> dict[str, float]:
+        """The scalar metrics as a dict."""
+        return {
+            "n_episodes": self.n_episodes,
+            "success_rate": self.success_rate,
+            "mean_steps_to_connect": self.mean_steps_to_connect,
+            "exceed_rate": self.exceed_rate,
+            "mean_team_return": self.mean_team_return,
+            "std_team_return": self.std_team_return,
+        }
+
+
+def evaluate_cluster(
+    policy: Predictor,
+    n_episodes: int = 100,
+    seed: int = 0,
+    deterministic: bool = True,
+    config: ClusterConfig | None = None,
+    batch_size: int | None = None,
+    **config_kwargs: Any,
+) -> ClusterEvaluation:
+    """
+    Run ``n_episodes`` test episodes of a policy, all at once, and compute the task's metrics.
+
+    The episodes are the paper's test environment (``boundary="fail"``) unless ``boundary`` is
+    given. Episode k starts from seed ``seed + k``, so two policies evaluated with the same seed
+    face the same initial placements. The policy is called as
+    ``policy.predict(obs, state=..., episode_start=..., deterministic=...)`` with ``obs`` of
+    shape (batch, n, 3) and must return actions of shape (batch, n) or (batch, n, 3).
+
+    :param policy: a model, policy or controller with SB3's ``predict``
+    :param n_episodes: number of episodes
+    :param seed: seed of the first episode
+    :param deterministic: passed to ``predict``
+    :param config: a base config; ``config_kwargs`` override its fields
+    :param batch_size: episodes stepped together (default: all)
+    :param config_kwargs: ClusterConfig fields
+    """
+    if not (isinstance(n_episodes, int) and n_episodes >= 1):
+        raise ValueError(f"n_episodes must be an int >= 1, got {n_episodes!r}")
+    if batch_size is not None and not (isinstance(batch_size, int) and batch_size >= 1):
+        raise ValueError(f"batch_size must be None or an int >= 1, got {batch_size!r}")
+    if config is None and "boundary" not in config_kwargs:
+        config_kwargs = {"boundary": "fail", **config_kwargs}
+    cfg = make_config(config, **config_kwargs)
+    batch = min(batch_size or n_episodes, n_episodes)
+
+    success = np.zeros(n_episodes, dtype=bool)
+    steps = np.zeros(n_episodes, dtype=np.int64)
+    exceeded = np.zeros(n_episodes, dtype=bool)
+    team_return = np.zeros(n_episodes)
+    for start in range(0, n_episodes, batch):
+        count = min(batch, n_episodes - start)
+        episodes = slice(start, start + count)
+        sim = ClusterSim(cfg, count)
+        obs = sim.reset(seed=seed + start)
+        running = np.ones(count, dtype=bool)  # episodes still being recorded
+        episode_start = np.ones(count, dtype=bool)
+        state = None
+        ret = np.zeros(count)
+        hit = np.zeros(count, dtype=bool)
+        while running.any():
+            actions, state = policy.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+            result = sim.step(np.asarray(actions).reshape(sim.action_shape))
+            ret += np.where(running, result.global_reward + result.local_rewards.sum(axis=1), 0.0)
+            hit |= running & result.exceeded.any(axis=1)
+            done = result.terminated | result.truncated
+            finished = running & done
+            success[episodes][finished] = result.success[finished]
+            steps[episodes][finished] = result.steps[finished]
+            running &= ~done
+            obs = result.observations
+            episode_start = done
+            if done.any():
+                # Finished clusters go on with throw-away episodes until the batch is complete.
+                obs = sim.reset(indices=np.flatnonzero(done))
+        team_return[episodes] = ret
+        exceeded[episodes] = hit
+
+    n_success = int(success.sum())
+    return ClusterEvaluation(
+        n_episodes=n_episodes,
+        success_rate=float(success.mean()),
+        mean_steps_to_connect=float(steps[success].mean()) if n_success else math.nan,
+        exceed_rate=float(exceeded.mean()),
+        mean_team_return=float(team_return.mean()),
+        std_team_return=float(team_return.std()),
+        success=success,
+        steps=steps,
+        exceeded=exceeded,
+        team_return=team_return,
+    )

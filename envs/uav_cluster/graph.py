@@ -1,0 +1,201 @@
+"""Communication-graph logic of the cluster (paper eq. 11 and the connectivity test P(A)).
+
+Every public function is batched over leading dimensions: an adjacency matrix of shape
+``(..., n, n)`` gives results of shape ``(...)``. There is no Python loop over UAVs or pairs.
+Internally the batch is moved to the last axis, ``(n, n, M)``, so that every numpy operation
+runs its inner loop over the M graphs; the simulator keeps that layout and calls the ``*_bl``
+("batch-last") functions directly.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+# Transitive closure uses boolean broadcasting over (n, n, n, M) for small graphs in large
+# batches, and batched matrix products otherwise (large n, or a few graphs where the per-call
+# overhead of numpy dominates).
+_BROADCAST_MAX_N = 16
+_BROADCAST_MIN_M = 8
+
+
+def _to_batch_last(adjacency: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
+    adj = np.asarray(adjacency)
+    if adj.ndim < 2 or adj.shape[-1] != adj.shape[-2]:
+        raise ValueError(f"adjacency must have shape (..., n, n), got {adj.shape}")
+    lead = adj.shape[:-2]
+    n = adj.shape[-1]
+    flat = adj.reshape(-1, n, n).astype(bool, copy=False)
+    return np.ascontiguousarray(flat.transpose(1, 2, 0)), lead
+
+
+@lru_cache(maxsize=None)
+def _off_diagonal(n: int) -> np.ndarray:
+    """(n, n, 1) mask that is False on the diagonal."""
+    mask = ~np.eye(n, dtype=bool)[:, :, None]
+    mask.setflags(write=False)
+    return mask
+
+
+@lru_cache(maxsize=None)
+def _earlier(n: int) -> np.ndarray:
+    """(n, n, 1) mask, True at (j, i) where j < i."""
+    mask = np.triu(np.ones((n, n), dtype=bool), 1)[:, :, None]
+    mask.setflags(write=False)
+    return mask
+
+
+def _squaring_rounds(n: int) -> int:
+    """Number of squarings of (I + A) after which every path of length <= n - 1 is covered."""
+    return max(1, math.ceil(math.log2(max(n - 1, 1))))
+
+
+def adjacency(positions: np.ndarray, link_range: float) -> np.ndarray:
+    """
+    Adjacency matrix of eq. (11): ``a_ij = 1`` iff ``d_ij <= link_range`` and ``i != j``.
+
+    :param positions: UAV positions, shape (..., n, 3), in metres
+    :param link_range: maximum link distance d_max in metres
+    :return: symmetric boolean adjacency, shape (..., n, n)
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim < 2 or p.shape[-1] != 3:
+        raise ValueError(f"positions must have shape (..., n, 3), got {p.shape}")
+    lead, n = p.shape[:-2], p.shape[-2]
+    p_bl = np.ascontiguousarray(p.reshape(-1, n, 3).transpose(2, 1, 0))  # (3, n, M)
+    adj_bl = adjacency_bl(p_bl, link_range)
+    return adj_bl.transpose(2, 0, 1).reshape(*lead, n, n)
+
+
+def squared_distances_bl(positions_bl: np.ndarray) -> np.ndarray:
+    """Pairwise squared distances of batch-last positions (3, n, M), shape (n, n, M)."""
+    diff = positions_bl[:, :, None, :] - positions_bl[:, None, :, :]  # (3, n, n, M)
+    return np.einsum("cijm,cijm->ijm", diff, diff)
+
+
+def adjacency_bl(positions_bl: np.ndarray, link_range: float) -> np.ndarray:
+    """Adjacency (eq. 11) of batch-last positions (3, n, M), shape (n, n, M)."""
+    adj = squared_distances_bl(positions_bl) <= link_range * link_range
+    adj &= _off_diagonal(positions_bl.shape[1])
+    return adj
+
+
+def closure_bl(adj_bl: np.ndarray) -> np.ndarray:
+    """
+    Reachability (transitive closure with self-loops) of batch-last adjacency (n, n, M).
+
+    Entry (i, j) is True iff j can be reached from i. The matrix P(A) = I + A + ... + A^(n-1) of
+    the paper is non-zero exactly where this is True; it is computed by ceil(log2(n - 1))
+    boolean squarings of (I + A).
+    """
+    n, _, m = adj_bl.shape
+    reach = adj_bl | ~_off_diagonal(n)
+    if n <= _BROADCAST_MAX_N and m >= _BROADCAST_MIN_M:
+        for _ in range(_squaring_rounds(n)):
+            # (i, k) reachable iff some j has (i, j) and (j, k): the j axis is reduced.
+            reach = np.logical_or.reduce(reach[:, :, None, :] & reach[None, :, :, :], axis=1)
+        return reach
+    r = reach.transpose(2, 0, 1).astype(np.float32)  # (M, n, n)
+    for _ in range(_squaring_rounds(n)):
+        r = r @ r
+        np.minimum(r, 1.0, out=r)
+    return np.ascontiguousarray(r.transpose(1, 2, 0) > 0)
+
+
+def connected_bl(adj_bl: np.ndarray) -> np.ndarray:
+    """Whether each batch-last graph (n, n, M) is connected, shape (M,).
+
+    A breadth-first search from node 0 run on all graphs at once; it stops when no frontier
+    grows, after at most n - 1 rounds.
+    """
+    n = adj_bl.shape[0]
+    reached = np.zeros(adj_bl.shape[1:], dtype=bool)  # (n, M)
+    reached[0] = True
+    for _ in range(n - 1):
+        grown = np.logical_or.reduce(adj_bl & reached[None, :, :], axis=1)
+        grown |= reached
+        if np.array_equal(grown, reached):
+            break
+        reached = grown
+    return reached.all(axis=0)
+
+
+def n_components_from_closure_bl(reach_bl: np.ndarray) -> np.ndarray:
+    """Number of connected components from a closure (n, n, M), shape (M,) int.
+
+    A component is counted at its lowest-numbered node: node i is one unless some node j < i
+    reaches it.
+    """
+    n = reach_bl.shape[0]
+    not_first = np.logical_or.reduce(reach_bl & _earlier(n), axis=0)  # (n, M)
+    return n - not_first.sum(axis=0)
+
+
+def biconnected_bl(adj_bl: np.ndarray) -> np.ndarray:
+    """Whether each batch-last graph (n, n, M) is biconnected, shape (M,).
+
+    Biconnected means connected with no articulation point: removing any one node leaves the
+    rest connected (for n = 2: the single edge is present; a single node is not biconnected,
+    as in networkx). All n single-node removals of all M graphs are tested as one batch.
+    """
+    n, _, m = adj_bl.shape
+    if n < 2:
+        return np.zeros(m, dtype=bool)
+    keep = ~np.eye(n, dtype=bool)  # keep[v, i]: node i survives the removal of v
+    # (n, n, v, M): the graph without node v, as graph number (v, M) of the batch.
+    removed = adj_bl[:, :, None, :] & keep.T[:, None, :, None] & keep.T[None, :, :, None]
+    removed = removed.reshape(n, n, n * m)
+    start = np.where(np.arange(n) == 0, 1, 0)  # search from node 0, or from node 1 if 0 is removed
+    reached = np.zeros((n, n, m), dtype=bool)  # (node, v, M)
+    reached[start, np.arange(n), :] = True
+    reached = reached.reshape(n, n * m)
+    for _ in range(n - 2):
+        grown = np.logical_or.reduce(removed & reached[None, :, :], axis=1)
+        grown |= reached
+        if np.array_equal(grown, reached):
+            break
+        reached = grown
+    # The removed node counts as reached; every other node must be.
+    reached = reached.reshape(n, n, m) | ~keep.T[:, :, None]
+    return connected_bl(adj_bl) & reached.all(axis=(0, 1))
+
+
+def algebraic_connectivity_bl(adj_bl: np.ndarray) -> np.ndarray:
+    """Second-smallest eigenvalue of the graph Laplacian of each graph (n, n, M), shape (M,).
+
+    It is > 0 iff the graph is connected; 0.0 for a single node.
+    """
+    n = adj_bl.shape[0]
+    if n < 2:
+        return np.zeros(adj_bl.shape[-1])
+    a = adj_bl.transpose(2, 0, 1).astype(np.float64)  # (M, n, n)
+    laplacian = -a
+    laplacian[:, np.arange(n), np.arange(n)] = a.sum(axis=-1)
+    return np.linalg.eigvalsh(laplacian)[:, 1]
+
+
+def _batched(fn, adjacency: np.ndarray) -> np.ndarray:
+    adj_bl, lead = _to_batch_last(adjacency)
+    return fn(adj_bl).reshape(lead)
+
+
+def is_connected(adjacency: np.ndarray) -> np.ndarray:
+    """Whether each graph is connected (every entry of P(A) non-zero), shape (...)."""
+    return _batched(connected_bl, adjacency)
+
+
+def n_components(adjacency: np.ndarray) -> np.ndarray:
+    """Number of connected components of each graph, shape (...)."""
+    return _batched(lambda a: n_components_from_closure_bl(closure_bl(a)), adjacency)
+
+
+def is_biconnected(adjacency: np.ndarray) -> np.ndarray:
+    """Whether each graph is biconnected (two node-disjoint paths between every pair), shape (...)."""
+    return _batched(biconnected_bl, adjacency)
+
+
+def algebraic_connectivity(adjacency: np.ndarray) -> np.ndarray:
+    """Algebraic connectivity (Fiedler value) of each graph, shape (...)."""
+    return _batched(algebraic_connectivity_bl, adjacency)

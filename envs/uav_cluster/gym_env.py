@@ -1,0 +1,131 @@
+"""Gymnasium face of the simulator: the joint view of one cluster (DESIGN.md).
+
+- observation: ``Box(n, 3)`` float32, row i is UAV i's position relative to the virtual
+  navigator in the cluster frame, divided by half the cube (or in metres, see
+  ``observation_units``);
+- action: ``MultiDiscrete([6] * n)`` (``action_mode="discrete"``) or ``Box(-1, 1, (n, 3))``;
+- reward: the team total, global reward (eq. 19) + sum of the local rewards (eq. 20);
+- info: ``local_rewards`` (n,), ``global_reward``, ``is_success``, ``connected``,
+  ``n_components``, ``exceeded`` (n,), ``boundary_failure``, ``world_positions`` (n, 3),
+  ``world_velocity_commands`` (n, 3) and, on the last step of an episode,
+  ``algebraic_connectivity`` and ``biconnected``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from uav_cluster.config import N_DISCRETE_ACTIONS, ClusterConfig, make_config
+from uav_cluster.sim import ClusterSim, StepResult
+
+
+def observation_space(config: ClusterConfig) -> spaces.Box:
+    """The joint observation space of a cluster: Box(n, 3) float32."""
+    bound = 1.0 if config.observation_units == "normalized" else config.half_extent
+    return spaces.Box(-bound, bound, shape=(config.n_uavs, 3), dtype=np.float32)
+
+
+def action_space(config: ClusterConfig) -> spaces.MultiDiscrete | spaces.Box:
+    """The joint action space of a cluster: MultiDiscrete([6] * n) or Box(-1, 1, (n, 3))."""
+    if config.action_mode == "discrete":
+        return spaces.MultiDiscrete([N_DISCRETE_ACTIONS] * config.n_uavs)
+    return spaces.Box(-1.0, 1.0, shape=(config.n_uavs, 3), dtype=np.float32)
+
+
+def step_info(result: StepResult, index: int, world_positions: np.ndarray, world_velocities: np.ndarray) -> dict[str, Any]:
+    """The info dict of cluster ``index`` of a batched step."""
+    info: dict[str, Any] = {
+        "local_rewards": result.local_rewards[index],
+        "global_reward": float(result.global_reward[index]),
+        "is_success": bool(result.success[index]),
+        "connected": bool(result.connected[index]),
+        "n_components": int(result.n_components[index]),
+        "exceeded": result.exceeded[index],
+        "boundary_failure": bool(result.boundary_failure[index]),
+        "world_positions": world_positions,
+        "world_velocity_commands": world_velocities,
+    }
+    if result.metrics_computed[index]:
+        info["algebraic_connectivity"] = float(result.algebraic_connectivity[index])
+        info["biconnected"] = bool(result.biconnected[index])
+    return info
+
+
+class UAVClusterEnv(gym.Env):
+    """
+    One UAV cluster rebuilding its communication network, as a Gymnasium environment.
+
+    Every :class:`~uav_cluster.config.ClusterConfig` field is a keyword argument, e.g.
+    ``UAVClusterEnv(n_uavs=10, boundary="fail")``; ``config=`` gives a whole config instead.
+
+    :param render_mode: None, ``"rgb_array"`` or ``"human"``
+    :param config: a base config; keywords override its fields
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+
+    def __init__(self, render_mode: str | None = None, config: ClusterConfig | None = None, **kwargs: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.config = make_config(config, **kwargs)
+        self.render_mode = render_mode
+        self.sim = ClusterSim(self.config, num_clusters=1)
+        self.observation_space = observation_space(self.config)
+        self.action_space = action_space(self.config)
+        self._track: list[np.ndarray] = []
+        self._figure: Any = None
+
+    @property
+    def n_uavs(self) -> int:
+        return self.config.n_uavs
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        # The episode's randomness is the env's own np_random, so gymnasium seeding applies as usual.
+        self.sim.generators[0] = self.np_random
+        obs = self.sim.reset()
+        self._track = [self.sim.positions[0]]
+        info = {"world_positions": self.sim.world_positions()[0]}
+        if self.render_mode == "human":
+            self.render()
+        return obs[0], info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        action = np.asarray(action)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape} ({self.config.action_mode} mode), got {action.shape}")
+        result = self.sim.step(action[None])
+        info = step_info(result, 0, self.sim.world_positions()[0], self.sim.world_velocity_commands()[0])
+        reward = float(result.global_reward[0] + result.local_rewards[0].sum())
+        self._track.append(self.sim.positions[0])
+        if self.render_mode == "human":
+            self.render()
+        return result.observations[0], reward, bool(result.terminated[0]), bool(result.truncated[0]), info
+
+    @property
+    def track(self) -> np.ndarray:
+        """Positions of this episode so far in the cluster frame, metres, (steps + 1, n, 3)."""
+        return np.stack(self._track)
+
+    def render(self) -> np.ndarray | None:
+        from uav_cluster import render
+
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        frame = render.render_frame(self.sim.positions[0], self.config, track=self.track)
+        if self.render_mode == "rgb_array":
+            return frame
+        self._figure = render.show_frame(frame, self._figure)
+        return None
+
+    def close(self) -> None:
+        if self._figure is not None:
+            from uav_cluster import render
+
+            render.close_figure(self._figure)
+            self._figure = None

@@ -1,0 +1,333 @@
+"""The batched simulator: B clusters of n UAVs stepped together. The only place the dynamics live.
+
+State of cluster b: the positions R'_i of its UAVs relative to the virtual navigator in the
+cluster frame (eq. 5). The navigator flies p_o(t0) + v_o(t0) t, so the cluster frame does not
+rotate and a UAV's relative velocity v'_i (eq. 6, the action) integrates directly:
+``R'_i(t + dt) = R'_i(t) + v'_i dt``. The world position and NED velocity command follow from
+:mod:`uav_cluster.frames`.
+
+Arrays at the interface are batch-first, ``(B, n, 3)``; internally the batch is the last axis,
+``(3, n, B)``, so numpy's inner loops run over clusters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from uav_cluster import graph, rewards
+from uav_cluster.config import MAX_RESET_DRAWS, N_DISCRETE_ACTIONS, ClusterConfig
+from uav_cluster.frames import cluster_to_world, cluster_velocity_to_world, polar_direction, world_to_cluster_matrix
+
+#: Unit directions of the discrete moves in the cluster frame: +x, -x, +y, -y, +z, -z. They are the
+#: distinct directions of the paper's grid beta in {-pi/2, 0, pi/2} x zeta in {0, pi/2, pi, 3pi/2}.
+DISCRETE_DIRECTIONS = np.array(
+    [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]
+)
+
+SeedLike = int | Sequence[int] | None
+
+
+class StepResult(NamedTuple):
+    """What one step of B clusters returns; leading dimension B everywhere."""
+
+    observations: np.ndarray  # (B, n, 3) float32
+    local_rewards: np.ndarray  # (B, n) float64, eq. (20)
+    global_reward: np.ndarray  # (B,) float64, eq. (19)
+    terminated: np.ndarray  # (B,) bool: target reached or boundary failure
+    truncated: np.ndarray  # (B,) bool: max_steps reached without termination
+    success: np.ndarray  # (B,) bool: target reached without boundary failure
+    connected: np.ndarray  # (B,) bool
+    n_components: np.ndarray  # (B,) int64
+    exceeded: np.ndarray  # (B, n) bool: the UAV tried to leave S in this step
+    boundary_failure: np.ndarray  # (B,) bool: boundary="fail" and some UAV hit the wall
+    steps: np.ndarray  # (B,) int64: steps taken in the episode, this one included
+    metrics_computed: np.ndarray  # (B,) bool: where the two costly metrics below are filled in
+    algebraic_connectivity: np.ndarray  # (B,) float64, NaN where not computed
+    biconnected: np.ndarray  # (B,) bool, False where not computed
+
+
+class ClusterSim:
+    """
+    B independent clusters of one :class:`ClusterConfig`.
+
+    Each cluster has its own random generator, so cluster b of a batch follows exactly the
+    trajectory a single-cluster simulator would with the same seed. There is no automatic reset:
+    after an episode ends, ``reset(indices=...)`` starts the next one of those clusters.
+
+    :param config: the task parameters
+    :param num_clusters: B, the number of clusters stepped in one call
+    """
+
+    def __init__(self, config: ClusterConfig, num_clusters: int = 1) -> None:
+        if not isinstance(config, ClusterConfig):
+            raise TypeError(f"config must be a ClusterConfig, got {type(config).__name__}")
+        if not (isinstance(num_clusters, (int, np.integer)) and not isinstance(num_clusters, bool) and num_clusters >= 1):
+            raise ValueError(f"num_clusters must be an int >= 1, got {num_clusters!r}")
+        self.config = config
+        self.num_clusters = int(num_clusters)
+        self.n_uavs = config.n_uavs
+        self._h = config.half_extent
+        self._range = config.link_range
+        self._matrix = world_to_cluster_matrix(np.asarray(config.navigator_velocity))
+        #: One random generator per cluster; a face may put its own generator in place.
+        self.generators: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.num_clusters)]
+        n, b = self.n_uavs, self.num_clusters
+        self._pos = np.zeros((3, n, b))  # (3, n, B) metres, cluster frame
+        self._dist = np.zeros((n, b))  # (n, B) distance to the navigator at the last step
+        self._steps = np.zeros(b, dtype=np.int64)
+        self._needs_reset = np.ones(b, dtype=bool)
+        self._velocities = np.zeros((3, n, b))  # last commanded relative velocities, cluster frame
+        self._moves_bl = (DISCRETE_DIRECTIONS * config.v_max).T.copy()  # (3, 6) m/s
+        self._nav_position = np.asarray(config.navigator_position)
+        self._nav_velocity = np.asarray(config.navigator_velocity)
+
+    # ------------------------------------------------------------------ reset
+
+    def seed(self, seed: SeedLike, indices: Sequence[int] | np.ndarray | None = None) -> None:
+        """
+        Reseed clusters: an int gives the k-th listed cluster ``seed + k``; a sequence gives one
+        seed per listed cluster; None draws fresh entropy.
+        """
+        idx = self._indices(indices)
+        if seed is None:
+            seeds: list[int | None] = [None] * len(idx)
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + k for k in range(len(idx))]
+        else:
+            seeds = [int(s) for s in seed]
+            if len(seeds) != len(idx):
+                raise ValueError(f"seed must be an int, None or one seed per cluster reset ({len(idx)}), got {len(seeds)} seeds")
+        for i, s in zip(idx, seeds):
+            self.generators[i] = np.random.default_rng(s)
+
+    def reset(self, seed: SeedLike = None, indices: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
+        """
+        Start new episodes at the failure instant t0 for the given clusters (all by default).
+
+        UAVs are placed uniformly in the cube; a cluster whose draw already meets the connectivity
+        target is drawn again (up to 100 times).
+
+        :param seed: reseed those clusters first (see :meth:`seed`); None keeps their streams
+        :param indices: clusters to reset; None means all
+        :return: the observations of all clusters, (B, n, 3) float32
+        """
+        idx = self._indices(indices)
+        if seed is not None:
+            self.seed(seed, idx)
+        h, n = self._h, self.n_uavs
+        pending = idx
+        for _ in range(MAX_RESET_DRAWS):
+            draws = np.stack([self.generators[i].uniform(-h, h, size=(n, 3)) for i in pending], axis=-1)  # (n, 3, k)
+            draws = draws.transpose(1, 0, 2)  # (3, n, k)
+            self._pos[:, :, pending] = draws
+            again = self._target_met_bl(graph.adjacency_bl(draws, self._range))
+            pending = pending[again]
+            if pending.size == 0:
+                break
+        else:
+            raise ValueError(
+                f"every one of {MAX_RESET_DRAWS} random placements of n_uavs={n} UAVs in a {self.config.cube_size} m cube "
+                f"already meets the '{self.config.connectivity}' target with link range {self._range:.3g} m: "
+                "the task is trivial; use a larger cube, a shorter range or more UAVs"
+            )
+        self._dist[:, idx] = np.sqrt((self._pos[:, :, idx] ** 2).sum(axis=0))
+        self._steps[idx] = 0
+        self._needs_reset[idx] = False
+        self._velocities[:, :, idx] = 0.0
+        return self.observations()
+
+    def _indices(self, indices: Sequence[int] | np.ndarray | None) -> np.ndarray:
+        if indices is None:
+            return np.arange(self.num_clusters)
+        idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < 0 or idx.max() >= self.num_clusters):
+            raise IndexError(f"cluster indices must be in [0, {self.num_clusters}), got {idx.tolist()}")
+        return idx
+
+    # ------------------------------------------------------------------ step
+
+    def decode_actions(self, actions: np.ndarray) -> np.ndarray:
+        """
+        Validate actions of the configured action mode and return relative velocities v'_i.
+
+        :param actions: ``"discrete"``: ints in [0, 6), shape (B, n); otherwise floats in
+            [-1, 1], shape (B, n, 3)
+        :return: velocities relative to the navigator in the cluster frame, (B, n, 3), m/s
+        """
+        return self._decode_bl(actions).transpose(2, 1, 0)
+
+    def _decode_bl(self, actions: np.ndarray) -> np.ndarray:
+        """:meth:`decode_actions` in the batch-last layout, (3, n, B)."""
+        cfg = self.config
+        a = np.asarray(actions)
+        b, n = self.num_clusters, self.n_uavs
+        if cfg.action_mode == "discrete":
+            if a.shape != (b, n):
+                raise ValueError(f"discrete actions must have shape (num_clusters, n_uavs) = {(b, n)}, got {a.shape}")
+            if a.dtype.kind not in "iu":
+                raise ValueError(f"discrete actions must be integers, got dtype {a.dtype}")
+            if a.min() < 0 or a.max() >= N_DISCRETE_ACTIONS:
+                raise ValueError(f"discrete actions must be in [0, {N_DISCRETE_ACTIONS}), got values in [{a.min()}, {a.max()}]")
+            return self._moves_bl[:, a.T]
+        if a.shape != (b, n, 3):
+            raise ValueError(f"{cfg.action_mode} actions must have shape (num_clusters, n_uavs, 3) = {(b, n, 3)}, got {a.shape}")
+        if a.dtype.kind != "f":
+            raise ValueError(f"{cfg.action_mode} actions must be floats, got dtype {a.dtype}")
+        low, high = a.min(), a.max()
+        if not (-1.0 <= low and high <= 1.0):  # also catches NaN
+            raise ValueError(f"{cfg.action_mode} actions must be finite and in [-1, 1], got values in [{low}, {high}]")
+        a = a.T.astype(np.float64)  # (3, n, B)
+        if cfg.action_mode == "polar":
+            speed = (a[0] + 1.0) * (0.5 * cfg.v_max)
+            beta = a[1] * (np.pi / 2.0)
+            zeta = (a[2] + 1.0) * np.pi
+            return np.moveaxis(polar_direction(beta, zeta), -1, 0) * speed
+        norm = np.sqrt(np.einsum("cnb,cnb->nb", a, a))
+        return a * (cfg.v_max / np.maximum(norm, 1.0))
+
+    def step(self, actions: np.ndarray, compute_metrics: bool = False) -> StepResult:
+        """
+        Move every UAV of every cluster once.
+
+        :param actions: see :meth:`decode_actions`
+        :param compute_metrics: compute algebraic connectivity (and biconnectivity, unless it is
+            the target) for every cluster; otherwise only for clusters whose episode ends
+        """
+        if self._needs_reset.any():
+            raise RuntimeError(
+                f"clusters {np.flatnonzero(self._needs_reset).tolist()} have no running episode: call reset(indices=...) first"
+            )
+        cfg = self.config
+        h = self._h
+        b = self.num_clusters
+        velocities = self._decode_bl(actions)  # (3, n, B)
+        pos = self._pos + velocities * cfg.dt  # (3, n, B)
+        boundary_failure = np.zeros(b, dtype=bool)
+        if np.abs(pos).max() <= h:
+            exceeded = np.zeros((self.n_uavs, b), dtype=bool)
+        else:
+            exceeded = (np.abs(pos) > h).any(axis=0)  # (n, B), eq. (20): s'_i not in S
+            if cfg.boundary == "rebound":
+                # Reflect off the walls; v_max * dt <= h keeps a reflected UAV inside.
+                pos = np.where(pos > h, 2.0 * h - pos, pos)
+                pos = np.where(pos < -h, -2.0 * h - pos, pos)
+            else:
+                np.clip(pos, -h, h, out=pos)
+                boundary_failure = exceeded.any(axis=0)
+
+        # Communication graph (eq. 11) and the connectivity target.
+        adj = graph.adjacency_bl(pos, self._range)  # (n, n, B)
+        if cfg.link_dropout > 0.0:
+            adj &= self._link_mask_bl()
+        reach = graph.closure_bl(adj)
+        n_components = graph.n_components_from_closure_bl(reach)
+        connected = n_components == 1
+        biconnected_target = cfg.connectivity == "biconnected"
+        target_met = graph.biconnected_bl(adj) if biconnected_target else connected
+        success = target_met & ~boundary_failure
+
+        # Rewards: eq. (18) shaping, eq. (20) local, eq. (19) global.
+        dist = np.sqrt(np.einsum("cnb,cnb->nb", pos, pos))  # (n, B)
+        shaping = rewards.shaping_reward(dist, dist - self._dist, cfg.l_max, cfg.sigma1, cfg.sigma2)
+        local = rewards.local_reward(shaping, exceeded, cfg.r_c)
+        global_r = rewards.global_reward(success, cfg.r2)
+
+        self._pos = pos
+        self._dist = dist
+        self._steps += 1
+        self._velocities = velocities
+        terminated = success | boundary_failure
+        truncated = (self._steps >= cfg.max_steps) & ~terminated
+        done = terminated | truncated
+        self._needs_reset = done
+
+        metrics_mask = np.ones(b, dtype=bool) if compute_metrics else done
+        algebraic = np.full(b, np.nan)
+        biconnected = np.zeros(b, dtype=bool)
+        if metrics_mask.any():
+            sub = adj[:, :, metrics_mask]
+            algebraic[metrics_mask] = graph.algebraic_connectivity_bl(sub)
+            biconnected[metrics_mask] = target_met[metrics_mask] if biconnected_target else graph.biconnected_bl(sub)
+
+        return StepResult(
+            observations=self.observations(),
+            local_rewards=local.T,
+            global_reward=global_r,
+            terminated=terminated,
+            truncated=truncated,
+            success=success,
+            connected=connected,
+            n_components=n_components,
+            exceeded=exceeded.T,
+            boundary_failure=boundary_failure,
+            steps=self._steps.copy(),
+            metrics_computed=metrics_mask,
+            algebraic_connectivity=algebraic,
+            biconnected=biconnected,
+        )
+
+    def _link_mask_bl(self) -> np.ndarray:
+        """Links up in this step under link_dropout: symmetric, one draw per pair and cluster."""
+        n = self.n_uavs
+        iu = np.triu_indices(n, 1)
+        up = np.stack([rng.random(len(iu[0])) >= self.config.link_dropout for rng in self.generators], axis=-1)  # (pairs, B)
+        mask = np.zeros((n, n, self.num_clusters), dtype=bool)
+        mask[iu] = up
+        mask[iu[1], iu[0]] = up
+        return mask
+
+    def _target_met_bl(self, adj_bl: np.ndarray) -> np.ndarray:
+        if self.config.connectivity == "biconnected":
+            return graph.biconnected_bl(adj_bl)
+        return graph.connected_bl(adj_bl)
+
+    # ------------------------------------------------------------------ views
+
+    @property
+    def action_shape(self) -> tuple[int, ...]:
+        """Shape of the actions :meth:`step` takes: (B, n) discrete, (B, n, 3) otherwise."""
+        b, n = self.num_clusters, self.n_uavs
+        return (b, n) if self.config.action_mode == "discrete" else (b, n, 3)
+
+    @property
+    def steps(self) -> np.ndarray:
+        """Steps taken in the current episode of each cluster, (B,)."""
+        return self._steps.copy()
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Positions relative to the navigator in the cluster frame, metres, (B, n, 3)."""
+        return self._pos.transpose(2, 1, 0).copy()
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Relative velocities v'_i commanded in the last step, cluster frame, m/s, (B, n, 3)."""
+        return self._velocities.transpose(2, 1, 0).copy()
+
+    @property
+    def world_to_cluster_matrix(self) -> np.ndarray:
+        """M = M2(beta) M3(zeta) of the navigator's velocity (eq. 2)."""
+        return self._matrix.copy()
+
+    def observations(self) -> np.ndarray:
+        """Every cluster's joint observation, (B, n, 3) float32 (normalised or metres, as configured)."""
+        obs = self._pos.transpose(2, 1, 0)
+        if self.config.observation_units == "normalized":
+            obs = obs / self._h
+        return obs.astype(np.float32)
+
+    def navigator_positions(self) -> np.ndarray:
+        """World (NED) position of each cluster's virtual navigator now, (B, 3)."""
+        t = self._steps * self.config.dt
+        return self._nav_position + t[:, None] * self._nav_velocity
+
+    def world_positions(self) -> np.ndarray:
+        """World (NED) positions of the UAVs, (B, n, 3)."""
+        return cluster_to_world(self._pos.transpose(2, 1, 0), self.navigator_positions()[:, None, :], self._matrix)
+
+    def world_velocity_commands(self) -> np.ndarray:
+        """World (NED) velocity each UAV was commanded to fly in the last step, (B, n, 3)."""
+        return cluster_velocity_to_world(self._velocities.transpose(2, 1, 0), self._nav_velocity, self._matrix)
