@@ -126,7 +126,12 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
     :param config: a base config; keywords override its fields
     """
 
-    metadata: dict[str, Any] = {"name": "uav_cluster_v0", "render_modes": ["rgb_array", "human"], "render_fps": 10, "is_parallelizable": True}
+    metadata: dict[str, Any] = {
+        "name": "uav_cluster_v0",
+        "render_modes": ["rgb_array", "human"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
 
     def __init__(self, render_mode: str | None = None, config: ClusterConfig | None = None, **kwargs: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -323,7 +328,8 @@ def env(render_mode: str | None = None, config: ClusterConfig | None = None, **k
     :param render_mode: None, ``"rgb_array"`` or ``"human"``
     :param config: a base config; keywords (every ClusterConfig field) override its fields
     """
-    aec: AECEnv[str, np.ndarray, Any] = parallel_to_aec(parallel_env(render_mode=render_mode, config=config, **kwargs))
-    if aec.unwrapped.config.action_mode == "discrete":  # type: ignore[attr-defined]
+    par = parallel_env(render_mode=render_mode, config=config, **kwargs)
+    aec: AECEnv[str, np.ndarray, Any] = parallel_to_aec(par)
+    if par.config.action_mode == "discrete":
         aec = wrappers.AssertOutOfBoundsWrapper(aec)
     return wrappers.OrderEnforcingWrapper(aec)

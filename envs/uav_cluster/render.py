@@ -199,7 +199,7 @@ def show_frame(frame: np.ndarray, figure: Figure | None = None, pause: float = 0
     image = np.asarray(frame)
     if image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"frame must be an RGB image of shape (H, W, 3), got {image.shape}")
-    if figure is None or not plt.fignum_exists(figure.number):  # type: ignore[attr-defined]
+    if figure is None or not plt.fignum_exists(figure.number):
         figure = plt.figure(figsize=(image.shape[1] / _DPI, image.shape[0] / _DPI), dpi=_DPI)
         ax = figure.add_axes((0.0, 0.0, 1.0, 1.0))
         ax.set_axis_off()

@@ -118,6 +118,8 @@ class ClusterSim:
         if seed is not None:
             self.seed(seed, idx)
         h, n = self._h, self.n_uavs
+        if idx.size == 0:
+            return self.observations()
         pending = idx
         for _ in range(MAX_RESET_DRAWS):
             draws = np.stack([self.generators[i].uniform(-h, h, size=(n, 3)) for i in pending], axis=-1)  # (n, 3, k)
@@ -133,6 +135,24 @@ class ClusterSim:
                 f"already meets the '{self.config.connectivity}' target with link range {self._range:.3g} m: "
                 "the task is trivial; use a larger cube, a shorter range or more UAVs"
             )
+        return self.set_positions(self._pos[:, :, idx].transpose(2, 1, 0), idx)
+
+    def set_positions(self, positions: np.ndarray, indices: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
+        """
+        Start episodes from given positions instead of random ones (scenarios, tests).
+
+        :param positions: positions relative to the navigator in the cluster frame, metres,
+            shape (len(indices), n, 3), inside the cube
+        :param indices: clusters to set; None means all
+        :return: the observations of all clusters, (B, n, 3) float32
+        """
+        idx = self._indices(indices)
+        p = np.asarray(positions, dtype=np.float64)
+        if p.shape != (len(idx), self.n_uavs, 3):
+            raise ValueError(f"positions must have shape {(len(idx), self.n_uavs, 3)}, got {p.shape}")
+        if not np.isfinite(p).all() or np.abs(p).max() > self._h:
+            raise ValueError(f"positions must be finite and inside the cube [-{self._h}, {self._h}]^3")
+        self._pos[:, :, idx] = p.transpose(2, 1, 0)
         self._dist[:, idx] = np.sqrt((self._pos[:, :, idx] ** 2).sum(axis=0))
         self._steps[idx] = 0
         self._needs_reset[idx] = False
