@@ -64,8 +64,8 @@ class ClusterVecEnv(VecEnv):
     def reset(self) -> VecEnvObs:
         seeds = self._seeds
         if any(s is not None for s in seeds):
-            fresh = [i for i, s in enumerate(seeds) if s is not None]
-            self.sim.seed([seeds[i] for i in fresh], indices=fresh)
+            fresh = [(i, s) for i, s in enumerate(seeds) if s is not None]
+            self.sim.seed([s for _, s in fresh], indices=[i for i, _ in fresh])
         obs = self.sim.reset()
         self._reset_seeds()
         self._reset_options()
@@ -85,7 +85,8 @@ class ClusterVecEnv(VecEnv):
         actions, self._actions = self._actions, None
         if actions.shape != self.sim.action_shape:
             raise ValueError(
-                f"actions must have shape {self.sim.action_shape} (num_envs, {self.config.action_mode} action), got {actions.shape}"
+                f"actions must have shape {self.sim.action_shape} (num_envs, {self.config.action_mode} action), "
+                f"got {actions.shape}"
             )
         result = self.sim.step(actions)
         rewards = result.global_reward + result.local_rewards.sum(axis=1)
@@ -145,7 +146,9 @@ class ClusterVecEnv(VecEnv):
             "(make a new env with make_cluster_vec_env(..., **config) instead)"
         )
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any) -> list[Any]:
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
         raise AttributeError(
             f"ClusterVecEnv has no per-cluster env objects to call {method_name!r} on; "
             "use its own methods (reset, step, seed, render) or the ClusterSim in .sim"

@@ -56,7 +56,9 @@ def test_velocity_angles_refuse_zero() -> None:
 
 
 def test_snr_at_max_range_is_the_threshold() -> None:
-    radio = RadioModel(tx_power_w=0.2, frequency_hz=5.8e9, gain_tx=2.0, gain_rx=1.5, noise_power_w=3e-10, snr_threshold_db=12.0)
+    radio = RadioModel(
+        tx_power_w=0.2, frequency_hz=5.8e9, gain_tx=2.0, gain_rx=1.5, noise_power_w=3e-10, snr_threshold_db=12.0
+    )
     d_max = radio.max_range()
     assert np.isclose(radio.snr_db(d_max), radio.snr_threshold_db)
     assert radio.link_up(d_max * 0.999) and not radio.link_up(d_max * 1.001)

@@ -52,18 +52,18 @@ def test_make_without_prior_import() -> None:
 
 def test_info_contract_and_team_reward() -> None:
     env = UAVClusterEnv(n_uavs=5)
-    obs, info = env.reset(seed=3)
+    _, info = env.reset(seed=3)
     assert info["world_positions"].shape == (5, 3)
     rng = np.random.default_rng(0)
     for _ in range(400):
-        obs, reward, terminated, truncated, info = env.step(rng.integers(0, 6, 5))
+        _, reward, terminated, truncated, info = env.step(rng.integers(0, 6, 5))
         assert info["local_rewards"].shape == (5,) and info["exceeded"].shape == (5,)
         assert reward == pytest.approx(info["global_reward"] + info["local_rewards"].sum())
         assert info["world_positions"].shape == (5, 3) and info["world_velocity_commands"].shape == (5, 3)
         assert isinstance(info["is_success"], bool) and isinstance(info["n_components"], int)
         if terminated or truncated:
             assert "algebraic_connectivity" in info and "biconnected" in info
-            obs, info = env.reset()
+            _obs, info = env.reset()
     # World positions are the navigator's position plus the rotated relative positions.
     m = env.sim.world_to_cluster_matrix
     navigator = env.sim.navigator_positions()[0]

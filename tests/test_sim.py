@@ -120,7 +120,7 @@ def test_success_terminates_with_global_reward_and_metrics() -> None:
 def test_truncation_at_max_steps() -> None:
     sim = _sim(1, n_uavs=2, max_steps=3)
     sim.set_positions(np.array([[[0.0, -45.0, 0.0], [0.0, 45.0, 0.0]]]))
-    for t in range(3):
+    for _t in range(3):
         result = sim.step(np.array([[0, 1]]))  # shuffle along x, never meet
     assert result.truncated[0] and not result.terminated[0] and result.steps[0] == 3
 

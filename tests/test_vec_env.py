@@ -72,12 +72,12 @@ def test_seeding_reproduces_and_vec_monitor_agrees() -> None:
     a = make_cluster_vec_env(2, seed=11)
     with pytest.warns(UserWarning, match="overwritten"):  # VecMonitor knows the infos are Monitor's
         monitored = VecMonitor(make_cluster_vec_env(2, seed=11))
-    obs, obs_m = a.reset(), monitored.reset()
+    obs, _obs_m = a.reset(), monitored.reset()
     seen = 0
     while seen < 4:
         actions = fly.predict(obs)[0]
-        obs, _, dones, infos = a.step(actions)
-        obs_m, _, _, infos_m = monitored.step(actions)
+        obs, _, _dones, infos = a.step(actions)
+        _obs_m, _, _, infos_m = monitored.step(actions)
         for info, info_m in zip(infos, infos_m):
             if "episode" in info:
                 seen += 1

@@ -10,12 +10,12 @@ apart) becomes connected again, inside a cube that moves with the navigator.
 | | |
 |---|---|
 | Import | ``import uav_cluster``; ``gym.make("uav_cluster:UAVCluster-v0")`` |
-| Gymnasium ids | ``UAVCluster-v0`` (training env, walls rebound), ``UAVClusterTest-v0`` (test env, a wall ends the episode as a failure) |
+| Gymnasium ids | ``UAVCluster-v0`` (training: walls rebound), ``UAVClusterTest-v0`` (test: a wall ends the episode) |
 | PettingZoo | ``uav_cluster.parallel_env(**config)``, ``uav_cluster.env(**config)`` (AEC) |
 | Batched core | ``uav_cluster.ClusterSim(config, num_clusters)`` |
 | Agents | ``n_uavs`` (default 8; 2..128) |
-| Joint observation | ``Box(-1, 1, (n, 3), float32)``: positions relative to the navigator in the cluster frame / half the cube |
-| Joint action | ``MultiDiscrete([6] * n)`` (default), or ``Box(-1, 1, (n, 3), float32)`` for ``action_mode="polar"`` / ``"cartesian"`` |
+| Joint observation | ``Box(-1, 1, (n, 3), float32)``: positions relative to the navigator, cluster frame, / half the cube |
+| Joint action | ``MultiDiscrete([6] * n)`` (default); ``Box(-1, 1, (n, 3), float32)`` for ``"polar"`` / ``"cartesian"`` |
 | Reward | global (eq. 19) + sum of local (eq. 20); the parts in ``info["global_reward"]``, ``info["local_rewards"]`` |
 
 ## Model

@@ -192,7 +192,9 @@ class ClusterConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a plain dict (a RadioModel stays a RadioModel)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)} if isinstance(self.comm_range, RadioModel) else asdict(self)
+        return (
+            {f.name: getattr(self, f.name) for f in fields(self)} if isinstance(self.comm_range, RadioModel) else asdict(self)
+        )
 
 
 def make_config(config: ClusterConfig | None = None, **kwargs: Any) -> ClusterConfig:

@@ -32,7 +32,7 @@ class _Controller:
     def __init__(self, action_space: spaces.Space, action_mode: ActionMode | None = None) -> None:
         self.action_space = action_space
         self.action_mode = _action_mode(action_space, action_mode)
-        self.n_uavs = int(action_space.shape[0])
+        self.n_uavs = int(action_space.shape[0])  # type: ignore[index]  # checked by _action_mode
 
     def _batch(self, observation: np.ndarray) -> tuple[np.ndarray, bool]:
         obs = np.asarray(observation, dtype=np.float64)
@@ -110,4 +110,3 @@ class RandomController(_Controller):
         if self.action_mode == "discrete":
             return self.rng.integers(0, N_DISCRETE_ACTIONS, size=(batch, self.n_uavs))
         return self.rng.uniform(-1.0, 1.0, size=(batch, self.n_uavs, 3)).astype(np.float32)
-

@@ -72,7 +72,9 @@ def cluster_to_world(points_cluster: np.ndarray, origin_ned: np.ndarray, matrix:
     return np.asarray(points_cluster) @ matrix + np.asarray(origin_ned)
 
 
-def cluster_velocity_to_world(velocity_cluster: np.ndarray, navigator_velocity_ned: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+def cluster_velocity_to_world(
+    velocity_cluster: np.ndarray, navigator_velocity_ned: np.ndarray, matrix: np.ndarray
+) -> np.ndarray:
     """
     World (NED) velocity command of a velocity relative to the navigator in the cluster frame.
 

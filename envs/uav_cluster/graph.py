@@ -10,7 +10,7 @@ runs its inner loop over the M graphs; the simulator keeps that layout and calls
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -31,7 +31,7 @@ def _to_batch_last(adjacency: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
     return np.ascontiguousarray(flat.transpose(1, 2, 0)), lead
 
 
-@lru_cache(maxsize=None)
+@cache
 def _off_diagonal(n: int) -> np.ndarray:
     """(n, n, 1) mask that is False on the diagonal."""
     mask = ~np.eye(n, dtype=bool)[:, :, None]
@@ -39,7 +39,7 @@ def _off_diagonal(n: int) -> np.ndarray:
     return mask
 
 
-@lru_cache(maxsize=None)
+@cache
 def _earlier(n: int) -> np.ndarray:
     """(n, n, 1) mask, True at (j, i) where j < i."""
     mask = np.triu(np.ones((n, n), dtype=bool), 1)[:, :, None]
@@ -119,7 +119,7 @@ def connected_bl(adj_bl: np.ndarray) -> np.ndarray:
         if np.array_equal(grown, reached):
             break
         reached = grown
-    return reached.all(axis=0)
+    return np.asarray(reached.all(axis=0))
 
 
 def n_components_from_closure_bl(reach_bl: np.ndarray) -> np.ndarray:
@@ -148,9 +148,9 @@ def biconnected_bl(adj_bl: np.ndarray) -> np.ndarray:
     removed = adj_bl[:, :, None, :] & keep.T[:, None, :, None] & keep.T[None, :, :, None]
     removed = removed.reshape(n, n, n * m)
     start = np.where(np.arange(n) == 0, 1, 0)  # search from node 0, or from node 1 if 0 is removed
-    reached = np.zeros((n, n, m), dtype=bool)  # (node, v, M)
-    reached[start, np.arange(n), :] = True
-    reached = reached.reshape(n, n * m)
+    seeds = np.zeros((n, n, m), dtype=bool)  # (node, v, M)
+    seeds[start, np.arange(n), :] = True
+    reached = seeds.reshape(n, n * m)
     for _ in range(n - 2):
         grown = np.logical_or.reduce(removed & reached[None, :, :], axis=1)
         grown |= reached

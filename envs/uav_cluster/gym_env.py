@@ -97,7 +97,9 @@ class UAVClusterEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         action = np.asarray(action)
         if action.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape} ({self.config.action_mode} mode), got {action.shape}")
+            raise ValueError(
+                f"action must have shape {self.action_space.shape} ({self.config.action_mode} mode), got {action.shape}"
+            )
         result = self.sim.step(action[None])
         info = step_info(result, 0, self.sim.world_positions()[0], self.sim.world_velocity_commands()[0])
         reward = float(result.global_reward[0] + result.local_rewards[0].sum())

@@ -64,6 +64,8 @@ class RadioModel:
     def max_range(self) -> float:
         """Maximum transmission distance d_max in metres (eq. 10)."""
         threshold = 10.0 ** (self.snr_threshold_db / 10.0)
-        return self.wavelength_m / (4.0 * math.pi) * math.sqrt(
-            self.tx_power_w * self.gain_tx * self.gain_rx / (threshold * self.noise_power_w)
+        return (
+            self.wavelength_m
+            / (4.0 * math.pi)
+            * math.sqrt(self.tx_power_w * self.gain_tx * self.gain_rx / (threshold * self.noise_power_w))
         )

@@ -94,8 +94,7 @@ def _draw_static(ax: Any, config: ClusterConfig) -> None:
     ax.quiver(0.0, 0.0, 0.0, 0.3 * h, 0.0, 0.0, color=_NAVIGATOR_COLOR, linewidth=1.0, arrow_length_ratio=0.25)
     ax.set_xlim(-h, h)
     ax.set_ylim(-h, h)
-    ax.set_zlim(-h, h)
-    ax.invert_zaxis()  # z points down in the cluster frame
+    ax.set_zlim(h, -h)  # inverted: z points down in the cluster frame
     ax.set_box_aspect((1.0, 1.0, 1.0))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")

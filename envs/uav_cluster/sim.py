@@ -99,7 +99,9 @@ class ClusterSim:
         else:
             seeds = [int(s) for s in seed]
             if len(seeds) != len(idx):
-                raise ValueError(f"seed must be an int, None or one seed per cluster reset ({len(idx)}), got {len(seeds)} seeds")
+                raise ValueError(
+                    f"seed must be an int, None or one seed per cluster reset ({len(idx)}), got {len(seeds)} seeds"
+                )
         for i, s in zip(idx, seeds):
             self.generators[i] = np.random.default_rng(s)
 
@@ -190,14 +192,18 @@ class ClusterSim:
             if a.dtype.kind not in "iu":
                 raise ValueError(f"discrete actions must be integers, got dtype {a.dtype}")
             if a.min() < 0 or a.max() >= N_DISCRETE_ACTIONS:
-                raise ValueError(f"discrete actions must be in [0, {N_DISCRETE_ACTIONS}), got values in [{a.min()}, {a.max()}]")
+                raise ValueError(
+                    f"discrete actions must be in [0, {N_DISCRETE_ACTIONS}), got values in [{a.min()}, {a.max()}]"
+                )
             return self._moves_bl[:, a.T]
         if a.shape != (b, n, 3):
-            raise ValueError(f"{cfg.action_mode} actions must have shape (num_clusters, n_uavs, 3) = {(b, n, 3)}, got {a.shape}")
+            raise ValueError(
+                f"{cfg.action_mode} actions must have shape (num_clusters, n_uavs, 3) = {(b, n, 3)}, got {a.shape}"
+            )
         if a.dtype.kind != "f":
             raise ValueError(f"{cfg.action_mode} actions must be floats, got dtype {a.dtype}")
         low, high = a.min(), a.max()
-        if not (-1.0 <= low and high <= 1.0):  # also catches NaN
+        if not (low >= -1.0 and high <= 1.0):  # also catches NaN
             raise ValueError(f"{cfg.action_mode} actions must be finite and in [-1, 1], got values in [{low}, {high}]")
         a = a.T.astype(np.float64)  # (3, n, B)
         if cfg.action_mode == "polar":
@@ -225,18 +231,19 @@ class ClusterSim:
         b = self.num_clusters
         velocities = self._decode_bl(actions)  # (3, n, B)
         pos = self._pos + velocities * cfg.dt  # (3, n, B)
-        boundary_failure = np.zeros(b, dtype=bool)
+        boundary_failure: np.ndarray = np.zeros(b, dtype=bool)
+        exceeded: np.ndarray
         if np.abs(pos).max() <= h:
             exceeded = np.zeros((self.n_uavs, b), dtype=bool)
         else:
-            exceeded = (np.abs(pos) > h).any(axis=0)  # (n, B), eq. (20): s'_i not in S
+            exceeded = np.asarray((np.abs(pos) > h).any(axis=0))  # (n, B), eq. (20): s'_i not in S
             if cfg.boundary == "rebound":
                 # Reflect off the walls; v_max * dt <= h keeps a reflected UAV inside.
                 pos = np.where(pos > h, 2.0 * h - pos, pos)
                 pos = np.where(pos < -h, -2.0 * h - pos, pos)
             else:
                 np.clip(pos, -h, h, out=pos)
-                boundary_failure = exceeded.any(axis=0)
+                boundary_failure = np.asarray(exceeded.any(axis=0))
 
         # Communication graph (eq. 11) and the connectivity target.
         adj = graph.adjacency_bl(pos, self._range)  # (n, n, B)

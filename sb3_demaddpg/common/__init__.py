@@ -1,1 +1,1 @@
-
+"""Shared parts of MADDPG and DE-MADDPG."""

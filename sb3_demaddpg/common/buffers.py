@@ -1,0 +1,164 @@
+"""Replay buffer for joint-view multi-agent transitions, keeping local and global rewards apart."""
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
+from stable_baselines3.common.vec_env import VecNormalize
+
+LOCAL_REWARDS_KEY = "local_rewards"
+GLOBAL_REWARD_KEY = "global_reward"
+
+
+class MultiAgentReplayBufferSamples(NamedTuple):
+    """One minibatch; ``batch`` transitions of ``n_agents`` agents."""
+
+    observations: th.Tensor  # (batch, n_agents, obs_dim)
+    actions: th.Tensor  # (batch, n_agents, act_dim); one-hot for discrete actions
+    next_observations: th.Tensor  # (batch, n_agents, obs_dim)
+    dones: th.Tensor  # (batch, 1); 0 where the episode was only truncated (timeout)
+    rewards: th.Tensor  # (batch, 1) team reward (the env's scalar)
+    local_rewards: th.Tensor  # (batch, n_agents)
+    global_rewards: th.Tensor  # (batch, 1)
+
+
+def action_dim_per_agent(action_space: spaces.Space) -> int:
+    """Width of one agent's action row in the buffer: k (one-hot) for ``MultiDiscrete([k] * n)``, act_dim for a Box."""
+    if isinstance(action_space, spaces.MultiDiscrete):
+        return int(action_space.nvec.flat[0])
+    if isinstance(action_space, spaces.Box):
+        return int(action_space.shape[-1])
+    raise ValueError(f"Unsupported action space {action_space}")
+
+
+class MultiAgentReplayBuffer(ReplayBuffer):
+    """
+    Replay buffer of joint transitions: one contiguous array per field, shaped (capacity, n_envs, n_agents, ...).
+
+    Stores the team reward (the env's scalar), and, from the infos, ``info["local_rewards"]`` (n_agents,) and
+    ``info["global_reward"]``. Discrete actions (``MultiDiscrete([k] * n_agents)``) are stored one-hot, (n_agents, k)
+    float32, as the algorithm's ``_sample_action`` hands them over. Timeouts are handled as in SB3's ``ReplayBuffer``.
+
+    :param buffer_size: Max number of transitions (over all envs)
+    :param observation_space: Joint observation space, ``Box(n_agents, obs_dim)``
+    :param action_space: Joint action space, ``MultiDiscrete([k] * n_agents)`` or ``Box(n_agents, act_dim)``
+    :param device: PyTorch device of the sampled tensors
+    :param n_envs: Number of parallel environments
+    :param optimize_memory_usage: Not supported (must be False)
+    :param handle_timeout_termination: Do not treat truncation (``info["TimeLimit.truncated"]``) as termination
+    :param require_decomposed_rewards: Refuse transitions whose infos lack ``local_rewards`` / ``global_reward``
+        (``ValueError``); when False, missing decompositions are stored as zeros (the team reward is always stored)
+    """
+
+    local_rewards: np.ndarray
+    global_rewards: np.ndarray
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        require_decomposed_rewards: bool = True,
+    ):
+        if optimize_memory_usage:
+            raise ValueError("MultiAgentReplayBuffer does not support optimize_memory_usage=True")
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 2:
+            raise ValueError(
+                f"MultiAgentReplayBuffer needs a Box(n_agents, obs_dim) observation space, got {observation_space}"
+            )
+        # Skip ReplayBuffer.__init__'s flat allocation; allocate the multi-agent layout instead
+        BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
+        self.buffer_size = max(buffer_size // n_envs, 1)
+        self.optimize_memory_usage = False
+        self.handle_timeout_termination = handle_timeout_termination
+        self.require_decomposed_rewards = require_decomposed_rewards
+        self.n_agents = int(observation_space.shape[0])
+        self.discrete = isinstance(action_space, spaces.MultiDiscrete)
+        self.agent_action_dim = action_dim_per_agent(action_space)
+
+        shape = (self.buffer_size, self.n_envs)
+        self.observations = np.zeros((*shape, *self.obs_shape), dtype=np.float32)
+        self.next_observations = np.zeros((*shape, *self.obs_shape), dtype=np.float32)
+        self.actions = np.zeros((*shape, self.n_agents, self.agent_action_dim), dtype=np.float32)
+        self.rewards = np.zeros(shape, dtype=np.float32)
+        self.local_rewards = np.zeros((*shape, self.n_agents), dtype=np.float32)
+        self.global_rewards = np.zeros(shape, dtype=np.float32)
+        self.dones = np.zeros(shape, dtype=np.float32)
+        self.timeouts = np.zeros(shape, dtype=np.float32)
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """
+        :param obs: (n_envs, n_agents, obs_dim)
+        :param next_obs: (n_envs, n_agents, obs_dim), the terminal observation where an episode ended
+        :param action: (n_envs, n_agents, act_dim), one-hot for discrete actions
+        :param reward: (n_envs,) team reward
+        :param done: (n_envs,)
+        :param infos: one dict per env, with ``local_rewards`` and ``global_reward``
+        """
+        expected = (self.n_envs, self.n_agents, self.agent_action_dim)
+        if action.shape != expected:
+            raise ValueError(f"MultiAgentReplayBuffer.add: action of shape {action.shape}, expected {expected}")
+        self.observations[self.pos] = obs
+        self.next_observations[self.pos] = next_obs
+        self.actions[self.pos] = action
+        self.rewards[self.pos] = reward
+        self.dones[self.pos] = done
+        local, glob = self._decomposed_rewards(infos)
+        self.local_rewards[self.pos] = local
+        self.global_rewards[self.pos] = glob
+        if self.handle_timeout_termination:
+            self.timeouts[self.pos] = [info.get("TimeLimit.truncated", False) for info in infos]
+        self.pos += 1
+        if self.pos == self.buffer_size:
+            self.full = True
+            self.pos = 0
+
+    def _decomposed_rewards(self, infos: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+        local = np.zeros((self.n_envs, self.n_agents), dtype=np.float32)
+        glob = np.zeros(self.n_envs, dtype=np.float32)
+        for i, info in enumerate(infos):
+            if LOCAL_REWARDS_KEY in info and GLOBAL_REWARD_KEY in info:
+                local[i] = info[LOCAL_REWARDS_KEY]
+                glob[i] = info[GLOBAL_REWARD_KEY]
+            elif self.require_decomposed_rewards:
+                raise ValueError(
+                    f"The env's step infos lack the decomposed rewards: info[{LOCAL_REWARDS_KEY!r}] (shape (n_agents,)) and "
+                    f"info[{GLOBAL_REWARD_KEY!r}] (float) are required by this algorithm; got keys {sorted(info)}"
+                )
+        return local, glob
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> MultiAgentReplayBufferSamples:  # type: ignore[override]
+        upper_bound = self.buffer_size if self.full else self.pos
+        batch_inds = np.random.randint(0, upper_bound, size=batch_size)
+        return self._get_samples(batch_inds, env=env)
+
+    def _get_samples(  # type: ignore[override]
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> MultiAgentReplayBufferSamples:
+        env_inds = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        # Only dones that are not due to timeouts
+        dones = self.dones[batch_inds, env_inds] * (1.0 - self.timeouts[batch_inds, env_inds])
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_inds], env),
+            self.actions[batch_inds, env_inds],
+            self._normalize_obs(self.next_observations[batch_inds, env_inds], env),
+            dones.reshape(-1, 1),
+            self.rewards[batch_inds, env_inds].reshape(-1, 1),
+            self.local_rewards[batch_inds, env_inds],
+            self.global_rewards[batch_inds, env_inds].reshape(-1, 1),
+        )
+        return MultiAgentReplayBufferSamples(*(self.to_torch(np.asarray(d, dtype=np.float32)) for d in data))

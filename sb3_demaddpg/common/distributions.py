@@ -1,0 +1,35 @@
+"""Discrete actions as one-hot vectors and their straight-through Gumbel-softmax relaxation."""
+
+import torch as th
+from torch.nn import functional as F
+
+
+def onehot_from_logits(logits: th.Tensor) -> th.Tensor:
+    """
+    The greedy action as a one-hot vector.
+
+    :param logits: (..., k)
+    :return: (..., k) float one-hot of the argmax
+    """
+    return F.one_hot(logits.argmax(dim=-1), logits.shape[-1]).to(logits.dtype)
+
+
+def gumbel_softmax(logits: th.Tensor, temperature: float = 1.0, hard: bool = True) -> th.Tensor:
+    """
+    Gumbel-softmax sample (Jang et al. 2017; Maddison et al. 2017), as openai/maddpg relaxes discrete actions.
+
+    ``hard=True`` is the straight-through estimator: the forward value is the one-hot of the sampled category
+    (what the critic was trained on), the backward pass is the soft sample's gradient.
+
+    :param logits: Unnormalised log-probabilities, (..., k)
+    :param temperature: Softmax temperature (> 0); lower is closer to one-hot, with higher-variance gradients
+    :param hard: Straight-through (one-hot forward) or soft
+    :return: (..., k) relaxed one-hot sample, differentiable w.r.t. ``logits``
+    """
+    # Gumbel(0, 1) noise: -log(Exp(1))
+    gumbels = -th.empty_like(logits).exponential_().log()
+    soft = F.softmax((logits + gumbels) / temperature, dim=-1)
+    if not hard:
+        return soft
+    hard_sample = F.one_hot(soft.argmax(dim=-1), logits.shape[-1]).to(soft.dtype)
+    return hard_sample - soft.detach() + soft

@@ -1,0 +1,139 @@
+"""Agent-batched layers: the weights of all agents' networks of one kind stacked, one ``baddbmm`` per layer."""
+
+import math
+from collections.abc import Iterable
+
+import torch as th
+from torch import nn
+
+
+class BatchedLinear(nn.Module):
+    """
+    ``n_nets`` independent linear layers evaluated as one batched matmul.
+
+    Input ``(n_nets, batch, in_features)``, output ``(n_nets, batch, out_features)``.
+    Each net is initialised as ``nn.Linear`` would be (uniform in +-1/sqrt(in_features)).
+
+    :param n_nets: Number of stacked networks (one per agent, or 1 when parameters are shared)
+    :param in_features: Input size
+    :param out_features: Output size
+    """
+
+    def __init__(self, n_nets: int, in_features: int, out_features: int):
+        super().__init__()
+        self.n_nets = n_nets
+        self.in_features = in_features
+        self.out_features = out_features
+        bound = 1.0 / math.sqrt(in_features)
+        self.weight = nn.Parameter(th.empty(n_nets, in_features, out_features).uniform_(-bound, bound))
+        self.bias = nn.Parameter(th.empty(n_nets, 1, out_features).uniform_(-bound, bound))
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        # (n_nets, batch, in) @ (n_nets, in, out) + (n_nets, 1, out)
+        return th.baddbmm(self.bias, x, self.weight)
+
+    def forward_net(self, x: th.Tensor, index: int) -> th.Tensor:
+        """One net alone, indexing the same stacked parameters: ``(batch, in) -> (batch, out)``."""
+        return th.addmm(self.bias[index], x, self.weight[index])
+
+    def extra_repr(self) -> str:
+        return f"n_nets={self.n_nets}, in_features={self.in_features}, out_features={self.out_features}"
+
+
+class BatchedMLP(nn.Module):
+    """
+    ``n_nets`` MLPs of one architecture, stacked: ``(n_nets, batch, in) -> (n_nets, batch, out)``.
+
+    When ``n_nets == 1`` and the input has a leading dimension ``k > 1`` (shared parameters over ``k`` agents),
+    the agents are folded into the batch, so one network serves all of them.
+
+    :param n_nets: Number of stacked networks
+    :param input_dim: Input size
+    :param output_dim: Output size
+    :param net_arch: Hidden layer sizes
+    :param activation_fn: Activation after each hidden layer (none after the output layer)
+    """
+
+    def __init__(
+        self,
+        n_nets: int,
+        input_dim: int,
+        output_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ):
+        super().__init__()
+        self.n_nets = n_nets
+        self.input_dim = input_dim
+        self.output_dim = output_dim
+        sizes = [input_dim, *net_arch, output_dim]
+        modules: list[nn.Module] = []
+        for i in range(len(sizes) - 1):
+            modules.append(BatchedLinear(n_nets, sizes[i], sizes[i + 1]))
+            if i < len(sizes) - 2:
+                modules.append(activation_fn())
+        self.net = nn.Sequential(*modules)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        k, batch = x.shape[0], x.shape[1]
+        if k == self.n_nets:
+            return self.net(x)
+        if self.n_nets != 1:
+            raise ValueError(f"BatchedMLP with n_nets={self.n_nets} got an input with leading dimension {k}")
+        # shared parameters: (k, batch, in) -> (1, k * batch, in) -> (k, batch, out)
+        return self.net(x.reshape(1, k * batch, -1)).reshape(k, batch, -1)
+
+    def forward_net(self, x: th.Tensor, index: int) -> th.Tensor:
+        """
+        Net ``index`` alone on ``(batch, in)``, a per-agent loop's building block (benchmarks, export).
+
+        :param x: Input of one agent, shape (batch, input_dim)
+        :param index: Which stacked net (0 when shared)
+        """
+        for module in self.net:
+            x = module.forward_net(x, index) if isinstance(module, BatchedLinear) else module(x)
+        return x
+
+    def extract_net(self, index: int) -> nn.Sequential:
+        """
+        A plain ``nn.Sequential`` of ``nn.Linear`` copies of net ``index`` (self-contained, for export).
+
+        :param index: Which stacked net
+        """
+        modules: list[nn.Module] = []
+        for module in self.net:
+            if isinstance(module, BatchedLinear):
+                linear = nn.Linear(module.in_features, module.out_features)
+                with th.no_grad():
+                    linear.weight.copy_(module.weight[index].T)
+                    linear.bias.copy_(module.bias[index, 0])
+                modules.append(linear)
+            else:
+                modules.append(type(module)())
+        return nn.Sequential(*modules)
+
+
+@th.no_grad()
+def clip_grad_norm_per_net(parameters: Iterable[nn.Parameter], max_norm: float, n_nets: int) -> th.Tensor:
+    """
+    Clip the gradient of each stacked net to ``max_norm``, its own norm, computed batched.
+
+    Every parameter must have the net index as leading dimension (as ``BatchedLinear``'s do); net ``j``'s norm is over
+    slice ``j`` of all of them, so this is ``torch.nn.utils.clip_grad_norm_`` applied per agent (openai/maddpg clips
+    each agent's networks separately) without a loop over agents.
+
+    :param parameters: Parameters of stacked networks
+    :param max_norm: Largest allowed norm per net
+    :param n_nets: Number of stacked nets (size of the leading dimension)
+    :return: The norms before clipping, shape (n_nets,)
+    """
+    grads = [p.grad for p in parameters if p.grad is not None]
+    if len(grads) == 0:
+        return th.zeros(n_nets)
+    # (n_nets,) squared norm of each net, summed over its parameters
+    sq_norms = th.stack([g.reshape(n_nets, -1).pow(2).sum(dim=1) for g in grads]).sum(dim=0)
+    norms = sq_norms.sqrt()
+    coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(coef.view(n_nets, *([1] * (g.dim() - 1))))
+    return norms

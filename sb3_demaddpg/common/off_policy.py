@@ -1,0 +1,407 @@
+"""The base of MADDPG and DE-MADDPG: joint-view spaces, exploration, the replay buffer, and every shared hyperparameter."""
+
+import copy
+import sys
+from collections import deque
+from typing import Any, ClassVar, TypedDict, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import FloatSchedule, polyak_update, safe_mean, update_learning_rate
+from stable_baselines3.common.vec_env import VecNormalize
+from torch import nn
+
+from sb3_demaddpg.common.buffers import MultiAgentReplayBuffer
+from sb3_demaddpg.common.layers import clip_grad_norm_per_net
+from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, check_joint_spaces
+
+if sys.version_info >= (3, 11):
+    from typing import NotRequired
+else:  # pragma: no cover
+    from typing_extensions import NotRequired
+
+SelfMultiAgentOffPolicyAlgorithm = TypeVar("SelfMultiAgentOffPolicyAlgorithm", bound="MultiAgentOffPolicyAlgorithm")
+
+
+class MultiAgentKwargs(TypedDict):
+    """The shared hyperparameters as keywords (documented in ``MultiAgentOffPolicyAlgorithm``), for the subclasses."""
+
+    learning_rate: NotRequired[float | Schedule]
+    critic_learning_rate: NotRequired[float | Schedule]
+    buffer_size: NotRequired[int]
+    learning_starts: NotRequired[int]
+    batch_size: NotRequired[int]
+    tau: NotRequired[float]
+    gamma: NotRequired[float]
+    train_freq: NotRequired[int | tuple[int, str]]
+    gradient_steps: NotRequired[int]
+    exploration_noise: NotRequired[float]
+    action_noise: NotRequired[ActionNoise | None]
+    gumbel_temperature: NotRequired[float]
+    straight_through: NotRequired[bool]
+    logit_reg: NotRequired[float]
+    max_grad_norm: NotRequired[float | None]
+    share_parameters: NotRequired[bool]
+    replay_buffer_class: NotRequired[type[MultiAgentReplayBuffer] | None]
+    replay_buffer_kwargs: NotRequired[dict[str, Any] | None]
+    policy_kwargs: NotRequired[dict[str, Any] | None]
+    stats_window_size: NotRequired[int]
+    tensorboard_log: NotRequired[str | None]
+    verbose: NotRequired[int]
+    seed: NotRequired[int | None]
+    device: NotRequired[th.device | str]
+
+
+class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
+    """
+    The base of the multi-agent deterministic actor-critics (MADDPG, DE-MADDPG) on joint-view envs.
+
+    A joint-view env has the observation space ``Box(shape=(n_agents, obs_dim))`` (row i: agent i's observation) and
+    the action space ``MultiDiscrete([k] * n_agents)`` or ``Box(shape=(n_agents, act_dim))``; its reward is the team
+    total, and ``info["local_rewards"]`` (n_agents,) / ``info["global_reward"]`` carry the decomposition.
+
+    Exploration: discrete actions are epsilon-greedy (``exploration_noise`` is epsilon, per agent and step) and stored
+    one-hot; the actor's update differentiates through a (straight-through) Gumbel-softmax. Continuous actions get
+    Gaussian noise of std ``exploration_noise`` on the [-1, 1] scale, or the ``action_noise`` given. Before
+    ``learning_starts`` steps, actions are uniform.
+
+    The update ratio: ``gradient_steps`` updates every ``train_freq`` vectorised steps, i.e. with ``n_envs`` envs
+    one update per ``train_freq * n_envs / gradient_steps`` transitions (defaults: one per ``n_envs``).
+
+    :param policy: The policy model to use (``"MlpPolicy"``)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: Actor learning rate (Adam), or a schedule of the progress remaining (from 1 to 0)
+    :param critic_learning_rate: Learning rate of every critic, or a schedule
+    :param buffer_size: Size of the replay buffer (transitions, over all envs)
+    :param learning_starts: Steps of uniform random actions collected before learning starts
+    :param batch_size: Minibatch size of each gradient update; one minibatch serves every network
+    :param tau: Soft (Polyak) update coefficient of all target networks, every update. The paper's 0.1 is for far
+        fewer updates; with one update per vectorised step 0.01 (openai/maddpg's value) is stabler
+    :param gamma: Discount factor
+    :param train_freq: Update the model every ``train_freq`` steps (or ``(n, "episode")`` with one env)
+    :param gradient_steps: Gradient steps per update round (-1: as many as vectorised steps collected)
+    :param exploration_noise: Discrete: epsilon of epsilon-greedy. Continuous: std of the Gaussian exploration
+        noise (ignored when ``action_noise`` is given)
+    :param action_noise: SB3 action noise of shape (n_agents, act_dim), Box action spaces only
+    :param gumbel_temperature: Temperature of the Gumbel-softmax in the actor's update (discrete actions)
+    :param straight_through: Straight-through (hard, one-hot forward) Gumbel-softmax, else the soft sample
+    :param logit_reg: Weight of the actor regulariser, the mean square of the actor's raw outputs (logits or
+        pre-tanh actions), as openai/maddpg's 1e-3
+    :param max_grad_norm: Gradient norm clip of each network of each agent (per agent, as openai/maddpg); None: off
+    :param share_parameters: Homogeneous agents share one network of each kind (critics that must tell agents
+        apart get the agent's one-hot id)
+    :param replay_buffer_class: A ``MultiAgentReplayBuffer`` subclass (default: ``MultiAgentReplayBuffer``)
+    :param replay_buffer_kwargs: Keyword arguments of the replay buffer
+    :param policy_kwargs: Keyword arguments of the policy (``net_arch``, ``activation_fn``, ``optimizer_class``...)
+    :param stats_window_size: Episodes averaged in the rollout logs
+    :param tensorboard_log: The log location for TensorBoard (if None, no logging)
+    :param verbose: 0 no output, 1 info, 2 debug
+    :param seed: Seed of the pseudo-random generators (numpy, torch, the env)
+    :param device: Device of the networks ("auto": CUDA where there is one)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {}
+    policy: MultiAgentPolicy
+    replay_buffer: MultiAgentReplayBuffer  # type: ignore[assignment]
+    actor: MultiAgentActor
+    actor_target: MultiAgentActor
+
+    def __init__(
+        self,
+        policy: str | type[MultiAgentPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 1e-3,
+        critic_learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 200_000,
+        learning_starts: int = 1_000,
+        batch_size: int = 256,
+        tau: float = 0.01,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        exploration_noise: float = 0.1,
+        action_noise: ActionNoise | None = None,
+        gumbel_temperature: float = 1.0,
+        straight_through: bool = True,
+        logit_reg: float = 1e-3,
+        max_grad_norm: float | None = 0.5,
+        share_parameters: bool = False,
+        replay_buffer_class: type[MultiAgentReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+    ):
+        _check_range("tau", tau, 0.0, 1.0, low_open=True)
+        _check_range("gamma", gamma, 0.0, 1.0)
+        _check_range("exploration_noise", exploration_noise, 0.0, float("inf"))
+        _check_range("gumbel_temperature", gumbel_temperature, 0.0, float("inf"), low_open=True)
+        _check_range("logit_reg", logit_reg, 0.0, float("inf"))
+        if max_grad_norm is not None:
+            _check_range("max_grad_norm", max_grad_norm, 0.0, float("inf"), low_open=True)
+        for name, value in (("batch_size", batch_size), ("buffer_size", buffer_size)):
+            if not isinstance(value, int | np.integer) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if not isinstance(learning_starts, int | np.integer) or learning_starts < 0:
+            raise ValueError(f"learning_starts must be an int >= 0, got {learning_starts!r}")
+        if replay_buffer_class is not None and not issubclass(replay_buffer_class, MultiAgentReplayBuffer):
+            raise ValueError(f"replay_buffer_class must be a MultiAgentReplayBuffer subclass, got {replay_buffer_class}")
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class or MultiAgentReplayBuffer,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=False,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            supported_action_spaces=None,  # checked in _setup_model, with a ValueError
+            support_multi_env=True,
+        )
+        self.critic_learning_rate = critic_learning_rate
+        self.exploration_noise = exploration_noise
+        self.gumbel_temperature = gumbel_temperature
+        self.straight_through = straight_through
+        self.logit_reg = logit_reg
+        self.max_grad_norm = max_grad_norm
+        self.share_parameters = share_parameters
+
+    # ------------------------------------------------------------------ set-up
+
+    @property
+    def requires_decomposed_rewards(self) -> bool:
+        """Whether the algorithm learns from ``info["local_rewards"]`` / ``info["global_reward"]``."""
+        return True
+
+    def _policy_specific_kwargs(self) -> dict[str, Any]:
+        """Policy keywords the algorithm decides (subclasses add theirs)."""
+        return {"share_parameters": self.share_parameters}
+
+    def _setup_model(self) -> None:
+        check_joint_spaces(self.observation_space, self.action_space)
+        _check_vec_normalize(self._vec_normalize_env)
+        self.n_agents = int(self.observation_space.shape[0])  # type: ignore[index]
+        self.discrete = isinstance(self.action_space, spaces.MultiDiscrete)
+        if self.discrete:
+            self.n_actions = int(self.action_space.nvec.flat[0])  # type: ignore[attr-defined]
+            _check_range("exploration_noise", self.exploration_noise, 0.0, 1.0)
+        self._check_action_noise(self.action_noise)
+        self.replay_buffer_kwargs.setdefault("require_decomposed_rewards", self.requires_decomposed_rewards)
+        self.policy_kwargs.update(self._policy_specific_kwargs())
+        super()._setup_model()
+        self.critic_lr_schedule = FloatSchedule(self.critic_learning_rate)
+        for optimizer in self.policy.critic_optimizers():
+            update_learning_rate(optimizer, self.critic_lr_schedule(1.0))
+        self._create_aliases()
+
+    def _create_aliases(self) -> None:
+        self.actor = self.policy.actor
+        self.actor_target = self.policy.actor_target
+
+    def _check_action_noise(self, action_noise: ActionNoise | None) -> None:
+        if action_noise is None:
+            return
+        if self.discrete:
+            raise ValueError(
+                "action_noise is for Box action spaces; with MultiDiscrete actions exploration is epsilon-greedy "
+                "(exploration_noise)"
+            )
+        base = action_noise.base_noise if isinstance(action_noise, VectorizedActionNoise) else action_noise
+        expected = tuple(self.action_space.shape)  # type: ignore[arg-type]
+        shape = np.shape(copy.deepcopy(base)())
+        if shape != expected:
+            raise ValueError(f"action_noise must have the action shape (n_agents, act_dim) = {expected}, got {shape}")
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        super().set_env(env, force_reset)
+        _check_vec_normalize(self._vec_normalize_env)
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, Any]:
+        self._check_action_noise(self.action_noise)
+        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        # Episode accumulators of the decomposed rewards, like ep_info_buffer
+        if reset_num_timesteps or getattr(self, "ep_global_reward_buffer", None) is None:
+            self.ep_global_reward_buffer: deque[float] = deque(maxlen=self._stats_window_size)
+            self.ep_local_reward_buffer: deque[float] = deque(maxlen=self._stats_window_size)
+            self.ep_exceed_buffer: deque[bool] = deque(maxlen=self._stats_window_size)
+        self._ep_global = np.zeros(self.n_envs)
+        self._ep_local = np.zeros(self.n_envs)
+        self._ep_exceeded = np.zeros(self.n_envs, dtype=bool)
+        return result
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "actor",
+            "actor_target",
+            "ep_global_reward_buffer",
+            "ep_local_reward_buffer",
+            "ep_exceed_buffer",
+            "_ep_global",
+            "_ep_local",
+            "_ep_exceeded",
+        ]
+
+    # ------------------------------------------------------------------ acting
+
+    def _sample_action(
+        self,
+        learning_starts: int,
+        action_noise: ActionNoise | None = None,
+        n_envs: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Exploration policy.
+
+        :return: the env action (ints (n_envs, n_agents) for MultiDiscrete, env units for a Box) and the buffer action
+            (n_envs, n_agents, k) one-hot or (n_envs, n_agents, act_dim) in [-1, 1]
+        """
+        n = self.n_agents
+        warmup = self.num_timesteps < learning_starts
+        if self.discrete:
+            if warmup:
+                action = np.random.randint(0, self.n_actions, size=(n_envs, n))
+            else:
+                assert self._last_obs is not None, "self._last_obs was not set"
+                action, _ = self.predict(self._last_obs, deterministic=True)  # type: ignore[arg-type]
+                action = action.reshape(n_envs, n)
+                explore = np.random.rand(n_envs, n) < self.exploration_noise
+                action = np.where(explore, np.random.randint(0, self.n_actions, size=(n_envs, n)), action)
+            buffer_action = np.eye(self.n_actions, dtype=np.float32)[action]
+            return action, buffer_action
+        shape = (n_envs, *self.action_space.shape)  # type: ignore[misc]
+        if warmup:
+            scaled_action = np.random.uniform(-1.0, 1.0, size=shape)
+        else:
+            assert self._last_obs is not None, "self._last_obs was not set"
+            unscaled, _ = self.predict(self._last_obs, deterministic=True)  # type: ignore[arg-type]
+            scaled_action = self.policy.scale_action(unscaled.reshape(shape))
+            noise = action_noise() if action_noise is not None else np.random.normal(0.0, self.exploration_noise, shape)
+            scaled_action = np.clip(scaled_action + noise, -1.0, 1.0)
+        buffer_action = scaled_action.astype(np.float32)
+        return self.policy.unscale_action(buffer_action), buffer_action
+
+    # ------------------------------------------------------------------ logging
+
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        super()._update_info_buffer(infos, dones)
+        if dones is None or getattr(self, "_ep_global", None) is None or len(self._ep_global) != len(infos):
+            return
+        for idx, info in enumerate(infos):
+            self._ep_global[idx] += float(info.get("global_reward", 0.0))
+            self._ep_local[idx] += float(np.sum(info.get("local_rewards", 0.0)))
+            self._ep_exceeded[idx] |= bool(np.any(info.get("exceeded", False)))
+            if dones[idx]:
+                if "global_reward" in info:
+                    self.ep_global_reward_buffer.append(self._ep_global[idx])
+                if "local_rewards" in info:
+                    self.ep_local_reward_buffer.append(self._ep_local[idx])
+                if "exceeded" in info:
+                    self.ep_exceed_buffer.append(bool(self._ep_exceeded[idx]))
+                self._ep_global[idx], self._ep_local[idx], self._ep_exceeded[idx] = 0.0, 0.0, False
+
+    def dump_logs(self) -> None:
+        """SB3's rollout logs, plus the episodes' global reward, local reward (summed over agents) and exceed rate."""
+        if getattr(self, "ep_global_reward_buffer", None):
+            self.logger.record("rollout/ep_global_reward_mean", safe_mean(self.ep_global_reward_buffer))
+        if getattr(self, "ep_local_reward_buffer", None):
+            self.logger.record("rollout/ep_local_reward_mean", safe_mean(self.ep_local_reward_buffer))
+        if getattr(self, "ep_exceed_buffer", None):
+            self.logger.record("rollout/exceed_rate", safe_mean(self.ep_exceed_buffer))
+        super().dump_logs()
+
+    # ------------------------------------------------------------------ update helpers
+
+    def _update_learning_rates(self) -> None:
+        self._update_learning_rate(self.actor.optimizer)
+        critic_lr = self.critic_lr_schedule(self._current_progress_remaining)
+        for optimizer in self.policy.critic_optimizers():
+            update_learning_rate(optimizer, critic_lr)
+
+    def _agent_reduce(self, per_agent: th.Tensor) -> th.Tensor:
+        """Sum of per-agent losses (independent networks), or their mean when the agents share one network."""
+        return per_agent.mean() if self.share_parameters else per_agent.sum()
+
+    def _optimize(self, loss: th.Tensor, module: nn.Module, n_nets: int) -> None:
+        """Backward, per-net gradient clipping (batched), optimiser step."""
+        optimizer: th.optim.Optimizer = module.optimizer  # type: ignore[assignment]
+        optimizer.zero_grad()
+        loss.backward()
+        if self.max_grad_norm is not None:
+            clip_grad_norm_per_net(module.parameters(), self.max_grad_norm, n_nets)
+        optimizer.step()
+
+    def _relaxed_policy_actions(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        pi_i(o_i) for all agents, differentiable: straight-through Gumbel-softmax (discrete) or tanh.
+
+        :param obs: (batch, n_agents, obs_dim)
+        :return: raw outputs and relaxed actions, both (batch, n_agents, action_dim)
+        """
+        raw = self.actor.raw(obs)
+        return raw, self.actor.relaxed(raw, self.gumbel_temperature, self.straight_through)
+
+    def _logit_regulariser(self, raw: th.Tensor) -> th.Tensor:
+        """(n_agents,) ``logit_reg`` * mean square of each agent's raw actor output."""
+        return self.logit_reg * raw.pow(2).mean(dim=(0, 2))
+
+    @staticmethod
+    def _own_action_replaced(actions: th.Tensor, policy_actions: th.Tensor) -> th.Tensor:
+        """
+        Joint actions for each agent's policy gradient: agent i's row from its policy, the others' replayed.
+
+        :param actions: Replayed joint actions, (batch, n_agents, action_dim)
+        :param policy_actions: pi_i(o_i), (batch, n_agents, action_dim)
+        :return: (n_agents, batch, n_agents, action_dim); entry i is (a_1, .., pi_i(o_i), .., a_n)
+        """
+        n = actions.shape[1]
+        own = th.eye(n, dtype=actions.dtype, device=actions.device)[:, None, :, None]  # (n, 1, n, 1)
+        return own * policy_actions.unsqueeze(0) + (1.0 - own) * actions.unsqueeze(0)
+
+    def _polyak(self, pairs: list[tuple[nn.Module, nn.Module]]) -> None:
+        for online, target in pairs:
+            polyak_update(online.parameters(), target.parameters(), self.tau)
+
+
+def _check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> None:
+    ok = (value > low if low_open else value >= low) and value <= high
+    if not ok:
+        bracket = "(" if low_open else "["
+        raise ValueError(f"{name} must be in {bracket}{low}, {high}], got {value!r}")
+
+
+def _check_vec_normalize(vec_normalize: VecNormalize | None) -> None:
+    if vec_normalize is not None and vec_normalize.norm_reward:
+        raise ValueError(
+            "VecNormalize(norm_reward=True) is not supported: it rescales the team reward but not "
+            "info['local_rewards'] / info['global_reward'], which these algorithms learn from. "
+            "Use VecNormalize(env, norm_reward=False) (observation normalisation is supported)."
+        )

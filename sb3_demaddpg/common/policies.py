@@ -1,0 +1,352 @@
+"""Networks shared by MADDPG and DE-MADDPG: the agent-batched actor, critics and the policy base."""
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+from sb3_demaddpg.common.buffers import action_dim_per_agent
+from sb3_demaddpg.common.distributions import gumbel_softmax, onehot_from_logits
+from sb3_demaddpg.common.layers import BatchedMLP
+
+# Paper, section 5.2: actor and global critic two hidden layers of 64, local critic one of 64, ReLU
+DEFAULT_NET_ARCH: dict[str, list[int]] = {"pi": [64, 64], "qf": [64, 64], "local_qf": [64]}
+
+
+class MultiAgentActor(nn.Module):
+    """
+    Decentralised deterministic actors, one per agent (or one shared): agent i's output depends on ``obs[:, i]`` only.
+
+    The raw output is the logits over the k moves (discrete) or the pre-tanh action (continuous).
+
+    :param n_agents: Number of agents
+    :param obs_dim: Size of one agent's observation
+    :param action_dim: k (discrete) or act_dim (continuous)
+    :param net_arch: Hidden layer sizes
+    :param activation_fn: Activation function
+    :param discrete: Discrete (logits) or continuous (tanh) actions
+    :param share_parameters: One network for all agents
+    """
+
+    optimizer: th.optim.Optimizer
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        action_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module],
+        discrete: bool,
+        share_parameters: bool = False,
+    ):
+        super().__init__()
+        self.n_agents = n_agents
+        self.discrete = discrete
+        self.n_nets = 1 if share_parameters else n_agents
+        self.mu = BatchedMLP(self.n_nets, obs_dim, action_dim, net_arch, activation_fn)
+
+    def raw(self, obs: th.Tensor) -> th.Tensor:
+        """Logits / pre-tanh outputs: (batch, n_agents, obs_dim) -> (batch, n_agents, action_dim)."""
+        return self.mu(obs.transpose(0, 1)).transpose(0, 1)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        """Deterministic actions in the buffer's encoding: one-hot (discrete) or in [-1, 1] (continuous)."""
+        return self.to_action(self.raw(obs))
+
+    def to_action(self, raw: th.Tensor) -> th.Tensor:
+        return onehot_from_logits(raw) if self.discrete else th.tanh(raw)
+
+    def relaxed(self, raw: th.Tensor, temperature: float, hard: bool) -> th.Tensor:
+        """Differentiable actions for the actor's update: Gumbel-softmax (discrete) or tanh (continuous)."""
+        return gumbel_softmax(raw, temperature, hard) if self.discrete else th.tanh(raw)
+
+
+class CentralCritics(nn.Module):
+    """
+    ``n_nets`` centralised critics Q_j(s, a_1..a_n), stacked; input (n_nets, batch, ...).
+
+    :param n_nets: Number of stacked critics (n_agents for MADDPG's per-agent critics, 1 for a global critic)
+    :param n_agents: Number of agents
+    :param obs_dim: Size of one agent's observation
+    :param action_dim: Size of one agent's action row
+    :param net_arch: Hidden layer sizes
+    :param activation_fn: Activation function
+    :param agent_id: Append a one-hot agent id to the input (a critic shared by agents that must be told apart)
+    """
+
+    optimizer: th.optim.Optimizer
+
+    def __init__(
+        self,
+        n_nets: int,
+        n_agents: int,
+        obs_dim: int,
+        action_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module],
+        agent_id: bool = False,
+    ):
+        super().__init__()
+        self.n_nets = n_nets
+        self.n_agents = n_agents
+        self.agent_id = agent_id
+        input_dim = n_agents * (obs_dim + action_dim) + (n_agents if agent_id else 0)
+        self.q_net = BatchedMLP(n_nets, input_dim, 1, net_arch, activation_fn)
+
+    def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """
+        :param obs: Joint observation, (k, batch, n_agents, obs_dim); k = number of critic evaluations (1 or n_agents)
+        :param actions: Joint actions, (k, batch, n_agents, action_dim), one joint action per evaluation
+        :return: (k, batch), evaluation j by critic j (or by the one shared critic)
+        """
+        k, batch = actions.shape[0], actions.shape[1]
+        x = th.cat([obs.reshape(obs.shape[0], batch, -1).expand(k, -1, -1), actions.reshape(k, batch, -1)], dim=-1)
+        if self.agent_id:
+            ids = th.eye(self.n_agents, dtype=x.dtype, device=x.device)[:, None, :].expand(k, batch, -1)
+            x = th.cat([x, ids], dim=-1)
+        return self.q_net(x).squeeze(-1)
+
+
+class LocalCritics(nn.Module):
+    """
+    Per-agent local critics Q_phi_i(o_i, a_i) (DE-MADDPG), ``n_critics`` of them per agent (2: TD3's twin critics).
+
+    :param n_agents: Number of agents
+    :param obs_dim: Size of one agent's observation
+    :param action_dim: Size of one agent's action row
+    :param net_arch: Hidden layer sizes
+    :param activation_fn: Activation function
+    :param n_critics: Critics per agent
+    :param share_parameters: Agents share their local critic(s)
+    """
+
+    optimizer: th.optim.Optimizer
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        action_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module],
+        n_critics: int = 1,
+        share_parameters: bool = False,
+    ):
+        super().__init__()
+        self.n_agents = n_agents
+        self.n_critics = n_critics
+        self.n_agent_nets = 1 if share_parameters else n_agents
+        self.n_nets = n_critics * self.n_agent_nets
+        self.q_net = BatchedMLP(self.n_nets, obs_dim + action_dim, 1, net_arch, activation_fn)
+
+    def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """
+        :param obs: (batch, n_agents, obs_dim)
+        :param actions: (batch, n_agents, action_dim)
+        :return: (n_critics, batch, n_agents)
+        """
+        batch = obs.shape[0]
+        x = th.cat([obs, actions], dim=-1).transpose(0, 1)  # (n_agents, batch, obs_dim + action_dim)
+        if self.n_agent_nets == 1:
+            # shared: fold agents into the batch, (n_critics, n_agents * batch, in)
+            x = x.reshape(1, self.n_agents * batch, -1).expand(self.n_critics, -1, -1)
+        else:
+            # (n_critics * n_agents, batch, in), critic-major
+            x = x.repeat(self.n_critics, 1, 1)
+        return self.q_net(x).reshape(self.n_critics, self.n_agents, batch).transpose(1, 2)
+
+
+class ExportedActor(nn.Module):
+    """
+    Agent i's actor alone, self-contained: observation (obs_dim,) or (batch, obs_dim) -> action.
+
+    Discrete: the move index (int64). Continuous: the action in the env's units (rescaled from [-1, 1]).
+    """
+
+    low: th.Tensor
+    high: th.Tensor
+
+    def __init__(self, net: nn.Sequential, discrete: bool, low: th.Tensor, high: th.Tensor):
+        super().__init__()
+        self.net = net
+        self.discrete = discrete
+        self.register_buffer("low", low)
+        self.register_buffer("high", high)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        out = self.net(obs)
+        if self.discrete:
+            return out.argmax(dim=-1)
+        return self.low + 0.5 * (th.tanh(out) + 1.0) * (self.high - self.low)
+
+
+def check_joint_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    """
+    Check the joint-view contract; ``ValueError`` saying what is expected otherwise.
+
+    :param observation_space: must be ``Box(shape=(n_agents, obs_dim))``
+    :param action_space: must be ``MultiDiscrete([k] * n_agents)`` or ``Box(-1, 1, shape=(n_agents, act_dim))``
+    """
+    if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 2:
+        raise ValueError(
+            f"observation_space must be the joint view Box(shape=(n_agents, obs_dim)) (row i = agent i's observation), "
+            f"got {observation_space}"
+        )
+    n_agents = observation_space.shape[0]
+    expected = f"MultiDiscrete([k] * {n_agents}) or Box(shape=({n_agents}, act_dim))"
+    if isinstance(action_space, spaces.MultiDiscrete):
+        nvec = np.asarray(action_space.nvec)
+        if nvec.shape != (n_agents,) or not np.all(nvec == nvec.flat[0]) or nvec.flat[0] < 2:
+            raise ValueError(f"action_space must be {expected} with the same k >= 2 for every agent, got {action_space}")
+        if np.any(np.asarray(action_space.start) != 0):
+            raise ValueError(f"action_space MultiDiscrete must start at 0, got {action_space}")
+    elif isinstance(action_space, spaces.Box):
+        if len(action_space.shape) != 2 or action_space.shape[0] != n_agents:
+            raise ValueError(f"action_space must be {expected}, got {action_space}")
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+            raise ValueError(f"action_space Box must be bounded, got {action_space}")
+    else:
+        raise ValueError(f"action_space must be {expected}, got {action_space}")
+
+
+class MultiAgentPolicy(BasePolicy):
+    """
+    Base of the MADDPG / DE-MADDPG policies: the decentralised actors and their target; subclasses add critics.
+
+    :param observation_space: Joint observation space ``Box(n_agents, obs_dim)``
+    :param action_space: ``MultiDiscrete([k] * n_agents)`` or ``Box(n_agents, act_dim)``
+    :param lr_schedule: Actor learning rate schedule (the algorithm sets the critics' rates)
+    :param net_arch: Hidden layers: a list (actor and centralised critics) or a dict with keys among
+        ``"pi"`` (actor), ``"qf"`` (centralised / global critic), ``"local_qf"`` (DE-MADDPG's local critic).
+        Default (paper, 5.2): ``{"pi": [64, 64], "qf": [64, 64], "local_qf": [64]}``
+    :param activation_fn: Activation function
+    :param optimizer_class: Optimizer of every network
+    :param optimizer_kwargs: Extra optimizer arguments (learning rate excluded)
+    :param share_parameters: Homogeneous agents: one network of each kind for all agents
+    """
+
+    actor: MultiAgentActor
+    actor_target: MultiAgentActor
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        share_parameters: bool = False,
+    ):
+        check_joint_spaces(observation_space, action_space)
+        super().__init__(
+            observation_space,
+            action_space,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=isinstance(action_space, spaces.Box),
+            normalize_images=False,
+        )
+        self.n_agents = int(observation_space.shape[0])
+        self.obs_dim = int(observation_space.shape[1])
+        self.discrete = isinstance(action_space, spaces.MultiDiscrete)
+        self.agent_action_dim = action_dim_per_agent(action_space)
+        self.net_arch = net_arch
+        self.arch = self._parse_net_arch(net_arch)
+        self.activation_fn = activation_fn
+        self.share_parameters = share_parameters
+        self._build(lr_schedule)
+
+    @staticmethod
+    def _parse_net_arch(net_arch: list[int] | dict[str, list[int]] | None) -> dict[str, list[int]]:
+        arch = dict(DEFAULT_NET_ARCH)
+        if net_arch is None:
+            return arch
+        if isinstance(net_arch, list):
+            arch["pi"] = arch["qf"] = list(net_arch)
+            return arch
+        unknown = set(net_arch) - set(DEFAULT_NET_ARCH)
+        if unknown:
+            raise ValueError(f"net_arch has unknown keys {sorted(unknown)}; allowed: {sorted(DEFAULT_NET_ARCH)}")
+        arch.update({key: list(value) for key, value in net_arch.items()})
+        return arch
+
+    def make_actor(self) -> MultiAgentActor:
+        return MultiAgentActor(
+            self.n_agents,
+            self.obs_dim,
+            self.agent_action_dim,
+            self.arch["pi"],
+            self.activation_fn,
+            self.discrete,
+            self.share_parameters,
+        ).to(self.device)
+
+    def make_optimizer(self, module: nn.Module, lr: float) -> th.optim.Optimizer:
+        return self.optimizer_class(module.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.actor = self.make_actor()
+        self.actor_target = self.make_actor()
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.actor_target.requires_grad_(False)
+        self.actor.optimizer = self.make_optimizer(self.actor, lr_schedule(1))
+        self._build_critics(lr_schedule)
+
+    def _build_critics(self, lr_schedule: Schedule) -> None:
+        raise NotImplementedError
+
+    def critic_optimizers(self) -> list[th.optim.Optimizer]:
+        """The critics' optimizers (for the critic learning-rate schedule)."""
+        raise NotImplementedError
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            {
+                "net_arch": self.net_arch,
+                "activation_fn": self.activation_fn,
+                "optimizer_class": self.optimizer_class,
+                "optimizer_kwargs": self.optimizer_kwargs,
+                "share_parameters": self.share_parameters,
+                "lr_schedule": self._dummy_schedule,
+            }
+        )
+        return data
+
+    def forward(self, obs: th.Tensor, deterministic: bool = True) -> th.Tensor:
+        return self._predict(obs, deterministic=deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        # Decentralised: agent i's action from row i only. Always deterministic (exploration is the algorithm's).
+        assert isinstance(observation, th.Tensor)
+        raw = self.actor.raw(observation.float())  # (batch, n_agents, action_dim)
+        return raw.argmax(dim=-1) if self.discrete else th.tanh(raw)
+
+    def export_actor(self, agent: int) -> th.jit.ScriptModule:
+        """
+        Agent ``agent``'s actor as a self-contained TorchScript module for the UAV's control module.
+
+        It maps the agent's observation, (obs_dim,) or (batch, obs_dim) float32, to its action: the move index
+        (int64) for discrete actions, the action in the env's units for a Box. It needs neither SB3 nor this package:
+        ``torch.jit.load(path)`` after ``module.save(path)``.
+
+        :param agent: Agent index in [0, n_agents)
+        """
+        if not 0 <= agent < self.n_agents:
+            raise ValueError(f"agent must be in [0, {self.n_agents}), got {agent}")
+        index = 0 if self.share_parameters else agent
+        net = self.actor.mu.extract_net(index).cpu().eval().requires_grad_(False)
+        if self.discrete:
+            low = high = th.zeros(self.agent_action_dim)
+        else:
+            assert isinstance(self.action_space, spaces.Box)
+            low = th.as_tensor(self.action_space.low[agent], dtype=th.float32)
+            high = th.as_tensor(self.action_space.high[agent], dtype=th.float32)
+        return th.jit.script(ExportedActor(net, self.discrete, low, high))

@@ -1,0 +1,199 @@
+"""DE-MADDPG (Sheikh & Boloni 2020), as the UAV paper's eq. (15)-(17) and Algorithm 1 define it."""
+
+import sys
+from typing import Any, ClassVar, Literal, TypeVar
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+
+from sb3_demaddpg.common.distributions import gumbel_softmax
+from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm, _check_range
+from sb3_demaddpg.common.policies import CentralCritics, LocalCritics
+from sb3_demaddpg.demaddpg.policies import DEMADDPGPolicy, MlpPolicy
+
+if sys.version_info >= (3, 11):
+    from typing import Unpack
+else:  # pragma: no cover
+    from typing_extensions import Unpack
+
+SelfDEMADDPG = TypeVar("SelfDEMADDPG", bound="DEMADDPG")
+
+LocalCriticMode = Literal["ddpg", "td3"]
+JointActionMode = Literal["replay", "policy"]
+
+
+class DEMADDPG(MultiAgentOffPolicyAlgorithm):
+    """
+    Decomposed MADDPG: one global critic Q_psi(s, a_1..a_n) on the global reward and one local critic
+    Q_phi_i(o_i, a_i) per agent on its local reward; agent i's actor ascends both (eq. 15).
+
+    Papers: DE-MADDPG, https://arxiv.org/abs/2003.10598 ; the UAV paper's section 4.3 and Algorithm 1. Every
+    other hyperparameter is shared with MADDPG and documented once in ``MultiAgentOffPolicyAlgorithm``.
+
+    :param policy: The policy model to use (``"MlpPolicy"``)
+    :param env: The environment to learn from (if registered in Gym, can be str); its step infos must carry
+        ``info["local_rewards"]`` (n_agents,) and ``info["global_reward"]``
+    :param local_weight: Weight of the local critic's term in the actor loss (eq. 15 has 1)
+    :param local_critic: ``"ddpg"`` (eq. 17: one local critic per agent) or ``"td3"`` (the DE-MADDPG paper's twin
+        local critics, clipped double-Q target and target policy smoothing). Smoothing for discrete actions: the
+        target action is a one-hot Gumbel-max sample of the target actor's logits at ``gumbel_temperature``
+        instead of its argmax
+    :param joint_actions: Agent i's term of the global critic in the actor loss is evaluated at ``"replay"``: the
+        replayed actions of the other agents (eq. 15; one global-critic pass over n_agents * batch), or
+        ``"policy"``: all agents' current policy actions at once (one pass over the batch, cheaper)
+    :param target_policy_noise: TD3 target smoothing noise std (continuous actions, ``local_critic="td3"``)
+    :param target_noise_clip: TD3 target smoothing noise clip (continuous actions, ``local_critic="td3"``)
+    :param kwargs: The shared hyperparameters of ``MultiAgentOffPolicyAlgorithm``
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy: DEMADDPGPolicy
+    global_critic: CentralCritics
+    global_critic_target: CentralCritics
+    local_critic: LocalCritics
+    local_critic_target: LocalCritics
+
+    def __init__(
+        self,
+        policy: str | type[DEMADDPGPolicy],
+        env: GymEnv | str | None,
+        local_weight: float = 1.0,
+        local_critic: LocalCriticMode = "ddpg",
+        joint_actions: JointActionMode = "replay",
+        target_policy_noise: float = 0.2,
+        target_noise_clip: float = 0.5,
+        _init_setup_model: bool = True,
+        **kwargs: Unpack[MultiAgentKwargs],
+    ):
+        if local_critic not in ("ddpg", "td3"):
+            raise ValueError(f"local_critic must be 'ddpg' or 'td3', got {local_critic!r}")
+        if joint_actions not in ("replay", "policy"):
+            raise ValueError(f"joint_actions must be 'replay' or 'policy', got {joint_actions!r}")
+        _check_range("local_weight", local_weight, 0.0, float("inf"))
+        _check_range("target_policy_noise", target_policy_noise, 0.0, float("inf"))
+        _check_range("target_noise_clip", target_noise_clip, 0.0, float("inf"))
+        super().__init__(policy, env, **kwargs)
+        self.local_weight = local_weight
+        self.local_critic_mode = local_critic
+        self.joint_actions = joint_actions
+        self.target_policy_noise = target_policy_noise
+        self.target_noise_clip = target_noise_clip
+        if _init_setup_model:
+            self._setup_model()
+
+    def _policy_specific_kwargs(self) -> dict[str, Any]:
+        return {**super()._policy_specific_kwargs(), "n_local_critics": 2 if self.local_critic_mode == "td3" else 1}
+
+    def _create_aliases(self) -> None:
+        super()._create_aliases()
+        self.global_critic = self.policy.global_critic
+        self.global_critic_target = self.policy.global_critic_target
+        self.local_critic = self.policy.local_critic
+        self.local_critic_target = self.policy.local_critic_target
+
+    def _smoothed_target_actions(self, next_obs: th.Tensor, next_actions: th.Tensor) -> th.Tensor:
+        """TD3's target policy smoothing for the local critics; (batch, n, act_dim)."""
+        if self.discrete:
+            return gumbel_softmax(self.actor_target.raw(next_obs), self.gumbel_temperature, hard=True)
+        noise = (
+            th.randn_like(next_actions).mul_(self.target_policy_noise).clamp_(-self.target_noise_clip, self.target_noise_clip)
+        )
+        return (next_actions + noise).clamp(-1.0, 1.0)
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rates()
+        n = self.n_agents
+        actor_losses, global_losses, local_losses = [], [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            # Alg. 1 l. 9 and 15: one minibatch (s, a, r_l, r_g, s') serves the global critic, local critics and actors
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            obs, actions, next_obs = data.observations, data.actions, data.next_observations  # (batch, n, .)
+            not_done = 1.0 - data.dones  # (batch, 1)
+
+            with th.no_grad():
+                # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions
+                next_actions = self.actor_target(next_obs)  # (batch, n, act_dim)
+                # eq. (16), Alg. 1 l. 10: y_g = r_g + gamma * Q_psi'(s', a'_1..a'_n)
+                next_q_global = self.global_critic_target(next_obs[None], next_actions[None]).T  # (batch, 1)
+                target_global = data.global_rewards + not_done * self.gamma * next_q_global
+                # eq. (17), Alg. 1 l. 16: y_l = r_l^i + gamma * Q_phi'_i(o'_i, pi'_i(o'_i)) (min over twins for td3)
+                local_next_actions = next_actions
+                if self.local_critic_mode == "td3":
+                    local_next_actions = self._smoothed_target_actions(next_obs, next_actions)
+                next_q_local = self.local_critic_target(next_obs, local_next_actions).min(dim=0).values  # (batch, n)
+                target_local = data.local_rewards + not_done * self.gamma * next_q_local
+
+            # eq. (16), Alg. 1 l. 11: global critic
+            q_global = self.global_critic(obs[None], actions[None]).T  # (batch, 1)
+            global_loss = (q_global - target_global).pow(2).mean()
+            self._optimize(global_loss, self.global_critic, 1)
+            global_losses.append(global_loss.item())
+
+            # eq. (17), Alg. 1 l. 17: all agents' local critics (and twins) at once
+            q_local = self.local_critic(obs, actions)  # (n_critics, batch, n)
+            local_loss = self._agent_reduce((q_local - target_local).pow(2).mean(dim=1).sum(dim=0))
+            self._optimize(local_loss, self.local_critic, self.local_critic.n_nets)
+            local_losses.append(local_loss.item())
+
+            # eq. (15), Alg. 1 l. 18: -(Q_psi(s, a_1..pi_i(o_i)..a_n) + local_weight * Q_phi_i(o_i, pi_i(o_i)))
+            raw, policy_actions = self._relaxed_policy_actions(obs)  # (batch, n, act_dim)
+            q_local_pi = self.local_critic(obs, policy_actions)[0]  # (batch, n), first critic as TD3
+            per_agent = -self.local_weight * q_local_pi.mean(dim=0) + self._logit_regulariser(raw)  # (n,)
+            if self.joint_actions == "replay":
+                joint = self._own_action_replaced(actions, policy_actions)  # (n, batch, n, act_dim)
+                q_global_pi = self.global_critic(obs[None], joint)  # (n, batch): row i with agent i's policy action
+                actor_loss = self._agent_reduce(per_agent - q_global_pi.mean(dim=1))
+            else:
+                q_global_pi = self.global_critic(obs[None], policy_actions[None])  # (1, batch)
+                scale = 1.0 if not self.share_parameters else 1.0 / n  # same per-agent weight as "replay"
+                actor_loss = self._agent_reduce(per_agent) - scale * q_global_pi.mean()
+            self._optimize(actor_loss, self.actor, self.actor.n_nets)
+            actor_losses.append(actor_loss.item())
+
+            # Alg. 1 l. 12 and 20: soft update of all targets
+            self._polyak(
+                [
+                    (self.global_critic, self.global_critic_target),
+                    (self.local_critic, self.local_critic_target),
+                    (self.actor, self.actor_target),
+                ]
+            )
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/global_critic_loss", np.mean(global_losses))
+        self.logger.record("train/local_critic_loss", np.mean(local_losses))
+
+    def learn(
+        self: SelfDEMADDPG,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "DEMADDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfDEMADDPG:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "global_critic",
+            "global_critic_target",
+            "local_critic",
+            "local_critic_target",
+        ]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "actor.optimizer", "global_critic.optimizer", "local_critic.optimizer"], []

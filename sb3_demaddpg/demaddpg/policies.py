@@ -1,0 +1,92 @@
+"""DE-MADDPG networks: decentralised actors, one global critic Q_psi(s, a), local critics Q_phi_i(o_i, a_i)."""
+
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.type_aliases import Schedule
+from torch import nn
+
+from sb3_demaddpg.common.policies import CentralCritics, LocalCritics, MultiAgentPolicy
+
+
+class DEMADDPGPolicy(MultiAgentPolicy):
+    """
+    Policy of DE-MADDPG: actors, the global critic and the local critics, each with its target.
+
+    :param observation_space: Joint observation space ``Box(n_agents, obs_dim)``
+    :param action_space: ``MultiDiscrete([k] * n_agents)`` or ``Box(n_agents, act_dim)``
+    :param lr_schedule: Actor learning rate schedule
+    :param net_arch: See ``MultiAgentPolicy`` (``"pi"``, ``"qf"`` for the global critic, ``"local_qf"``)
+    :param activation_fn: Activation function
+    :param optimizer_class: Optimizer of every network
+    :param optimizer_kwargs: Extra optimizer arguments
+    :param share_parameters: One actor and one local critic for all agents (the global critic is one network anyway)
+    :param n_local_critics: Local critics per agent (2 for TD3's clipped double-Q)
+    """
+
+    global_critic: CentralCritics
+    global_critic_target: CentralCritics
+    local_critic: LocalCritics
+    local_critic_target: LocalCritics
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        share_parameters: bool = False,
+        n_local_critics: int = 1,
+    ):
+        self.n_local_critics = n_local_critics
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch,
+            activation_fn,
+            optimizer_class,
+            optimizer_kwargs,
+            share_parameters,
+        )
+
+    def make_global_critic(self) -> CentralCritics:
+        return CentralCritics(1, self.n_agents, self.obs_dim, self.agent_action_dim, self.arch["qf"], self.activation_fn).to(
+            self.device
+        )
+
+    def make_local_critic(self) -> LocalCritics:
+        return LocalCritics(
+            self.n_agents,
+            self.obs_dim,
+            self.agent_action_dim,
+            self.arch["local_qf"],
+            self.activation_fn,
+            n_critics=self.n_local_critics,
+            share_parameters=self.share_parameters,
+        ).to(self.device)
+
+    def _build_critics(self, lr_schedule: Schedule) -> None:
+        self.global_critic = self.make_global_critic()
+        self.global_critic_target = self.make_global_critic()
+        self.local_critic = self.make_local_critic()
+        self.local_critic_target = self.make_local_critic()
+        for online, target in ((self.global_critic, self.global_critic_target), (self.local_critic, self.local_critic_target)):
+            target.load_state_dict(online.state_dict())
+            target.requires_grad_(False)
+            online.optimizer = self.make_optimizer(online, lr_schedule(1))
+
+    def critic_optimizers(self) -> list[th.optim.Optimizer]:
+        return [self.global_critic.optimizer, self.local_critic.optimizer]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(n_local_critics=self.n_local_critics)
+        return data
+
+
+MlpPolicy = DEMADDPGPolicy

@@ -1,0 +1,138 @@
+"""MADDPG (Lowe et al. 2017): one centralised critic per agent, the paper's eq. (13)-(14)."""
+
+import sys
+from typing import Any, ClassVar, Literal, TypeVar
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+
+from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm
+from sb3_demaddpg.common.policies import CentralCritics
+from sb3_demaddpg.maddpg.policies import MADDPGPolicy, MlpPolicy
+
+if sys.version_info >= (3, 11):
+    from typing import Unpack
+else:  # pragma: no cover
+    from typing_extensions import Unpack
+
+SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
+
+RewardMode = Literal["team", "individual"]
+
+
+class MADDPG(MultiAgentOffPolicyAlgorithm):
+    """
+    Multi-Agent DDPG with centralised critics Q_i(s, a_1..a_n), one per agent, agent-batched.
+
+    Paper: https://arxiv.org/abs/1706.02275 ; the UAV paper's eq. (13)-(14). Every other hyperparameter is shared
+    with DE-MADDPG and documented once in ``MultiAgentOffPolicyAlgorithm``.
+
+    :param policy: The policy model to use (``"MlpPolicy"``)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param reward: What critic i learns: ``"team"`` (the paper's common reward: the env's scalar team total, for
+        every critic) or ``"individual"`` (r_i = info["local_rewards"][i] + info["global_reward"]; the env must
+        provide both keys)
+    :param kwargs: The shared hyperparameters of ``MultiAgentOffPolicyAlgorithm``
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy: MADDPGPolicy
+    critic: CentralCritics
+    critic_target: CentralCritics
+
+    def __init__(
+        self,
+        policy: str | type[MADDPGPolicy],
+        env: GymEnv | str | None,
+        reward: RewardMode = "team",
+        _init_setup_model: bool = True,
+        **kwargs: Unpack[MultiAgentKwargs],
+    ):
+        if reward not in ("team", "individual"):
+            raise ValueError(f"reward must be 'team' or 'individual', got {reward!r}")
+        super().__init__(policy, env, **kwargs)
+        self.reward = reward
+        if _init_setup_model:
+            self._setup_model()
+
+    @property
+    def requires_decomposed_rewards(self) -> bool:
+        return self.reward == "individual"
+
+    def _policy_specific_kwargs(self) -> dict[str, Any]:
+        # A shared critic on individual rewards must know whose reward it predicts
+        return {**super()._policy_specific_kwargs(), "critic_agent_id": self.reward == "individual"}
+
+    def _create_aliases(self) -> None:
+        super()._create_aliases()
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rates()
+        n = self.n_agents
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            # One minibatch for every critic and actor
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            obs, actions = data.observations, data.actions  # (batch, n, obs_dim), (batch, n, act_dim)
+            if self.reward == "team":
+                rewards = data.rewards.expand(-1, n)  # (batch, n): every critic learns the team reward
+            else:
+                rewards = data.local_rewards + data.global_rewards  # (batch, n): r_i = local_i + global
+
+            with th.no_grad():
+                # a'_j = pi'_j(o'_j); one-hot argmax of the target logits for discrete actions
+                next_actions = self.actor_target(data.next_observations)  # (batch, n, act_dim)
+                # eq. (14): y_i = r_i + gamma * Q'_i(s', a'_1..a'_n), masked at termination
+                next_q = self.critic_target(data.next_observations[None], next_actions[None].expand(n, -1, -1, -1)).T
+                target_q = rewards + (1.0 - data.dones) * self.gamma * next_q  # (batch, n)
+
+            # eq. (14): L(theta_i) = E[(Q_i(s, a_1..a_n) - y_i)^2], all agents' critics at once
+            current_q = self.critic(obs[None], actions[None].expand(n, -1, -1, -1)).T  # (batch, n)
+            critic_loss = self._agent_reduce((current_q - target_q).pow(2).mean(dim=0))
+            self._optimize(critic_loss, self.critic, self.critic.n_nets)
+            critic_losses.append(critic_loss.item())
+
+            # eq. (13): agent i ascends Q_i(s, a_1..pi_i(o_i)..a_n), the others' actions replayed
+            raw, policy_actions = self._relaxed_policy_actions(obs)
+            joint = self._own_action_replaced(actions, policy_actions)  # (n, batch, n, act_dim)
+            q_pi = self.critic(obs[None], joint)  # (n, batch): row i by critic i
+            actor_loss = self._agent_reduce(-q_pi.mean(dim=1) + self._logit_regulariser(raw))
+            self._optimize(actor_loss, self.actor, self.actor.n_nets)
+            actor_losses.append(actor_loss.item())
+
+            # Soft update of all targets
+            self._polyak([(self.critic, self.critic_target), (self.actor, self.actor_target)])
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+    def learn(
+        self: SelfMADDPG,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "MADDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfMADDPG:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "critic", "critic_target"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "actor.optimizer", "critic.optimizer"], []

@@ -1,0 +1,82 @@
+"""MADDPG networks: decentralised actors and per-agent centralised critics Q_i(s, a_1..a_n), agent-batched."""
+
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.type_aliases import Schedule
+from torch import nn
+
+from sb3_demaddpg.common.policies import CentralCritics, MultiAgentPolicy
+
+
+class MADDPGPolicy(MultiAgentPolicy):
+    """
+    Policy of MADDPG: actors (+ target) and one centralised critic per agent (+ target).
+
+    :param observation_space: Joint observation space ``Box(n_agents, obs_dim)``
+    :param action_space: ``MultiDiscrete([k] * n_agents)`` or ``Box(n_agents, act_dim)``
+    :param lr_schedule: Actor learning rate schedule
+    :param net_arch: See ``MultiAgentPolicy`` (``"pi"`` and ``"qf"`` are used)
+    :param activation_fn: Activation function
+    :param optimizer_class: Optimizer of every network
+    :param optimizer_kwargs: Extra optimizer arguments
+    :param share_parameters: One actor and one critic for all agents
+    :param critic_agent_id: Give a shared critic the agent's one-hot id (needed when the agents' rewards differ)
+    """
+
+    critic: CentralCritics
+    critic_target: CentralCritics
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        share_parameters: bool = False,
+        critic_agent_id: bool = False,
+    ):
+        self.critic_agent_id = critic_agent_id
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch,
+            activation_fn,
+            optimizer_class,
+            optimizer_kwargs,
+            share_parameters,
+        )
+
+    def make_critic(self) -> CentralCritics:
+        return CentralCritics(
+            1 if self.share_parameters else self.n_agents,
+            self.n_agents,
+            self.obs_dim,
+            self.agent_action_dim,
+            self.arch["qf"],
+            self.activation_fn,
+            agent_id=self.share_parameters and self.critic_agent_id,
+        ).to(self.device)
+
+    def _build_critics(self, lr_schedule: Schedule) -> None:
+        self.critic = self.make_critic()
+        self.critic_target = self.make_critic()
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.critic.optimizer = self.make_optimizer(self.critic, lr_schedule(1))
+
+    def critic_optimizers(self) -> list[th.optim.Optimizer]:
+        return [self.critic.optimizer]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(critic_agent_id=self.critic_agent_id)
+        return data
+
+
+MlpPolicy = MADDPGPolicy

@@ -1,0 +1,74 @@
+"""A tiny joint-view env for the algorithm tests: agents on a plane gather at the origin."""
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+MOVES = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]], dtype=np.float32)
+
+
+class GatherEnv(gym.Env):
+    """
+    ``n_agents`` points in [-1, 1]^2 move toward the origin; success when all are within ``radius`` of it.
+
+    Observation ``Box(n_agents, 2)`` (own position). Actions: ``MultiDiscrete([5] * n)`` (stay, +-x, +-y) or
+    ``Box(-1, 1, (n, 2))`` (velocity). Local reward: the decrease of the agent's distance to the origin (and -0.1 for
+    trying to leave the box); global reward: +5 on success. Team reward = global + sum of local.
+
+    :param n_agents: Number of agents
+    :param discrete: MultiDiscrete or Box actions
+    :param max_steps: Truncation
+    :param decomposed: Put ``local_rewards`` / ``global_reward`` in the infos
+    """
+
+    def __init__(self, n_agents: int = 3, discrete: bool = True, max_steps: int = 25, decomposed: bool = True):
+        self.n_agents = n_agents
+        self.discrete = discrete
+        self.max_steps = max_steps
+        self.decomposed = decomposed
+        self.step_size = 0.2
+        self.radius = 0.3
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(n_agents, 2), dtype=np.float32)
+        if discrete:
+            self.action_space: spaces.Space = spaces.MultiDiscrete([5] * n_agents)
+        else:
+            self.action_space = spaces.Box(-1.0, 1.0, shape=(n_agents, 2), dtype=np.float32)
+        self.pos = np.zeros((n_agents, 2), dtype=np.float32)
+        self.t = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self.pos = self.np_random.uniform(-1.0, 1.0, size=(self.n_agents, 2)).astype(np.float32)
+        self.t = 0
+        return self.pos.copy(), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        action = np.asarray(action)
+        velocity = MOVES[action] if self.discrete else np.clip(action, -1.0, 1.0).reshape(self.n_agents, 2)
+        before = np.linalg.norm(self.pos, axis=1)
+        new = self.pos + self.step_size * velocity
+        exceeded = np.any(np.abs(new) > 1.0, axis=1)
+        self.pos = np.clip(new, -1.0, 1.0).astype(np.float32)
+        after = np.linalg.norm(self.pos, axis=1)
+        local = (before - after - 0.1 * exceeded).astype(np.float32)
+        success = bool(np.all(after < self.radius))
+        glob = 5.0 if success else 0.0
+        self.t += 1
+        info: dict[str, Any] = {"is_success": success, "exceeded": exceeded}
+        if self.decomposed:
+            info["local_rewards"] = local
+            info["global_reward"] = glob
+        return self.pos.copy(), float(glob + local.sum()), success, self.t >= self.max_steps and not success, info
+
+
+def make_gather_vec_env(n_envs: int = 1, seed: int = 0, **env_kwargs: Any):
+    """A Monitor-wrapped DummyVecEnv of ``GatherEnv``s."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    return make_vec_env(GatherEnv, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs)
+
+
+# Small, fast settings for smoke tests
+FAST = {"learning_starts": 40, "batch_size": 32, "buffer_size": 2_000, "seed": 0}

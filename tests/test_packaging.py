@@ -1,0 +1,59 @@
+"""The wheel holds every subpackage; a bare install (no extras) imports and steps the env."""
+
+import subprocess
+import sys
+import venv
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _source_packages() -> set[str]:
+    packages = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "sb3_demaddpg").rglob("__init__.py")}
+    env_root = ROOT / "envs"
+    packages |= {".".join(p.parent.relative_to(env_root).parts) for p in (env_root / "uav_cluster").rglob("__init__.py")}
+    return packages
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run(
+        [sys.executable, "-m", "build", "--wheel", "--outdir", str(out), str(ROOT)], check=True, capture_output=True
+    )
+    (path,) = out.glob("*.whl")
+    return path
+
+
+def test_wheel_holds_every_subpackage(wheel: Path) -> None:
+    names = zipfile.ZipFile(wheel).namelist()
+    in_wheel = {name.rsplit("/", 1)[0].replace("/", ".") for name in names if name.endswith("/__init__.py")}
+    expected = _source_packages()
+    assert {"sb3_demaddpg", "uav_cluster"} <= expected
+    assert expected <= in_wheel, f"missing from the wheel: {sorted(expected - in_wheel)}"
+    assert not any(name.startswith("envs/") for name in names)  # the env package installs as uav_cluster
+    assert "uav_cluster/py.typed" in names and "sb3_demaddpg/py.typed" in names
+
+
+def test_bare_install_imports_and_steps(wheel: Path, tmp_path: Path) -> None:
+    target = tmp_path / "venv"
+    venv.create(target, with_pip=True)
+    python = target / "bin" / "python"
+    subprocess.run([str(python), "-m", "pip", "install", "-q", "torch==2.13.0"], check=True)
+    subprocess.run([str(python), "-m", "pip", "install", "-q", str(wheel)], check=True)
+    script = (
+        "import gymnasium as gym, numpy as np, tqdm, rich, tensorboard\n"
+        "import sb3_demaddpg\n"
+        "from sb3_demaddpg import make_cluster_vec_env\n"
+        "env = gym.make('UAVCluster-v0', n_uavs=10)\n"
+        "obs, _ = env.reset(seed=0)\n"
+        "obs, reward, *_ = env.step(env.action_space.sample())\n"
+        "vec = make_cluster_vec_env(4, seed=0)\n"
+        "vec.reset(); vec.step(np.zeros((4, 8), dtype=np.int64))\n"
+        "print(obs.shape, np.isfinite(reward), sb3_demaddpg.__version__)\n"
+    )
+    out = subprocess.run([str(python), "-c", script], check=True, capture_output=True, text=True, cwd=tmp_path)
+    assert out.stdout.split()[:3] == ["(10,", "3)", "True"]
