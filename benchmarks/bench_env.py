@@ -20,6 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_demaddpg import make_cluster_vec_env
 from uav_cluster import ClusterConfig, ClusterSim, FlyToNavigator, RandomController, UAVClusterEnv, evaluate_cluster
@@ -96,14 +97,14 @@ def bench_vec_envs(min_time: float) -> None:
         sim.reset(seed=0)
         k = [0]
 
-        def vec_step(env=None) -> Callable[[], None]:
+        def vec_step(env: VecEnv, actions: list[np.ndarray] = actions, k: list[int] = k) -> Callable[[], None]:
             def step() -> None:
                 env.step(actions[k[0] % len(actions)])
                 k[0] += 1
 
             return step
 
-        def sim_step() -> None:
+        def sim_step(sim: ClusterSim = sim, actions: list[np.ndarray] = actions, k: list[int] = k) -> None:
             result = sim.step(actions[k[0] % len(actions)])
             k[0] += 1
             done = result.terminated | result.truncated
@@ -143,9 +144,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="short timings and 100 episodes (a smoke run)")
     args = parser.parse_args()
     min_time = 0.25 if args.quick else 2.0
-    print(
-        f"# bench_env: {platform.processor() or platform.machine()}, numpy {np.__version__}, python {platform.python_version()}"
-    )
+    machine = platform.processor() or platform.machine()
+    print(f"# bench_env: {machine}, numpy {np.__version__}, python {platform.python_version()}")
     bench_sim(min_time)
     bench_gym_step(min_time)
     bench_vec_envs(min_time)
