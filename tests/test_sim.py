@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uav_cluster import ClusterConfig, ClusterSim, RadioModel
-from uav_cluster.sim import DISCRETE_DIRECTIONS
+from uav_cluster.sim import DISCRETE_DIRECTIONS, ned_velocity_commands
 
 
 def _sim(b: int = 1, **kwargs) -> ClusterSim:
@@ -188,6 +188,19 @@ def test_world_positions_and_commands() -> None:
     commands = sim.world_velocity_commands()[0]
     np.testing.assert_allclose(commands[0] - v_o, 2.0 * v_o / np.linalg.norm(v_o))  # along the navigator's velocity
     assert (commands[1] - v_o) @ np.array([0.0, 0.0, 1.0]) > 0  # +z of the cluster frame has a downward part
+
+
+@pytest.mark.parametrize("mode", ["discrete", "polar", "cartesian"])
+def test_ned_velocity_commands_match_the_simulator(mode: str) -> None:
+    cfg = ClusterConfig(n_uavs=4, action_mode=mode)
+    sim = ClusterSim(cfg, 2)
+    sim.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, 6, (2, 4)) if mode == "discrete" else rng.uniform(-1, 1, (2, 4, 3))
+    sim.step(actions)
+    np.testing.assert_allclose(sim.world_velocity_commands(), ned_velocity_commands(actions, cfg))
+    # One UAV's action alone, as its control module sees it.
+    np.testing.assert_allclose(ned_velocity_commands(actions[1, 2], cfg), sim.world_velocity_commands()[1, 2])
 
 
 def test_radio_model_sets_range() -> None:

@@ -30,6 +30,51 @@ DISCRETE_DIRECTIONS = np.array(
 SeedLike = int | Sequence[int] | None
 
 
+def relative_velocities(actions: np.ndarray, config: ClusterConfig) -> np.ndarray:
+    """
+    Velocities v'_i relative to the navigator, in the cluster frame (m/s), of actions of any shape.
+
+    :param actions: ``"discrete"``: ints in [0, 6), any shape S; ``"polar"`` / ``"cartesian"``:
+        floats in [-1, 1], shape S + (3,)
+    :param config: the action mode and v_max
+    :return: shape S + (3,)
+    """
+    a = np.asarray(actions)
+    mode = config.action_mode
+    if mode == "discrete":
+        if a.dtype.kind not in "iu":
+            raise ValueError(f"discrete actions must be integers, got dtype {a.dtype}")
+        if a.size and (a.min() < 0 or a.max() >= N_DISCRETE_ACTIONS):
+            raise ValueError(f"discrete actions must be in [0, {N_DISCRETE_ACTIONS}), got values in [{a.min()}, {a.max()}]")
+        return DISCRETE_DIRECTIONS[a] * config.v_max
+    if a.ndim < 1 or a.shape[-1] != 3:
+        raise ValueError(f"{mode} actions must have a last axis of size 3, got shape {a.shape}")
+    if a.dtype.kind != "f":
+        raise ValueError(f"{mode} actions must be floats, got dtype {a.dtype}")
+    low, high = a.min(), a.max()
+    if not (low >= -1.0 and high <= 1.0):  # also catches NaN
+        raise ValueError(f"{mode} actions must be finite and in [-1, 1], got values in [{low}, {high}]")
+    a = a.astype(np.float64)
+    if mode == "polar":
+        # (v, beta, zeta) of section 4.4: v in [0, v_max], beta in [-pi/2, pi/2], zeta in [0, 2 pi]
+        speed = (a[..., 0] + 1.0) * (0.5 * config.v_max)
+        return polar_direction(a[..., 1] * (np.pi / 2.0), (a[..., 2] + 1.0) * np.pi) * speed[..., None]
+    norm = np.sqrt(np.einsum("...c,...c->...", a, a))[..., None]
+    return a * (config.v_max / np.maximum(norm, 1.0))
+
+
+def ned_velocity_commands(actions: np.ndarray, config: ClusterConfig) -> np.ndarray:
+    """
+    The world (NED) velocity a UAV's flight controller is commanded for each action: ``v_o + M^T v'``.
+
+    :param actions: as :func:`relative_velocities`, e.g. one UAV's move from an exported actor
+    :param config: the action mode, v_max and the navigator's velocity v_o(t0)
+    :return: NED velocities in m/s, shape of the actions' velocities (S + (3,))
+    """
+    v_o = np.asarray(config.navigator_velocity)
+    return cluster_velocity_to_world(relative_velocities(actions, config), v_o, world_to_cluster_matrix(v_o))
+
+
 class StepResult(NamedTuple):
     """What one step of B clusters returns; leading dimension B everywhere."""
 
@@ -80,7 +125,6 @@ class ClusterSim:
         self._steps = np.zeros(b, dtype=np.int64)
         self._needs_reset = np.ones(b, dtype=bool)
         self._velocities = np.zeros((3, n, b))  # last commanded relative velocities, cluster frame
-        self._moves_bl = (DISCRETE_DIRECTIONS * config.v_max).T.copy()  # (3, 6) m/s
         self._nav_position = np.asarray(config.navigator_position)
         self._nav_velocity = np.asarray(config.navigator_velocity)
 
@@ -183,36 +227,13 @@ class ClusterSim:
 
     def _decode_bl(self, actions: np.ndarray) -> np.ndarray:
         """:meth:`decode_actions` in the batch-last layout, (3, n, B)."""
-        cfg = self.config
         a = np.asarray(actions)
-        b, n = self.num_clusters, self.n_uavs
-        if cfg.action_mode == "discrete":
-            if a.shape != (b, n):
-                raise ValueError(f"discrete actions must have shape (num_clusters, n_uavs) = {(b, n)}, got {a.shape}")
-            if a.dtype.kind not in "iu":
-                raise ValueError(f"discrete actions must be integers, got dtype {a.dtype}")
-            if a.min() < 0 or a.max() >= N_DISCRETE_ACTIONS:
-                raise ValueError(
-                    f"discrete actions must be in [0, {N_DISCRETE_ACTIONS}), got values in [{a.min()}, {a.max()}]"
-                )
-            return self._moves_bl[:, a.T]
-        if a.shape != (b, n, 3):
-            raise ValueError(
-                f"{cfg.action_mode} actions must have shape (num_clusters, n_uavs, 3) = {(b, n, 3)}, got {a.shape}"
-            )
-        if a.dtype.kind != "f":
-            raise ValueError(f"{cfg.action_mode} actions must be floats, got dtype {a.dtype}")
-        low, high = a.min(), a.max()
-        if not (low >= -1.0 and high <= 1.0):  # also catches NaN
-            raise ValueError(f"{cfg.action_mode} actions must be finite and in [-1, 1], got values in [{low}, {high}]")
-        a = a.T.astype(np.float64)  # (3, n, B)
-        if cfg.action_mode == "polar":
-            speed = (a[0] + 1.0) * (0.5 * cfg.v_max)
-            beta = a[1] * (np.pi / 2.0)
-            zeta = (a[2] + 1.0) * np.pi
-            return np.moveaxis(polar_direction(beta, zeta), -1, 0) * speed
-        norm = np.sqrt(np.einsum("cnb,cnb->nb", a, a))
-        return a * (cfg.v_max / np.maximum(norm, 1.0))
+        if a.shape != self.action_shape:
+            names = "(num_clusters, n_uavs)" if self.config.action_mode == "discrete" else "(num_clusters, n_uavs, 3)"
+            raise ValueError(f"{self.config.action_mode} actions must have shape {names} = {self.action_shape}, got {a.shape}")
+        if self.config.action_mode == "discrete":
+            return relative_velocities(a.T, self.config).transpose(2, 0, 1)
+        return relative_velocities(a, self.config).transpose(2, 1, 0)
 
     def step(self, actions: np.ndarray, compute_metrics: bool = False) -> StepResult:
         """
