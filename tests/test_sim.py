@@ -87,7 +87,8 @@ def test_rebound_reflects_and_punishes() -> None:
     assert not result.terminated[0] and not result.boundary_failure[0]
     d = np.linalg.norm(sim.positions[0], axis=-1)
     d0 = np.linalg.norm(start, axis=-1)
-    expected_shaping = np.where(d < d0, np.exp(d / 100), -np.exp(d / 50)) * (d > 30)
+    # Progress-weighted eq. (18): an approach earns exp(d / sigma2) times the fraction of v_max * dt flown inwards.
+    expected_shaping = np.where(d < d0, np.exp(d / 100) * (d0 - d) / 2.0, -np.exp(d / 50)) * (d > 30)
     np.testing.assert_allclose(result.local_rewards[0], expected_shaping + np.array([-10.0, 0.0, 0.0]))
     assert result.global_reward[0] == 0.0
 
@@ -237,6 +238,7 @@ def test_radio_model_sets_range() -> None:
         ("navigator_velocity", (1.0, 2.0)),
         ("navigator_position", (0.0, float("inf"), 0.0)),
         ("observation_units", "feet"),
+        ("shaping", "linear"),
     ],
 )
 def test_invalid_config_is_refused_by_name(field: str, value) -> None:

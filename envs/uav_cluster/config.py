@@ -17,6 +17,7 @@ ActionMode = Literal["discrete", "polar", "cartesian"]
 BoundaryMode = Literal["rebound", "fail"]
 ConnectivityTarget = Literal["connected", "biconnected"]
 ObservationUnits = Literal["normalized", "metres"]
+ShapingMode = Literal["progress", "paper"]
 
 #: Number of discrete moves: +x, -x, +y, -y, +z, -z of the cluster frame at v_max.
 N_DISCRETE_ACTIONS = 6
@@ -49,6 +50,11 @@ class ClusterConfig:
         ``max_range()`` (eq. 10) gives it
     :param shaping_radius: l_max of the shaping reward (eq. 18) in metres; ``None`` means the
         link range
+    :param shaping: ``"progress"``: eq. (18) with the approach reward weighted by the fraction of
+        ``v_max * dt`` the UAV covered towards the navigator (full for a straight approach at full
+        speed), so that creeping inwards earns nothing extra; ``"paper"``: eq. (18) as written,
+        which rewards any approach, however slow, with ``exp(d / sigma2)`` per step (a policy can
+        farm it by approaching slowly; see the README)
     :param max_steps: steps after which an episode is truncated
     :param action_mode: ``"discrete"``: 6 moves at v_max along +-x, +-y, +-z of the cluster frame
         (the distinct velocities of the paper's beta x zeta grid, 5.1);
@@ -80,6 +86,7 @@ class ClusterConfig:
     dt: float = 1.0
     comm_range: float | RadioModel = 30.0
     shaping_radius: float | None = None
+    shaping: ShapingMode = "progress"
     max_steps: int = 200
     action_mode: ActionMode = "discrete"
     boundary: BoundaryMode = "rebound"
@@ -118,6 +125,7 @@ class ClusterConfig:
             ("boundary", BoundaryMode),
             ("connectivity", ConnectivityTarget),
             ("observation_units", ObservationUnits),
+            ("shaping", ShapingMode),
         ):
             if getattr(self, name) not in get_args(mode_type):
                 fail(name, "one of " + ", ".join(repr(m) for m in get_args(mode_type)))
@@ -179,7 +187,9 @@ class ClusterConfig:
         An approach at distance d earns at most ``exp(d / sigma2)``; the retreat one step later
         costs ``gamma * exp(d / sigma1)``. For every d > l_max the pair loses when
         ``gamma >= exp(-l_max (1/sigma1 - 1/sigma2))``, the value returned (1.0 when
-        sigma1 = sigma2: break-even only without discounting).
+        sigma1 = sigma2: break-even only without discounting). This holds for both shaping
+        modes; the other way to farm eq. (18), approaching slowly, is closed by
+        ``shaping="progress"`` only.
         """
         return math.exp(-self.l_max * (1.0 / self.sigma1 - 1.0 / self.sigma2))
 

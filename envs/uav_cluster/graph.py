@@ -97,10 +97,13 @@ def closure_bl(adj_bl: np.ndarray) -> np.ndarray:
             # (i, k) reachable iff some j has (i, j) and (j, k): the j axis is reduced.
             reach = np.logical_or.reduce(reach[:, :, None, :] & reach[None, :, :, :], axis=1)
         return reach
-    r = reach.transpose(2, 0, 1).astype(np.float32)  # (M, n, n)
+    # Path counts of small graphs fit a float64 (at most n^(2n)); larger ones are kept 0/1 in float32.
+    small = n <= _BROADCAST_MAX_N
+    r = reach.transpose(2, 0, 1).astype(np.float64 if small else np.float32)  # (M, n, n)
     for _ in range(_squaring_rounds(n)):
         r = r @ r
-        np.minimum(r, 1.0, out=r)
+        if not small:
+            np.minimum(r, 1.0, out=r)
     return np.ascontiguousarray(r.transpose(1, 2, 0) > 0)
 
 

@@ -5,20 +5,38 @@ from __future__ import annotations
 import numpy as np
 
 
-def shaping_reward(distance: np.ndarray, delta: np.ndarray, l_max: float, sigma1: float, sigma2: float) -> np.ndarray:
+def shaping_reward(
+    distance: np.ndarray,
+    delta: np.ndarray,
+    l_max: float,
+    sigma1: float,
+    sigma2: float,
+    max_step: float | None = None,
+) -> np.ndarray:
     """
-    Gaussian-type shaping reward of eq. (18).
+    Shaping reward of eq. (18), optionally weighted by progress.
 
     ``-exp(d / sigma1)`` when ``d > l_max`` and the UAV did not get closer (``delta >= 0``),
     ``exp(d / sigma2)`` when ``d > l_max`` and it got closer, 0 when ``d <= l_max``.
 
+    With ``max_step`` (the longest step, v_max * dt) the approach reward is weighted by the
+    fraction of it covered towards the navigator, ``-delta / max_step`` in (0, 1]: the reward of
+    eq. (18) for flying straight in at full speed, less for slower approaches. Eq. (18) as
+    written rewards any approach however slow, so creeping inwards earns ``exp(d / sigma2)``
+    every step; with the weight the approach rewards of a whole flight add up to at most about
+    the integral of ``exp(r / sigma2) / max_step`` over the distance flown inwards, whatever the
+    number of steps.
+
     :param distance: d_i(t), distance to the virtual navigator after the step, metres
     :param delta: d_i(t) - d_i(t - 1), metres
+    :param max_step: None for eq. (18) as written; else v_max * dt in metres
     """
     distance = np.asarray(distance, dtype=np.float64)
-    approaching = np.asarray(delta) < 0
+    delta = np.asarray(delta, dtype=np.float64)
+    approaching = delta < 0
     magnitude = np.exp(distance * np.where(approaching, 1.0 / sigma2, 1.0 / sigma1))
-    return np.where(approaching, magnitude, -magnitude) * (distance > l_max)
+    gain = magnitude if max_step is None else magnitude * (-delta / max_step)
+    return np.where(approaching, gain, -magnitude) * (distance > l_max)
 
 
 def local_reward(shaping: np.ndarray, exceeded: np.ndarray, r_c: float) -> np.ndarray:

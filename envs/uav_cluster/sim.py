@@ -279,7 +279,8 @@ class ClusterSim:
 
         # Rewards: eq. (18) shaping, eq. (20) local, eq. (19) global.
         dist = np.sqrt(np.einsum("cnb,cnb->nb", pos, pos))  # (n, B)
-        shaping = rewards.shaping_reward(dist, dist - self._dist, cfg.l_max, cfg.sigma1, cfg.sigma2)
+        max_step = cfg.v_max * cfg.dt if cfg.shaping == "progress" else None
+        shaping = rewards.shaping_reward(dist, dist - self._dist, cfg.l_max, cfg.sigma1, cfg.sigma2, max_step)
         local = rewards.local_reward(shaping, exceeded, cfg.r_c)
         global_r = rewards.global_reward(success, cfg.r2)
 
