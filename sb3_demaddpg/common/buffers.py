@@ -150,6 +150,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> MultiAgentReplayBufferSamples:
         env_inds = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        if env is None:
+            return self._gather(batch_inds * self.n_envs + env_inds)
         # Only dones that are not due to timeouts
         dones = self.dones[batch_inds, env_inds] * (1.0 - self.timeouts[batch_inds, env_inds])
         data = (
@@ -162,3 +164,29 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             self.global_rewards[batch_inds, env_inds].reshape(-1, 1),
         )
         return MultiAgentReplayBufferSamples(*(self.to_torch(np.asarray(d, dtype=np.float32)) for d in data))
+
+    def _gather(self, flat_inds: np.ndarray) -> MultiAgentReplayBufferSamples:
+        """
+        The minibatch at flat indices ``pos * n_envs + env``: one ``index_select`` per field on a torch view of the
+        (contiguous, float32) store, straight into the sampled tensors (no intermediate numpy copies).
+
+        :param flat_inds: (batch,) int64
+        """
+        index = th.from_numpy(flat_inds)
+        rows = self.buffer_size * self.n_envs
+
+        def take(array: np.ndarray) -> th.Tensor:
+            return th.from_numpy(array).view(rows, *array.shape[2:]).index_select(0, index)
+
+        # Only dones that are not due to timeouts
+        dones = take(self.dones).mul_(1.0 - take(self.timeouts))
+        data = (
+            take(self.observations),
+            take(self.actions),
+            take(self.next_observations),
+            dones.view(-1, 1),
+            take(self.rewards).view(-1, 1),
+            take(self.local_rewards),
+            take(self.global_rewards).view(-1, 1),
+        )
+        return MultiAgentReplayBufferSamples(*(d.to(self.device) for d in data))

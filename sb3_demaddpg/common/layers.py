@@ -1,5 +1,6 @@
 """Agent-batched layers: the weights of all agents' networks of one kind stacked, one ``baddbmm`` per layer."""
 
+import itertools
 import math
 from collections.abc import Iterable
 
@@ -82,6 +83,23 @@ class BatchedMLP(nn.Module):
             raise ValueError(f"BatchedMLP with n_nets={self.n_nets} got an input with leading dimension {k}")
         # shared parameters: (k, batch, in) -> (1, k * batch, in) -> (k, batch, out)
         return self.net(x.reshape(1, k * batch, -1)).reshape(k, batch, -1)
+
+    def forward_hidden(self, h: th.Tensor) -> th.Tensor:
+        """
+        The networks from the first layer's output (pre-activation) on, for callers that compute the first layer
+        themselves (``CentralCritics.forward_own_action_replaced``).
+
+        :param h: First-layer outputs, (n_nets, batch, hidden), or (k, batch, hidden) when ``n_nets == 1``
+        :return: (n_nets or k, batch, output_dim)
+        """
+        k, batch = h.shape[0], h.shape[1]
+        if k != self.n_nets:
+            if self.n_nets != 1:
+                raise ValueError(f"BatchedMLP with n_nets={self.n_nets} got an input with leading dimension {k}")
+            h = h.reshape(1, k * batch, -1)
+        for module in itertools.islice(self.net, 1, None):
+            h = module(h)
+        return h.reshape(k, batch, -1)
 
     def forward_net(self, x: th.Tensor, index: int) -> th.Tensor:
         """

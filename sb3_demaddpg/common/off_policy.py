@@ -12,7 +12,7 @@ from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import FloatSchedule, polyak_update, safe_mean, update_learning_rate
+from stable_baselines3.common.utils import FloatSchedule, safe_mean, update_learning_rate
 from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
@@ -290,9 +290,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             if warmup:
                 action = np.random.randint(0, self.n_actions, size=(n_envs, n))
             else:
-                assert self._last_obs is not None, "self._last_obs was not set"
-                action, _ = self.predict(self._last_obs, deterministic=True)  # type: ignore[arg-type]
-                action = action.reshape(n_envs, n)
+                action = self._greedy_actions().reshape(n_envs, n)
                 explore = np.random.rand(n_envs, n) < self.exploration_noise
                 action = np.where(explore, np.random.randint(0, self.n_actions, size=(n_envs, n)), action)
             buffer_action = np.eye(self.n_actions, dtype=np.float32)[action]
@@ -301,13 +299,22 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         if warmup:
             scaled_action = np.random.uniform(-1.0, 1.0, size=shape)
         else:
-            assert self._last_obs is not None, "self._last_obs was not set"
-            unscaled, _ = self.predict(self._last_obs, deterministic=True)  # type: ignore[arg-type]
-            scaled_action = self.policy.scale_action(unscaled.reshape(shape))
+            scaled_action = self._greedy_actions().reshape(shape)
             noise = action_noise() if action_noise is not None else np.random.normal(0.0, self.exploration_noise, shape)
             scaled_action = np.clip(scaled_action + noise, -1.0, 1.0)
         buffer_action = scaled_action.astype(np.float32)
         return self.policy.unscale_action(buffer_action), buffer_action
+
+    def _greedy_actions(self) -> np.ndarray:
+        """
+        ``predict(self._last_obs, deterministic=True)`` without its per-call overhead (space checks, the training-mode
+        switch of every module): the move index (n_envs, n_agents) or the action on the [-1, 1] scale.
+        ``self._last_obs`` is already normalised where a ``VecNormalize`` is used, as SB3's ``_sample_action`` has it.
+        """
+        assert self._last_obs is not None, "self._last_obs was not set"
+        obs = th.as_tensor(self._last_obs, device=self.device)  # (n_envs, n_agents, obs_dim)
+        with th.no_grad():
+            return self.policy._predict(obs).cpu().numpy()
 
     # ------------------------------------------------------------------ logging
 
@@ -351,12 +358,17 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         return per_agent.mean() if self.share_parameters else per_agent.sum()
 
     def _optimize(self, loss: th.Tensor, module: nn.Module, n_nets: int) -> None:
-        """Backward, per-net gradient clipping (batched), optimiser step."""
+        """
+        Backward w.r.t. ``module``'s parameters only, per-net gradient clipping (batched), optimiser step.
+
+        ``backward(inputs=...)`` prunes the graph: the actor's loss does not compute the critics' weight gradients.
+        """
         optimizer: th.optim.Optimizer = module.optimizer  # type: ignore[assignment]
-        optimizer.zero_grad()
-        loss.backward()
+        params = list(module.parameters())
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward(inputs=params)
         if self.max_grad_norm is not None:
-            clip_grad_norm_per_net(module.parameters(), self.max_grad_norm, n_nets)
+            clip_grad_norm_per_net(params, self.max_grad_norm, n_nets)
         optimizer.step()
 
     def _relaxed_policy_actions(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -386,9 +398,17 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         own = th.eye(n, dtype=actions.dtype, device=actions.device)[:, None, :, None]  # (n, 1, n, 1)
         return own * policy_actions.unsqueeze(0) + (1.0 - own) * actions.unsqueeze(0)
 
+    @th.no_grad()
     def _polyak(self, pairs: list[tuple[nn.Module, nn.Module]]) -> None:
+        """theta' <- (1 - tau) theta' + tau theta for every (online, target) pair, one fused ``lerp`` over all."""
+        online_params: list[th.Tensor] = []
+        target_params: list[th.Tensor] = []
         for online, target in pairs:
-            polyak_update(online.parameters(), target.parameters(), self.tau)
+            online_params.extend(online.parameters())
+            target_params.extend(target.parameters())
+        if len(online_params) != len(target_params):
+            raise ValueError("polyak: the online and target networks have different numbers of parameters")
+        th._foreach_lerp_(target_params, online_params, self.tau)
 
 
 def _check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> None:

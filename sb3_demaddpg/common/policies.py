@@ -11,7 +11,7 @@ from torch import nn
 
 from sb3_demaddpg.common.buffers import action_dim_per_agent
 from sb3_demaddpg.common.distributions import gumbel_softmax, onehot_from_logits
-from sb3_demaddpg.common.layers import BatchedMLP
+from sb3_demaddpg.common.layers import BatchedLinear, BatchedMLP
 
 # Paper, section 5.2: actor and global critic two hidden layers of 64, local critic one of 64, ReLU
 DEFAULT_NET_ARCH: dict[str, list[int]] = {"pi": [64, 64], "qf": [64, 64], "local_qf": [64]}
@@ -110,6 +110,34 @@ class CentralCritics(nn.Module):
             ids = th.eye(self.n_agents, dtype=x.dtype, device=x.device)[:, None, :].expand(k, batch, -1)
             x = th.cat([x, ids], dim=-1)
         return self.q_net(x).squeeze(-1)
+
+    def forward_own_action_replaced(self, obs: th.Tensor, actions: th.Tensor, policy_actions: th.Tensor) -> th.Tensor:
+        """
+        Critic j on the joint action with agent j's own action from its policy, for every agent j at once.
+
+        Equals ``forward(obs[None], own_action_replaced(actions, policy_actions))`` (up to float rounding), but the
+        first layer is linear, so it is computed once on the replayed joint input (no gradient: neither the input
+        nor, in the actor's update, the critic needs one) and corrected by agent j's action change only:
+        ``h_j = [s, a] W + b + (pi_j(o_j) - a_j) W_{a_j}``. That costs O(n) instead of O(n^2) per sample.
+
+        :param obs: Joint observation, (batch, n_agents, obs_dim)
+        :param actions: Replayed joint actions, (batch, n_agents, action_dim)
+        :param policy_actions: pi_j(o_j), (batch, n_agents, action_dim)
+        :return: (n_agents, batch): Q_j(s, a_1..pi_j(o_j)..a_n), by critic j (or by the one shared critic)
+        """
+        batch, n, act_dim = actions.shape
+        first: BatchedLinear = self.q_net.net[0]  # type: ignore[assignment]
+        joint_dim = n * (obs.shape[-1] + act_dim)
+        with th.no_grad():
+            x = th.cat([obs.reshape(batch, -1), actions.reshape(batch, -1)], dim=-1)  # (batch, joint_dim)
+            base = th.matmul(x, first.weight[:, :joint_dim]) + first.bias  # (n_nets, batch, hidden)
+            if self.agent_id:  # + the id column of agent j, (n, 1, hidden)
+                base = base + first.weight[0, joint_dim:].unsqueeze(1)
+        # (n_nets, n_agents, act_dim, hidden): the rows of the first layer that multiply agent i's action
+        w_act = first.weight[:, joint_dim - n * act_dim : joint_dim].reshape(self.n_nets, n, act_dim, -1)
+        w_own = w_act[0] if self.n_nets == 1 else w_act.diagonal(dim1=0, dim2=1).permute(2, 0, 1)  # (n, act_dim, hidden)
+        delta = th.bmm((policy_actions - actions).transpose(0, 1), w_own)  # (n, batch, hidden)
+        return self.q_net.forward_hidden(base + delta).squeeze(-1)
 
 
 class LocalCritics(nn.Module):
@@ -262,6 +290,7 @@ class MultiAgentPolicy(BasePolicy):
         self.activation_fn = activation_fn
         self.share_parameters = share_parameters
         self._build(lr_schedule)
+        self._mode_modules: tuple[nn.Module, ...] | None = None  # every submodule, for set_training_mode
 
     @staticmethod
     def _parse_net_arch(net_arch: list[int] | dict[str, list[int]] | None) -> dict[str, list[int]]:
@@ -289,7 +318,33 @@ class MultiAgentPolicy(BasePolicy):
         ).to(self.device)
 
     def make_optimizer(self, module: nn.Module, lr: float) -> th.optim.Optimizer:
-        return self.optimizer_class(module.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]
+        kwargs = dict(self.optimizer_kwargs)
+        unset = not {"foreach", "fused", "differentiable"} & set(kwargs)
+        if self.optimizer_class in (th.optim.Adam, th.optim.AdamW) and unset:
+            # The fused implementation: the same update (up to float rounding) in one kernel, not a Python loop over
+            # parameters; about 0.3 ms less per optimiser step on CPU
+            kwargs["fused"] = True
+        return self.optimizer_class(module.parameters(), lr=lr, **kwargs)  # type: ignore[call-arg]
+
+    def set_training_mode(self, mode: bool) -> None:
+        """
+        Put the policy in training or evaluation mode, as ``nn.Module.train`` does, without its recursion through
+        ``__setattr__`` (about 0.7 ms here; SB3 switches at every ``collect_rollouts``, ``train`` and ``predict``).
+        The submodules are listed once, on the first switch: the policy's networks are fixed at construction.
+
+        :param mode: True for training mode
+        """
+        if mode == self.training:
+            return
+        if self._mode_modules is None:
+            modules = tuple(self.modules())
+            # Modules with their own train() (none of ours) go through nn.Module.train
+            self._mode_modules = modules if all(type(m).train is nn.Module.train for m in modules) else ()
+        if not self._mode_modules:
+            super().set_training_mode(mode)
+            return
+        for module in self._mode_modules:
+            module.__dict__["training"] = mode  # what nn.Module.train does, without __setattr__'s checks
 
     def _build(self, lr_schedule: Schedule) -> None:
         self.actor = self.make_actor()

@@ -3,7 +3,6 @@
 import sys
 from typing import Any, ClassVar, Literal, TypeVar
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
@@ -131,28 +130,25 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             q_global = self.global_critic(obs[None], actions[None]).T  # (batch, 1)
             global_loss = (q_global - target_global).pow(2).mean()
             self._optimize(global_loss, self.global_critic, 1)
-            global_losses.append(global_loss.item())
 
             # eq. (17), Alg. 1 l. 17: all agents' local critics (and twins) at once
             q_local = self.local_critic(obs, actions)  # (n_critics, batch, n)
             local_loss = self._agent_reduce((q_local - target_local).pow(2).mean(dim=1).sum(dim=0))
             self._optimize(local_loss, self.local_critic, self.local_critic.n_nets)
-            local_losses.append(local_loss.item())
 
             # eq. (15), Alg. 1 l. 18: -(Q_psi(s, a_1..pi_i(o_i)..a_n) + local_weight * Q_phi_i(o_i, pi_i(o_i)))
             raw, policy_actions = self._relaxed_policy_actions(obs)  # (batch, n, act_dim)
             q_local_pi = self.local_critic(obs, policy_actions)[0]  # (batch, n), first critic as TD3
             per_agent = -self.local_weight * q_local_pi.mean(dim=0) + self._logit_regulariser(raw)  # (n,)
             if self.joint_actions == "replay":
-                joint = self._own_action_replaced(actions, policy_actions)  # (n, batch, n, act_dim)
-                q_global_pi = self.global_critic(obs[None], joint)  # (n, batch): row i with agent i's policy action
+                # (n, batch): row i at (a_1..pi_i(o_i)..a_n)
+                q_global_pi = self.global_critic.forward_own_action_replaced(obs, actions, policy_actions)
                 actor_loss = self._agent_reduce(per_agent - q_global_pi.mean(dim=1))
             else:
                 q_global_pi = self.global_critic(obs[None], policy_actions[None])  # (1, batch)
                 scale = 1.0 if not self.share_parameters else 1.0 / n  # same per-agent weight as "replay"
                 actor_loss = self._agent_reduce(per_agent) - scale * q_global_pi.mean()
             self._optimize(actor_loss, self.actor, self.actor.n_nets)
-            actor_losses.append(actor_loss.item())
 
             # Alg. 1 l. 12 and 20: soft update of all targets
             self._polyak(
@@ -162,11 +158,15 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
                     (self.actor, self.actor_target),
                 ]
             )
+            global_losses.append(global_loss.detach())
+            local_losses.append(local_loss.detach())
+            actor_losses.append(actor_loss.detach())
 
+        # One host sync per call, not one per loss and step
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/global_critic_loss", np.mean(global_losses))
-        self.logger.record("train/local_critic_loss", np.mean(local_losses))
+        self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
+        self.logger.record("train/global_critic_loss", th.stack(global_losses).mean().item())
+        self.logger.record("train/local_critic_loss", th.stack(local_losses).mean().item())
 
     def learn(
         self: SelfDEMADDPG,

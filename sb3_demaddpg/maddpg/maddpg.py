@@ -3,7 +3,6 @@
 import sys
 from typing import Any, ClassVar, Literal, TypeVar
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
@@ -96,22 +95,22 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
             current_q = self.critic(obs[None], actions[None].expand(n, -1, -1, -1)).T  # (batch, n)
             critic_loss = self._agent_reduce((current_q - target_q).pow(2).mean(dim=0))
             self._optimize(critic_loss, self.critic, self.critic.n_nets)
-            critic_losses.append(critic_loss.item())
 
             # eq. (13): agent i ascends Q_i(s, a_1..pi_i(o_i)..a_n), the others' actions replayed
             raw, policy_actions = self._relaxed_policy_actions(obs)
-            joint = self._own_action_replaced(actions, policy_actions)  # (n, batch, n, act_dim)
-            q_pi = self.critic(obs[None], joint)  # (n, batch): row i by critic i
+            q_pi = self.critic.forward_own_action_replaced(obs, actions, policy_actions)  # (n, batch): row i by critic i
             actor_loss = self._agent_reduce(-q_pi.mean(dim=1) + self._logit_regulariser(raw))
             self._optimize(actor_loss, self.actor, self.actor.n_nets)
-            actor_losses.append(actor_loss.item())
 
             # Soft update of all targets
             self._polyak([(self.critic, self.critic_target), (self.actor, self.actor_target)])
+            critic_losses.append(critic_loss.detach())
+            actor_losses.append(actor_loss.detach())
 
+        # One host sync per call, not one per loss and step
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
+        self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
 
     def learn(
         self: SelfMADDPG,

@@ -1,0 +1,247 @@
+"""Milliseconds per full gradient update, agent-batched against a per-agent loop over the same parameters.
+
+One update is exactly what ``train(gradient_steps=1, batch_size=B)`` does: sample a minibatch, the targets, every
+critic's loss and optimiser step, every actor's loss and step, the Polyak update of every target network, the logs.
+The per-agent-loop variant computes the same losses on the same stacked parameters (``BatchedMLP.forward_net``,
+``BatchedLinear.forward_net``), agent by agent, with the same optimisers, gradient clipping and Polyak update; it
+also uses the same first-layer decomposition of the own-action-replaced critic input
+(``CentralCritics.forward_own_action_replaced``), so the two differ only in batching over agents. Before timing,
+one update of each on a fixed minibatch and a fixed RNG state must give the same parameters (n = 4).
+
+The env is the UAV joint view, ``make_cluster_vec_env(1, n_uavs=n)``: observation (n, 3), ``MultiDiscrete([6] * n)``;
+the replay buffer is pre-filled with random transitions (one-hot actions). Each cell is the median over
+``--repeats`` interleaved repeats (batched, loop, batched, loop, ...) of the mean of ``--updates`` updates.
+
+Usage: ``python benchmarks/bench_update.py [--quick] [--threads 1] [--batched-only]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import itertools
+import platform
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.logger import configure
+
+from sb3_demaddpg import DEMADDPG, MADDPG, make_cluster_vec_env
+from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
+from sb3_demaddpg.common.layers import BatchedLinear, BatchedMLP
+from sb3_demaddpg.common.off_policy import MultiAgentOffPolicyAlgorithm
+from sb3_demaddpg.common.policies import CentralCritics
+
+Algo = MultiAgentOffPolicyAlgorithm
+
+
+def make_model(algo: type[Algo], n: int, buffer_transitions: int = 50_000, seed: int = 0, **kwargs: Any) -> Algo:
+    """A model on the n-UAV joint view with a replay buffer full of random transitions, and a silent logger."""
+    env = make_cluster_vec_env(1, n_uavs=n, seed=seed)
+    model = algo("MlpPolicy", env, buffer_size=buffer_transitions, seed=seed, **kwargs)  # type: ignore[arg-type]
+    model.set_logger(configure(None, [""]))
+    buffer = model.replay_buffer
+    rng = np.random.default_rng(seed)
+    size = buffer.buffer_size
+    buffer.observations[:] = rng.uniform(-1, 1, buffer.observations.shape)
+    buffer.next_observations[:] = rng.uniform(-1, 1, buffer.next_observations.shape)
+    k = buffer.agent_action_dim
+    buffer.actions[:] = np.eye(k, dtype=np.float32)[rng.integers(0, k, (size, 1, n))]
+    buffer.rewards[:] = rng.normal(size=buffer.rewards.shape)
+    buffer.local_rewards[:] = rng.normal(size=buffer.local_rewards.shape)
+    buffer.global_rewards[:] = rng.normal(size=buffer.global_rewards.shape)
+    buffer.dones[:] = rng.random(buffer.dones.shape) < 0.01
+    buffer.full, buffer.pos = True, 0
+    return model
+
+
+# ---------------------------------------------------------------- the per-agent loop
+
+
+def _rest(mlp: BatchedMLP, h: th.Tensor, i: int) -> th.Tensor:
+    """Net i of ``mlp`` from its first layer's output on, (batch, hidden) -> (batch, out)."""
+    for module in itertools.islice(mlp.net, 1, None):
+        h = module.forward_net(h, i) if isinstance(module, BatchedLinear) else module(h)
+    return h
+
+
+def _own_action_q(critic: CentralCritics, net: int, obs: th.Tensor, actions: th.Tensor, pi_i: th.Tensor, i: int) -> th.Tensor:
+    """Critic ``net`` at (a_1..pi_i(o_i)..a_n), one agent: the same decomposition as the batched code. (batch,)"""
+    batch, n, act_dim = actions.shape
+    first: BatchedLinear = critic.q_net.net[0]  # type: ignore[assignment]
+    joint_dim = n * (obs.shape[-1] + act_dim)
+    start = n * obs.shape[-1] + i * act_dim
+    with th.no_grad():
+        x = th.cat([obs.reshape(batch, -1), actions.reshape(batch, -1)], dim=-1)
+        base = th.addmm(first.bias[net], x, first.weight[net, :joint_dim])
+    h = base + (pi_i - actions[:, i]) @ first.weight[net, start : start + act_dim]
+    return _rest(critic.q_net, h, net).squeeze(-1)
+
+
+def _loop_actions(model: Algo, obs: th.Tensor, target: bool) -> th.Tensor:
+    actor = model.actor_target if target else model.actor
+    # raw (batch, n, k), laid out as the batched actor's (n, batch, k).transpose(0, 1): the Gumbel noise of
+    # empty_like(raw).exponential_() then lands on the same elements
+    return th.stack([actor.mu.forward_net(obs[:, i], i) for i in range(model.n_agents)]).transpose(0, 1)
+
+
+def loop_update(model: Algo, batch_size: int) -> None:
+    """One update of ``model`` (MADDPG or DE-MADDPG, defaults) with a Python loop over agents on every network."""
+    assert not model.share_parameters
+    model.policy.set_training_mode(True)
+    model._update_learning_rates()
+    model._n_updates += 1
+    n = model.n_agents
+    data = model.replay_buffer.sample(batch_size)
+    obs, actions, next_obs = data.observations, data.actions, data.next_observations
+    batch = obs.shape[0]
+    not_done = 1.0 - data.dones
+    flat = th.cat([obs.reshape(batch, -1), actions.reshape(batch, -1)], dim=-1)
+    with th.no_grad():
+        next_actions = model.actor_target.to_action(_loop_actions(model, next_obs, target=True))
+        next_flat = th.cat([next_obs.reshape(batch, -1), next_actions.reshape(batch, -1)], dim=-1)
+    if isinstance(model, MADDPG):
+        rewards = data.rewards.expand(-1, n) if model.reward == "team" else data.local_rewards + data.global_rewards
+        with th.no_grad():
+            target_q = [
+                rewards[:, i] + not_done[:, 0] * model.gamma * model.critic_target.q_net.forward_net(next_flat, i)[:, 0]
+                for i in range(n)
+            ]
+        critic_loss = sum(((model.critic.q_net.forward_net(flat, i)[:, 0] - target_q[i]) ** 2).mean() for i in range(n))
+        model._optimize(critic_loss, model.critic, n)  # type: ignore[arg-type]
+        raw = _loop_actions(model, obs, target=False)
+        policy_actions = model.actor.relaxed(raw, model.gumbel_temperature, model.straight_through)
+        actor_loss = sum(
+            -_own_action_q(model.critic, i, obs, actions, policy_actions[:, i], i).mean()
+            + model.logit_reg * raw[:, i].pow(2).mean()
+            for i in range(n)
+        )
+        model._optimize(actor_loss, model.actor, n)  # type: ignore[arg-type]
+        model._polyak([(model.critic, model.critic_target), (model.actor, model.actor_target)])
+        losses = [critic_loss, actor_loss]
+    else:
+        assert isinstance(model, DEMADDPG) and model.local_critic_mode == "ddpg" and model.joint_actions == "replay"
+        local_q, local_q_target = model.local_critic.q_net, model.local_critic_target.q_net
+        with th.no_grad():
+            target_global = data.global_rewards + not_done * model.gamma * model.global_critic_target.q_net.forward_net(
+                next_flat, 0
+            )
+            target_local = [
+                data.local_rewards[:, i]
+                + not_done[:, 0]
+                * model.gamma
+                * local_q_target.forward_net(th.cat([next_obs[:, i], next_actions[:, i]], dim=-1), i)[:, 0]
+                for i in range(n)
+            ]
+        global_loss = ((model.global_critic.q_net.forward_net(flat, 0) - target_global) ** 2).mean()
+        model._optimize(global_loss, model.global_critic, 1)
+        local_loss = sum(
+            ((local_q.forward_net(th.cat([obs[:, i], actions[:, i]], dim=-1), i)[:, 0] - target_local[i]) ** 2).mean()
+            for i in range(n)
+        )
+        model._optimize(local_loss, model.local_critic, n)  # type: ignore[arg-type]
+        raw = _loop_actions(model, obs, target=False)
+        policy_actions = model.actor.relaxed(raw, model.gumbel_temperature, model.straight_through)
+        actor_loss = sum(
+            -model.local_weight * local_q.forward_net(th.cat([obs[:, i], policy_actions[:, i]], dim=-1), i).mean()
+            + model.logit_reg * raw[:, i].pow(2).mean()
+            - _own_action_q(model.global_critic, 0, obs, actions, policy_actions[:, i], i).mean()
+            for i in range(n)
+        )
+        model._optimize(actor_loss, model.actor, n)  # type: ignore[arg-type]
+        model._polyak(
+            [
+                (model.global_critic, model.global_critic_target),
+                (model.local_critic, model.local_critic_target),
+                (model.actor, model.actor_target),
+            ]
+        )
+        losses = [global_loss, local_loss, actor_loss]
+    for name, loss in zip(("a", "b", "c"), losses):
+        model.logger.record(f"train/loss_{name}", loss.detach().item())  # type: ignore[union-attr]
+
+
+def batched_update(model: Algo, batch_size: int) -> None:
+    model.train(gradient_steps=1, batch_size=batch_size)
+
+
+# ---------------------------------------------------------------- equality check, timing
+
+
+def check_same_update(algo: type[Algo], n: int = 4, batch_size: int = 64) -> None:
+    """
+    One batched and one loop update from the same state, minibatch and RNG state give the same parameters.
+
+    With SGD: Adam's first step is lr * sign(gradient), which turns float rounding of near-zero gradients into +-lr.
+    """
+    sgd = {"optimizer_class": th.optim.SGD}
+    lrs = {"learning_rate": 0.01, "critic_learning_rate": 0.01}
+    models = [make_model(algo, n, buffer_transitions=1_000, policy_kwargs=sgd, **lrs), None]
+    models[1] = copy.deepcopy(models[0])
+    batch: MultiAgentReplayBufferSamples = models[0].replay_buffer.sample(batch_size)
+    for model, update in zip(models, (batched_update, loop_update)):
+        assert model is not None
+        model.replay_buffer.sample = lambda *args, **kwargs: batch  # type: ignore[method-assign]
+        th.manual_seed(1)
+        update(model, batch_size)
+    a, b = (m.policy.state_dict() for m in models if m is not None)
+    assert a.keys() == b.keys()
+    for key in a:
+        th.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6, msg=lambda m, key=key: f"{algo.__name__} {key}: {m}")
+    print(f"{algo.__name__}: batched and per-agent-loop updates give the same parameters (n={n}, batch={batch_size})")
+
+
+def time_updates(update: Callable[[Algo, int], None], model: Algo, batch_size: int, n_updates: int) -> float:
+    """Mean milliseconds of one update over ``n_updates`` consecutive ones."""
+    start = time.perf_counter()
+    for _ in range(n_updates):
+        update(model, batch_size)
+    return (time.perf_counter() - start) / n_updates * 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--n-agents", type=int, nargs="+", default=[4, 8, 16, 32])
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[256, 1024])
+    parser.add_argument("--repeats", type=int, default=7, help="interleaved repeats (>= 5); the median is reported")
+    parser.add_argument("--updates", type=int, default=10, help="updates per repeat")
+    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
+    parser.add_argument("--batched-only", action="store_true", help="time train() alone (e.g. another version's)")
+    parser.add_argument("--quick", action="store_true", help="n in {4, 8}, batch 256, 5 repeats of 3 updates")
+    args = parser.parse_args()
+    if args.quick:
+        args.n_agents, args.batch_sizes, args.repeats, args.updates = [4, 8], [256], 5, 3
+    th.set_num_threads(args.threads)
+    cpu = platform.processor() or platform.machine()
+    print(f"torch {th.__version__}, {args.threads} thread(s), {cpu}, python {platform.python_version()}")
+    if not args.batched_only:
+        for algo in (MADDPG, DEMADDPG):
+            check_same_update(algo)
+    variants: dict[str, Callable[[Algo, int], None]] = {"batched": batched_update}
+    if not args.batched_only:
+        variants["loop"] = loop_update
+    print(f"\n## ms per update (train(1, B)), median of {args.repeats} interleaved repeats of {args.updates} updates\n")
+    ratio_header = " | loop / batched |" if len(variants) > 1 else " |"
+    print("| algorithm | n | batch | " + " | ".join(f"{v} (ms)" for v in variants) + ratio_header)
+    print("|---|---|---|" + "---|" * (len(variants) + (len(variants) > 1)))
+    for algo in (MADDPG, DEMADDPG):
+        for n in args.n_agents:
+            model = make_model(algo, n)
+            for batch_size in args.batch_sizes:
+                for update in variants.values():  # warm-up
+                    time_updates(update, model, batch_size, 2)
+                times: dict[str, list[float]] = {v: [] for v in variants}
+                for _ in range(args.repeats):
+                    for name, update in variants.items():
+                        times[name].append(time_updates(update, model, batch_size, args.updates))
+                med = {name: float(np.median(t)) for name, t in times.items()}
+                cells = " | ".join(f"{med[v]:.2f}" for v in variants)
+                ratio = f" | {med['loop'] / med['batched']:.2f}x |" if "loop" in med else " |"
+                print(f"| {algo.__name__} | {n} | {batch_size} | {cells}{ratio}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

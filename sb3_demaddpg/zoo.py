@@ -1,0 +1,557 @@
+"""
+rl-zoo3 for DE-MADDPG and MADDPG: ``python -m sb3_demaddpg.zoo train|enjoy ...`` (or ``sb3-demaddpg train|enjoy ...``).
+
+It adds ``demaddpg`` and ``maddpg`` to rl-zoo3's algorithm table, Optuna samplers and converters, then hands over to
+rl-zoo3's own ``train`` / ``enjoy`` entry points, so every rl-zoo3 flag works. What it changes for the UAV-cluster ids
+(any Gymnasium id whose entry point is ``uav_cluster.gym_env:UAVClusterEnv``: ``UAVCluster-v0``,
+``UAVClusterTest-v0``):
+
+- Training envs are one batched :class:`sb3_demaddpg.ClusterVecEnv` (YAML key ``vec_env_class``, default for these
+  ids; rl-zoo3's ``--vec-env`` only knows dummy/subproc), with a ``VecMonitor`` writing the log folder's monitor file.
+- Evaluation (``--eval-freq``, ``--eval-episodes``, and the Optuna objective) is
+  :class:`~sb3_demaddpg.common.callbacks.ClusterEvalCallback`: ``uav_cluster.evaluate_cluster`` on the test env
+  (``boundary="fail"``) of the training config; ``--eval-env-kwargs`` override fields of it (rl-zoo3 would reuse the
+  training env's kwargs). ``enjoy`` runs the test env too unless ``--env-kwargs boundary:"'rebound'"`` says otherwise.
+- The Optuna objective is the eval success rate, ties broken by fewer steps to connect
+  (:func:`~sb3_demaddpg.common.callbacks.success_score`); each trial records its worker (``host:pid``) and its last
+  evaluation's metrics as user attributes.
+
+For every env:
+
+- ``--env-kwargs`` are merged into the YAML's ``env_kwargs`` (rl-zoo3 replaces them); ``enjoy`` gets the merged ones.
+- ``noise_type`` / ``noise_std`` are refused for the multi-agent algorithms and joint-view envs: rl-zoo3 builds that
+  noise with shape (n_actions,) = (n_agents,), not the joint action's (n_agents, act_dim). Use ``exploration_noise``
+  or an ``action_noise`` string such as ``"NormalActionNoise(np.zeros((8, 3)), 0.1 * np.ones((8, 3)))"``.
+- ``critic_learning_rate`` takes rl-zoo3's ``lin_<value>`` schedule strings, like ``learning_rate``.
+- Without ``--conf-file``, ``--algo demaddpg|maddpg`` reads ``zoo_configs/<algo>.yml`` of the repository checkout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import socket
+import sys
+import warnings
+from collections import OrderedDict
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from pprint import pprint
+from typing import Any, NoReturn
+
+import gymnasium as gym
+import numpy as np
+import optuna
+import yaml
+from rl_zoo3.callbacks import SaveVecNormalizeCallback
+from rl_zoo3.exp_manager import ExperimentManager
+from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+from rl_zoo3.utils import ALGOS, SimpleLinearSchedule, get_callback_list, get_class_by_name
+from stable_baselines3 import HerReplayBuffer
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv, VecFrameStack, VecMonitor
+
+from sb3_demaddpg.common.callbacks import EVAL_SEED, ClusterEvalCallback
+from sb3_demaddpg.common.policies import check_joint_spaces
+from sb3_demaddpg.demaddpg import DEMADDPG
+from sb3_demaddpg.maddpg import MADDPG
+from sb3_demaddpg.vec_env import ClusterVecEnv, make_cluster_vec_env
+from uav_cluster.gym_env import UAVClusterEnv
+
+ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {"demaddpg": DEMADDPG, "maddpg": MADDPG}
+CLUSTER_ENTRY_POINT = "uav_cluster.gym_env:UAVClusterEnv"
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+COMMANDS = ("train", "enjoy")
+
+# Network sizes of the sampler: (actor, centralised/global critic, DE-MADDPG's local critic); "small" is the paper's
+NET_ARCHS: dict[str, dict[str, list[int]]] = {
+    "small": {"pi": [64, 64], "qf": [64, 64], "local_qf": [64]},
+    "medium": {"pi": [128, 128], "qf": [128, 128], "local_qf": [128]},
+    "big": {"pi": [256, 256], "qf": [256, 256], "local_qf": [256, 256]},
+}
+
+
+# ---------------------------------------------------------------------------------------------- Optuna samplers
+
+
+def _convert_params(sampled_params: dict[str, Any], local_critic: bool) -> dict[str, Any]:
+    hyperparams = dict(sampled_params)
+    hyperparams["gamma"] = 1.0 - hyperparams.pop("one_minus_gamma")
+    hyperparams["batch_size"] = 2 ** hyperparams.pop("batch_size_pow")
+    net_arch = dict(NET_ARCHS[hyperparams.pop("net_arch")])
+    if not local_critic:
+        del net_arch["local_qf"]
+    hyperparams["policy_kwargs"] = {"net_arch": net_arch}
+    return hyperparams
+
+
+def convert_maddpg_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    """
+    MADDPG hyperparameters from Optuna's sampled parameters (the converter of ``--trial-id``).
+
+    :param sampled_params: ``trial.params`` of a study made by :func:`sample_maddpg_params`
+    """
+    return _convert_params(sampled_params, local_critic=False)
+
+
+def convert_demaddpg_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    """
+    DE-MADDPG hyperparameters from Optuna's sampled parameters (the converter of ``--trial-id``).
+
+    :param sampled_params: ``trial.params`` of a study made by :func:`sample_demaddpg_params`
+    """
+    return _convert_params(sampled_params, local_critic=True)
+
+
+def _sample_shared(trial: optuna.Trial) -> dict[str, Any]:
+    """The sweep both algorithms share, so that they are tuned alike."""
+    sampled: dict[str, Any] = {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "critic_learning_rate": trial.suggest_float("critic_learning_rate", 1e-4, 3e-3, log=True),
+        # 64 .. 1024
+        "batch_size_pow": trial.suggest_int("batch_size_pow", 6, 10),
+        "tau": trial.suggest_float("tau", 1e-3, 0.1, log=True),
+        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-3, 0.05, log=True),
+        "net_arch": trial.suggest_categorical("net_arch", list(NET_ARCHS)),
+        "gumbel_temperature": trial.suggest_float("gumbel_temperature", 0.3, 3.0, log=True),
+        "exploration_noise": trial.suggest_float("exploration_noise", 0.02, 0.3, log=True),
+        # update ratio: gradient_steps updates every train_freq vectorised steps
+        "train_freq": trial.suggest_categorical("train_freq", [1, 2, 4]),
+        "gradient_steps": trial.suggest_categorical("gradient_steps", [1, 2, 4]),
+        "share_parameters": trial.suggest_categorical("share_parameters", [False, True]),
+    }
+    trial.set_user_attr("gamma", 1.0 - sampled["one_minus_gamma"])
+    trial.set_user_attr("batch_size", 2 ** sampled["batch_size_pow"])
+    return sampled
+
+
+def sample_maddpg_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler of MADDPG: learning rates, batch size, tau, gamma, network sizes, Gumbel temperature, exploration,
+    train_freq / gradient_steps, share_parameters.
+
+    :param trial: The Optuna trial
+    :param n_actions: rl-zoo3's action count (unused: the joint action's shape comes from the env)
+    :param n_envs: Number of training envs (unused)
+    :param additional_args: rl-zoo3's extra arguments (unused)
+    """
+    return convert_maddpg_params(_sample_shared(trial))
+
+
+def sample_demaddpg_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler of DE-MADDPG: MADDPG's sweep plus ``local_weight``.
+
+    :param trial: The Optuna trial
+    :param n_actions: rl-zoo3's action count (unused)
+    :param n_envs: Number of training envs (unused)
+    :param additional_args: rl-zoo3's extra arguments (unused)
+    """
+    sampled = _sample_shared(trial)
+    sampled["local_weight"] = trial.suggest_float("local_weight", 0.1, 3.0, log=True)
+    return convert_demaddpg_params(sampled)
+
+
+def register() -> None:
+    """Add ``demaddpg`` and ``maddpg`` to rl-zoo3's algorithms, samplers and converters (idempotent)."""
+    ALGOS.update(ZOO_ALGOS)
+    HYPERPARAMS_SAMPLER.update({"demaddpg": sample_demaddpg_params, "maddpg": sample_maddpg_params})
+    HYPERPARAMS_CONVERTER.update({"demaddpg": convert_demaddpg_params, "maddpg": convert_maddpg_params})
+
+
+register()
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+
+
+def is_cluster_env(env_id: str) -> bool:
+    """
+    Whether a Gymnasium id is registered and makes a :class:`uav_cluster.UAVClusterEnv`.
+
+    :param env_id: A Gymnasium id
+    """
+    try:
+        entry_point = gym.spec(env_id).entry_point
+    except gym.error.Error:  # not registered (rl-zoo3 reports it)
+        return False
+    return entry_point == CLUSTER_ENTRY_POINT or entry_point is UAVClusterEnv
+
+
+def _is_joint_view(env: VecEnv) -> bool:
+    try:
+        check_joint_spaces(env.observation_space, env.action_space)
+    except ValueError:
+        return False
+    return True
+
+
+def _default_config(algo: str) -> str:
+    path = CONFIG_DIR / f"{algo}.yml"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"--conf-file is required for --algo {algo}: the default {path} (zoo_configs/ of the sb3-demaddpg "
+            "repository) does not exist here"
+        )
+    return str(path)
+
+
+_NOISE_NAMESPACE = {
+    "np": np,
+    "NormalActionNoise": NormalActionNoise,
+    "OrnsteinUhlenbeckActionNoise": OrnsteinUhlenbeckActionNoise,
+}
+
+
+class ClusterTrialEvalCallback(ClusterEvalCallback):
+    """
+    :class:`ClusterEvalCallback` that reports :func:`success_score` to an Optuna trial and prunes it when told to.
+
+    :param trial: The Optuna trial
+    :param kwargs: The keywords of :class:`ClusterEvalCallback`
+    """
+
+    def __init__(self, trial: optuna.Trial, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.trial = trial
+        self.eval_idx = 0
+        self.is_pruned = False
+
+    def _on_step(self) -> bool:
+        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+            super()._on_step()
+            self.eval_idx += 1
+            self.trial.report(self.last_score, self.eval_idx)
+            if self.trial.should_prune():
+                self.is_pruned = True
+                return False
+        return True
+
+
+class ClusterExperimentManager(ExperimentManager):
+    """
+    rl-zoo3's ``ExperimentManager`` with the UAV-cluster envs batched and evaluated by the task's metrics.
+
+    It takes ``ExperimentManager``'s arguments (see ``rl_zoo3/train.py``); the module docstring lists what changes.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        if kwargs.get("config") is None and self.algo in ZOO_ALGOS:
+            self.config = _default_config(self.algo)
+        self._is_cluster_env = is_cluster_env(self.env_name.gym_id)
+        self._use_cluster_vec_env = False
+
+    # ------------------------------------------------------------------ hyperparameters
+
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        # rl-zoo3 replaces the YAML's env_kwargs by --env-kwargs; merge them instead
+        cli_env_kwargs = self.env_kwargs
+        self.env_kwargs = {}
+        try:
+            hyperparams, saved_hyperparams = super().read_hyperparameters()
+        finally:
+            self.env_kwargs = cli_env_kwargs
+        env_kwargs = {**(hyperparams.get("env_kwargs") or {}), **cli_env_kwargs}
+        if env_kwargs:
+            hyperparams["env_kwargs"] = env_kwargs
+            saved_hyperparams = OrderedDict(sorted({**saved_hyperparams, "env_kwargs": env_kwargs}.items()))
+            if cli_env_kwargs:
+                print("env_kwargs (the YAML's, merged with --env-kwargs):")
+                pprint(env_kwargs)
+            if self._eval_env_kwargs_args is None:
+                self.eval_env_kwargs = env_kwargs
+        return hyperparams, saved_hyperparams
+
+    @staticmethod
+    def _preprocess_schedules(hyperparams: dict[str, Any]) -> dict[str, Any]:
+        hyperparams = ExperimentManager._preprocess_schedules(hyperparams)
+        value = hyperparams.get("critic_learning_rate")
+        if isinstance(value, str):
+            schedule, _, initial_value = value.partition("_")
+            if schedule != "lin":
+                raise ValueError(f"critic_learning_rate must be a number or 'lin_<initial value>', got {value!r}")
+            hyperparams["critic_learning_rate"] = SimpleLinearSchedule(initial_value)
+        return hyperparams
+
+    def _preprocess_hyperparams(
+        self, hyperparams: dict[str, Any]
+    ) -> tuple[dict[str, Any], Callable | None, list, Callable | None]:
+        if hyperparams.get("noise_type") is not None and self.algo in ZOO_ALGOS:
+            # refused before the log folder is made; joint-view envs of other algorithms in _preprocess_action_noise
+            self._refuse_noise_type(hyperparams["noise_type"], "")
+        vec_env_class = hyperparams.pop("vec_env_class", None)
+        if isinstance(hyperparams.get("action_noise"), str):
+            hyperparams["action_noise"] = eval(hyperparams["action_noise"], dict(_NOISE_NAMESPACE))
+        result = super()._preprocess_hyperparams(hyperparams)
+        self._configure_vec_env(vec_env_class, env_wrapper=result[1])
+        return result
+
+    def _configure_vec_env(self, vec_env_class: str | type | None, env_wrapper: Callable | None) -> None:
+        """Resolve the YAML's ``vec_env_class`` (default: ClusterVecEnv for the UAV ids, else ``--vec-env``)."""
+        if isinstance(vec_env_class, str):
+            vec_env_class = get_class_by_name(vec_env_class)
+        if vec_env_class is not None and not (isinstance(vec_env_class, type) and issubclass(vec_env_class, VecEnv)):
+            raise ValueError(f"vec_env_class must name a VecEnv class, got {vec_env_class!r}")
+        if vec_env_class is None and self._is_cluster_env:
+            vec_env_class = ClusterVecEnv
+        if vec_env_class is not None and issubclass(vec_env_class, ClusterVecEnv):
+            if not self._is_cluster_env:
+                raise ValueError(
+                    f"vec_env_class ClusterVecEnv simulates UAV clusters only; {self.env_name.gym_id} is not a UAV-cluster id"
+                )
+            if env_wrapper is not None:
+                raise ValueError(
+                    "env_wrapper wraps single Gymnasium envs, which ClusterVecEnv does not have: use vec_env_wrapper, "
+                    "or vec_env_class: stable_baselines3.common.vec_env.DummyVecEnv"
+                )
+            if self.vec_env_class is SubprocVecEnv:
+                warnings.warn(
+                    "--vec-env subproc is ignored: the UAV clusters are stepped by one batched ClusterVecEnv "
+                    "(set vec_env_class in the YAML or -params to choose another VecEnv)",
+                    stacklevel=2,
+                )
+            self._use_cluster_vec_env = True
+        elif vec_env_class is not None:
+            self.vec_env_class = vec_env_class
+
+    def _refuse_noise_type(self, noise_type: str, action_space: str) -> NoReturn:
+        raise ValueError(
+            f"noise_type {noise_type!r} is not supported for {self.algo} on {self.env_name.gym_id}: rl-zoo3 builds that "
+            f"noise with shape (n_actions,) = (n_agents,), one value per agent, not the joint action's shape "
+            f"(n_agents, act_dim){action_space}. Remove noise_type / noise_std and set exploration_noise (epsilon of "
+            "epsilon-greedy for discrete actions, the Gaussian std on the [-1, 1] scale for Box actions), or action_noise "
+            'of shape (n_agents, act_dim), e.g. action_noise: "NormalActionNoise(np.zeros((8, 3)), 0.1 * np.ones((8, 3)))"'
+        )
+
+    def _preprocess_action_noise(
+        self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any], env: VecEnv
+    ) -> dict[str, Any]:
+        noise_type = hyperparams.get("noise_type")
+        if noise_type is not None and _is_joint_view(env):
+            self._refuse_noise_type(noise_type, f" of {env.action_space}")
+        return super()._preprocess_action_noise(hyperparams, saved_hyperparams, env)
+
+    def _save_config(self, saved_hyperparams: dict[str, Any]) -> None:
+        super()._save_config(saved_hyperparams)
+        # enjoy replaces config.yml's env_kwargs by args.yml's: store the merged ones there
+        args_path = Path(self.params_path) / "args.yml"
+        args = yaml.load(args_path.read_text(), Loader=yaml.UnsafeLoader)
+        if isinstance(args, dict) and "env_kwargs" in args:
+            args["env_kwargs"] = self.env_kwargs or None
+            args_path.write_text(yaml.dump(args))
+
+    # ------------------------------------------------------------------ envs and evaluation
+
+    def _eval_overrides(self) -> dict[str, Any]:
+        """Fields of the test episodes over the training config: the test env unless --eval-env-kwargs says otherwise."""
+        return {"boundary": "fail", **(self._eval_env_kwargs_args or {})}
+
+    def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
+        if not self._use_cluster_vec_env:
+            return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
+        spec = gym.spec(self.env_name.gym_id)
+        if spec.max_episode_steps is not None:
+            raise ValueError(
+                f"{spec.id} is registered with max_episode_steps={spec.max_episode_steps}, which ClusterVecEnv does not "
+                "apply: register it without and set the ClusterConfig field max_steps"
+            )
+        kwargs = {**spec.kwargs, **self.env_kwargs, **(self._eval_overrides() if eval_env else {})}
+        env: VecEnv = make_cluster_vec_env(n_envs, seed=self.seed, **kwargs)
+        log_dir = None if eval_env or no_log else self.save_path
+        if log_dir is not None:
+            unknown = set(self.monitor_kwargs) - {"info_keywords"}
+            if unknown:
+                raise ValueError(f"monitor_kwargs {sorted(unknown)} are not supported with ClusterVecEnv (only info_keywords)")
+            info_keywords = tuple(self.monitor_kwargs.get("info_keywords", ("is_success",)))
+            with warnings.catch_warnings():
+                # ClusterVecEnv's infos are Monitor's, VecMonitor recomputes the same ones to write the file
+                warnings.filterwarnings("ignore", message=".*already wrapped with a `Monitor` wrapper.*")
+                env = VecMonitor(env, os.path.join(log_dir, "clusters"), info_keywords=info_keywords)
+        if self.vec_env_wrapper is not None:
+            env = self.vec_env_wrapper(env)
+        env = self._maybe_normalize(env, eval_env)
+        if self.frame_stack is not None:
+            env = VecFrameStack(env, self.frame_stack)
+        return env
+
+    def _cluster_eval_callback(self, eval_freq: int, **kwargs: Any) -> ClusterEvalCallback:
+        return ClusterEvalCallback(
+            eval_freq=eval_freq,
+            n_eval_episodes=self.n_eval_episodes,
+            seed=EVAL_SEED,
+            env_kwargs=self._eval_overrides(),
+            deterministic=self.deterministic_eval,
+            **kwargs,
+        )
+
+    def create_callbacks(self) -> None:
+        if not self._is_cluster_env:
+            super().create_callbacks()
+            return
+        # Progress bar and checkpoints as rl-zoo3; the evaluation is the task's
+        eval_freq, self.eval_freq = self.eval_freq, -1
+        super().create_callbacks()
+        self.eval_freq = eval_freq
+        if self.eval_freq > 0 and not self.optimize_hyperparameters:
+            # Account for the number of parallel environments
+            self.eval_freq = max(self.eval_freq // self.n_envs, 1)
+            self.callbacks.append(
+                self._cluster_eval_callback(
+                    self.eval_freq,
+                    best_model_save_path=self.save_path,
+                    log_path=self.save_path,
+                    callback_on_new_best=SaveVecNormalizeCallback(save_freq=1, save_path=self.params_path),
+                    verbose=self.verbose,
+                )
+            )
+
+    def objective(self, trial: optuna.Trial) -> float:
+        if not self._is_cluster_env:
+            return super().objective(trial)
+        kwargs = self._hyperparams.copy()
+        additional_args = {
+            "using_her_replay_buffer": kwargs.get("replay_buffer_class") == HerReplayBuffer,
+            "her_kwargs": kwargs.get("replay_buffer_kwargs", {}),
+        }
+        sampled_hyperparams = HYPERPARAMS_SAMPLER[self.algo](trial, self.n_actions, self.n_envs, additional_args)
+        if isinstance(kwargs.get("policy_kwargs"), dict) and "policy_kwargs" in sampled_hyperparams:
+            # The sampled network sizes replace the YAML's, its other policy keywords stay
+            sampled_hyperparams["policy_kwargs"] = {**kwargs["policy_kwargs"], **sampled_hyperparams["policy_kwargs"]}
+        kwargs.update(sampled_hyperparams)
+        trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
+
+        env = self.create_envs(self.n_envs, no_log=True)
+        model = ALGOS[self.algo](
+            env=env,
+            tensorboard_log=None,
+            seed=None,  # trials are not seeded (as rl-zoo3)
+            verbose=self.verbose if self.verbose >= 2 else 0,
+            device=self.device,
+            **kwargs,
+        )
+        path = (
+            None if self.optimization_log_path is None else os.path.join(self.optimization_log_path, f"trial_{trial.number}")
+        )
+        callbacks = get_callback_list({"callback": self.specified_callbacks})
+        eval_callback = ClusterTrialEvalCallback(
+            trial,
+            eval_freq=max(int(self.n_timesteps / self.n_evaluations) // self.n_envs, 1),
+            n_eval_episodes=self.n_eval_episodes,
+            seed=EVAL_SEED,
+            env_kwargs=self._eval_overrides(),
+            deterministic=self.deterministic_eval,
+            best_model_save_path=path,
+            log_path=path,
+            verbose=0,
+        )
+        callbacks.append(eval_callback)
+        try:
+            model.learn(self.n_timesteps, callback=callbacks)
+        except (AssertionError, ValueError) as error:
+            # Sampled hyperparameters that diverge (NaN) prune the trial, as in rl-zoo3
+            print(error, "\n============\nSampled hyperparams:")
+            pprint(sampled_hyperparams)
+            raise optuna.exceptions.TrialPruned() from error
+        finally:
+            assert model.env is not None
+            model.env.close()
+        result = eval_callback.last_evaluation
+        if result is not None:
+            steps = result.mean_steps_to_connect
+            trial.set_user_attr("success_rate", result.success_rate)
+            trial.set_user_attr("mean_steps_to_connect", None if np.isnan(steps) else steps)
+            trial.set_user_attr("exceed_rate", result.exceed_rate)
+            trial.set_user_attr("mean_team_return", result.mean_team_return)
+        if eval_callback.is_pruned:
+            raise optuna.exceptions.TrialPruned()
+        return eval_callback.last_score
+
+
+# ---------------------------------------------------------------------------------------------- command line
+
+
+@contextlib.contextmanager
+def _argv(argv: list[str]) -> Iterator[None]:
+    saved = sys.argv
+    sys.argv = argv
+    try:
+        yield
+    finally:
+        sys.argv = saved
+
+
+@contextlib.contextmanager
+def _cluster_experiment_manager() -> Iterator[None]:
+    """rl-zoo3's ``train`` builds the ``ExperimentManager`` of its module: make it ours for the call."""
+    import rl_zoo3.train
+
+    original = rl_zoo3.train.ExperimentManager
+    rl_zoo3.train.ExperimentManager = ClusterExperimentManager  # type: ignore[misc]
+    try:
+        yield
+    finally:
+        rl_zoo3.train.ExperimentManager = original  # type: ignore[misc]
+
+
+def enjoy_argv(argv: Sequence[str]) -> list[str]:
+    """
+    rl-zoo3 ``enjoy`` arguments with ``boundary:'fail'`` added to ``--env-kwargs`` for a UAV-cluster id (the test env)
+    unless a ``boundary`` is given.
+
+    :param argv: The arguments after ``enjoy``
+    """
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("--env", default=None)
+    parser.add_argument("--env-kwargs", nargs="+", default=None)
+    known, remaining = parser.parse_known_args(list(argv))
+    if known.env is None:
+        return list(argv)
+    env_kwargs = list(known.env_kwargs or [])
+    if is_cluster_env(known.env) and not any(item.split(":")[0] == "boundary" for item in env_kwargs):
+        env_kwargs.append("boundary:'fail'")
+    return [*remaining, "--env", known.env, *(["--env-kwargs", *env_kwargs] if env_kwargs else [])]
+
+
+USAGE = """usage: sb3-demaddpg {train,enjoy} [rl-zoo3 arguments]   (or: python -m sb3_demaddpg.zoo ...)
+
+  train   rl-zoo3's train (rl_zoo3/train.py), with --algo demaddpg|maddpg
+  enjoy   rl-zoo3's enjoy (rl_zoo3/enjoy.py)
+
+`sb3-demaddpg train --help` lists rl-zoo3's flags."""
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """
+    ``sb3-demaddpg train|enjoy ...``: rl-zoo3's entry point of that name, with DE-MADDPG and MADDPG registered.
+
+    :param argv: The arguments (default: ``sys.argv[1:]``)
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(USAGE)
+        raise SystemExit(0 if args else 2)
+    command, rest = args[0], args[1:]
+    if command not in COMMANDS:
+        print(USAGE, file=sys.stderr)
+        raise SystemExit(f"unknown command {command!r}; choose one of {', '.join(COMMANDS)}")
+    register()
+    prog = f"sb3-demaddpg {command}"
+    if command == "train":
+        import rl_zoo3.train
+
+        with _argv([prog, *rest]), _cluster_experiment_manager():
+            rl_zoo3.train.train()
+    else:
+        import rl_zoo3.enjoy
+
+        with _argv([prog, *enjoy_argv(rest)]):
+            rl_zoo3.enjoy.enjoy()
+
+
+if __name__ == "__main__":
+    from sb3_demaddpg.zoo import main as _main  # the importable module, not a second copy in __main__
+
+    _main()

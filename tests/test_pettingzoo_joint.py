@@ -1,0 +1,143 @@
+"""PettingZooJointEnv: the joint view of uav_cluster.parallel_env and of MPE2's simple_spread; both algorithms on it."""
+
+from typing import Any
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from gymnasium.utils.env_checker import check_env
+from pettingzoo import ParallelEnv
+from stable_baselines3.common.env_util import make_vec_env
+
+import uav_cluster
+from sb3_demaddpg import DEMADDPG, MADDPG, PettingZooJointEnv
+
+th.set_num_threads(1)
+
+SMALL = {"n_uavs": 3, "cube_size": 60.0, "max_steps": 30}
+
+
+def uav_joint(**config: Any) -> PettingZooJointEnv:
+    """uav_cluster's agents get local_i + global: take both parts from the infos, as UAVClusterEnv does."""
+    return PettingZooJointEnv(
+        uav_cluster.parallel_env(**config),
+        global_reward=lambda rewards, infos: infos[0]["global_reward"],
+        local_rewards=lambda rewards, infos: [info["local_reward"] for info in infos],
+    )
+
+
+@pytest.mark.parametrize("action_mode", ["discrete", "cartesian"])
+def test_uav_parallel_env_gives_the_uav_env_transitions(action_mode):
+    joint, reference = uav_joint(**SMALL, action_mode=action_mode), uav_cluster.UAVClusterEnv(**SMALL, action_mode=action_mode)
+    assert joint.observation_space == reference.observation_space
+    assert joint.action_space == reference.action_space
+    reference.action_space.seed(0)
+    for episode in range(2):
+        obs, _ = joint.reset(seed=episode)
+        ref_obs, _ = reference.reset(seed=episode)
+        np.testing.assert_array_equal(obs, ref_obs)
+        done = False
+        while not done:
+            action = reference.action_space.sample()
+            obs, reward, terminated, truncated, info = joint.step(action)
+            ref_obs, ref_reward, ref_terminated, ref_truncated, ref_info = reference.step(action)
+            np.testing.assert_array_equal(obs, ref_obs)
+            assert (terminated, truncated) == (ref_terminated, ref_truncated)
+            np.testing.assert_array_equal(info["local_rewards"], ref_info["local_rewards"])
+            assert info["global_reward"] == ref_info["global_reward"]
+            assert reward == pytest.approx(ref_reward, rel=1e-6, abs=1e-9)
+            assert info["is_success"] == ref_info["is_success"]
+            done = terminated or truncated
+
+
+def test_default_decomposition_is_the_agents_rewards_and_their_mean():
+    env = PettingZooJointEnv(uav_cluster.parallel_env(**SMALL))
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(env.action_space.sample())
+    agent_rewards = np.array([agent_info["local_reward"] + agent_info["global_reward"] for agent_info in info["agent_infos"]])
+    np.testing.assert_allclose(info["local_rewards"], agent_rewards)
+    assert info["global_reward"] == pytest.approx(agent_rewards.mean())
+    assert reward == pytest.approx(agent_rewards.mean() + agent_rewards.sum())
+
+
+@pytest.mark.parametrize("continuous_actions", [False, True])
+def test_simple_spread_joint_view(continuous_actions):
+    from mpe2 import simple_spread_v3
+
+    env = PettingZooJointEnv(simple_spread_v3.parallel_env(N=3, max_cycles=10, continuous_actions=continuous_actions))
+    check_env(env, skip_render_check=True)
+    if continuous_actions:
+        assert env.action_space == spaces.Box(0.0, 1.0, (3, 5), np.float32)
+    else:
+        assert env.action_space == spaces.MultiDiscrete([5] * 3)
+    assert env.observation_space.shape == (3, 18)
+    obs, _ = env.reset(seed=0)
+    steps, done = 0, False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert obs.shape == (3, 18) and info["local_rewards"].shape == (3,)
+        assert reward == pytest.approx(info["global_reward"] + info["local_rewards"].sum())
+        assert "is_success" not in info
+        steps, done = steps + 1, terminated or truncated
+    assert steps == 10 and truncated and not terminated
+
+
+@pytest.mark.parametrize("continuous_actions", [False, True])
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
+def test_algorithms_train_on_simple_spread_and_reload(algo, continuous_actions, tmp_path):
+    from mpe2 import simple_spread_v3
+
+    def make() -> PettingZooJointEnv:
+        return PettingZooJointEnv(simple_spread_v3.parallel_env(N=3, max_cycles=25, continuous_actions=continuous_actions))
+
+    env = make_vec_env(make, n_envs=2, seed=0)
+    model = algo("MlpPolicy", env, learning_starts=100, batch_size=32, buffer_size=1_000, seed=0).learn(300)
+    assert model._n_updates > 0
+    obs = env.reset()
+    action, _ = model.predict(obs)
+    assert env.action_space.contains(action[0])
+    model.save(tmp_path / "model")
+    reloaded = algo.load(tmp_path / "model", env=env)
+    np.testing.assert_array_equal(reloaded.predict(obs)[0], action)
+
+
+class _Heterogeneous(ParallelEnv):
+    """Two agents; ``b`` differs in its observation or action space, or leaves after one step."""
+
+    metadata: dict[str, Any] = {"name": "heterogeneous"}
+
+    def __init__(self, differ: str = "", leave: bool = False):
+        self.possible_agents = ["a", "b"]
+        self.agents = []
+        self.differ, self.leave = differ, leave
+
+    def observation_space(self, agent):
+        return spaces.Box(-1, 1, (3 if agent == "b" and self.differ == "obs" else 2,), np.float32)
+
+    def action_space(self, agent):
+        return spaces.Discrete(4 if agent == "b" and self.differ == "action" else 3)
+
+    def reset(self, seed=None, options=None):
+        self.agents = list(self.possible_agents)
+        return {agent: np.zeros(2, np.float32) for agent in self.agents}, {agent: {} for agent in self.agents}
+
+    def step(self, actions):
+        obs = {agent: np.zeros(2, np.float32) for agent in self.agents}
+        terminations = {agent: self.leave and agent == "b" for agent in self.agents}
+        return obs, dict.fromkeys(self.agents, 0.0), terminations, dict.fromkeys(self.agents, False), {a: {} for a in obs}
+
+
+def test_clear_errors_for_agents_that_differ_or_leave():
+    with pytest.raises(ValueError, match=r"agent 'b'.*observation space"):
+        PettingZooJointEnv(_Heterogeneous(differ="obs"))
+    with pytest.raises(ValueError, match=r"agent 'b'.*action space"):
+        PettingZooJointEnv(_Heterogeneous(differ="action"))
+    env = PettingZooJointEnv(_Heterogeneous(leave=True))
+    env.reset(seed=0)
+    with pytest.raises(RuntimeError, match=r"agent 'b'"):
+        env.step(np.zeros(2, dtype=np.int64))
+    env = PettingZooJointEnv(_Heterogeneous())
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3, dtype=np.int64))

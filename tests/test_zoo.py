@@ -1,0 +1,293 @@
+"""rl-zoo3 integration: the real train / enjoy entry points, every YAML entry, TensorBoard tags, Optuna across workers."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+import pytest
+import rl_zoo3.enjoy
+import torch as th
+import yaml
+from rl_zoo3.utils import ALGOS
+from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
+from stable_baselines3.common.vec_env import DummyVecEnv
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, make_cluster_vec_env
+from sb3_demaddpg.common.callbacks import ClusterEvalCallback, success_score
+from sb3_demaddpg.zoo import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, ClusterExperimentManager, enjoy_argv, main
+from uav_cluster import UAVClusterEnv, evaluate_cluster
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "zoo_configs"
+YAML_ENTRIES = [(path, env_id) for path in sorted(CONFIGS.rglob("*.yml")) for env_id in yaml.safe_load(path.read_text()) or {}]
+# A small, quick task on which an untrained policy already succeeds sometimes (so eval/mean_steps_to_connect exists)
+EASY = {"n_uavs": 3, "comm_range": 60.0, "max_steps": 50}
+EASY_ARGS = ["--env-kwargs", "n_uavs:3", "comm_range:60.0", "max_steps:50"]
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread() -> Iterator[None]:
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
+def _manager(
+    tmp_path: Path, algo: str, config: Path, env_id: str = "UAVCluster-v0", **kwargs: Any
+) -> ClusterExperimentManager:
+    return ClusterExperimentManager(
+        argparse.Namespace(), algo, env_id, str(tmp_path / "logs"), config=str(config), seed=0, verbose=0, **kwargs
+    )
+
+
+def _scalars(log_dir: Path) -> dict[str, list[float]]:
+    (run,) = [p for p in log_dir.iterdir() if p.is_dir()]
+    accumulator = EventAccumulator(str(run))
+    accumulator.Reload()
+    return {tag: [event.value for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
+
+
+@pytest.mark.parametrize("algo", ["demaddpg", "maddpg"])
+def test_train_and_enjoy(algo: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    logs, tb = tmp_path / "logs", tmp_path / "tb"
+    main(
+        [
+            "train", "--algo", algo, "--env", "UAVCluster-v0", "--conf-file", str(CONFIGS / f"{algo}.yml"),
+            "-n", "2400", "--seed", "0", "--num-threads", "1", "-f", str(logs), "--tensorboard-log", str(tb),
+            "--eval-freq", "800", "--eval-episodes", "30", "--save-freq", "1200", "--verbose", "0",
+            *EASY_ARGS, "-params", "learning_starts:400", "batch_size:64",
+        ]
+    )  # fmt: skip
+    run = logs / algo / "UAVCluster-v0_1"
+    for name in ("UAVCluster-v0.zip", "best_model.zip", "rl_model_1200_steps.zip", "evaluations.npz", "clusters.monitor.csv"):
+        assert (run / name).is_file(), name
+    evaluations = np.load(run / "evaluations.npz")
+    assert list(evaluations["timesteps"]) == [800, 1600, 2400]
+    assert evaluations["successes"].shape == evaluations["results"].shape == (3, 30)
+
+    # --env-kwargs merged into the YAML's (n_uavs: 8 overridden), kept for enjoy in args.yml
+    config = yaml.load((run / "UAVCluster-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    assert config["env_kwargs"] == EASY and config["vec_env_class"] == "sb3_demaddpg.ClusterVecEnv"
+    model = ALGOS[algo].load(run / "UAVCluster-v0.zip", buffer_size=1)
+    assert model.observation_space.shape == (3, 3)
+
+    scalars = _scalars(tb / "UAVCluster-v0")
+    losses = [
+        "train/actor_loss",
+        *(["train/global_critic_loss", "train/local_critic_loss"] if algo == "demaddpg" else ["train/critic_loss"]),
+    ]
+    expected = [
+        "eval/success_rate", "eval/mean_steps_to_connect", "eval/exceed_rate", "eval/mean_reward", "eval/mean_ep_length",
+        *losses, "train/learning_rate", "rollout/ep_rew_mean", "rollout/ep_len_mean", "rollout/success_rate",
+        "rollout/exceed_rate", "rollout/ep_global_reward_mean", "rollout/ep_local_reward_mean",
+    ]  # fmt: skip
+    for tag in expected:
+        assert tag in scalars, f"{tag} not in {sorted(scalars)}"
+        assert scalars[tag] and all(math.isfinite(v) for v in scalars[tag]), tag
+    assert len(scalars["eval/success_rate"]) == 3
+
+    # enjoy: rl-zoo3's entry point on the test env (boundary 'fail' added), with the merged env kwargs
+    created: dict[str, Any] = {}
+    original = rl_zoo3.enjoy.create_test_env
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        created.update(kwargs["env_kwargs"])
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(rl_zoo3.enjoy, "create_test_env", spy)
+    capsys.readouterr()
+    main(["enjoy", "--algo", algo, "--env", "UAVCluster-v0", "-f", str(logs), "--exp-id", "1", "--load-best", "--no-render",
+          "-n", "120", "--num-threads", "1"])  # fmt: skip
+    assert created == {**EASY, "boundary": "fail"}
+    assert "Success rate" in capsys.readouterr().out
+
+
+def test_enjoy_argv_respects_a_given_boundary() -> None:
+    assert enjoy_argv(["--env", "UAVCluster-v0", "--env-kwargs", "boundary:'rebound'", "-f", "x"]) == [
+        "-f", "x", "--env", "UAVCluster-v0", "--env-kwargs", "boundary:'rebound'",
+    ]  # fmt: skip
+    assert enjoy_argv(["--env", "CartPole-v1"]) == ["--env", "CartPole-v1"]
+
+
+@pytest.mark.parametrize(("path", "env_id"), YAML_ENTRIES, ids=[f"{p.relative_to(CONFIGS)}:{e}" for p, e in YAML_ENTRIES])
+def test_every_yaml_entry_builds_its_model(path: Path, env_id: str, tmp_path: Path) -> None:
+    algo = path.stem
+    manager = _manager(tmp_path, algo, path, env_id)
+    model, saved = manager.setup_experiment()  # type: ignore[misc]
+    assert type(model) is ALGOS[algo]
+    entry = yaml.safe_load(path.read_text())[env_id]
+    assert model.n_envs == entry["n_envs"] and manager.n_timesteps == entry["n_timesteps"]
+    assert isinstance(model.env.unwrapped, ClusterVecEnv)
+    assert model.env.unwrapped.config.n_uavs == entry["env_kwargs"]["n_uavs"]
+    assert set(saved) == set(entry)
+
+
+def test_the_two_algorithms_share_their_keys() -> None:
+    only = {"demaddpg": {"local_weight", "local_critic", "joint_actions"}, "maddpg": {"reward"}}
+    for folder in (CONFIGS, CONFIGS / "paper"):
+        de = yaml.safe_load((folder / "demaddpg.yml").read_text())
+        ma = yaml.safe_load((folder / "maddpg.yml").read_text())
+        assert de.keys() == ma.keys()
+        for env_id in de:
+            shared_de = {k: v for k, v in de[env_id].items() if k not in only["demaddpg"] | {"policy_kwargs"}}
+            shared_ma = {k: v for k, v in ma[env_id].items() if k not in only["maddpg"] | {"policy_kwargs"}}
+            assert shared_de == shared_ma
+            assert list(shared_de) == list(shared_ma)  # same order: the diff shows only what differs
+
+
+@pytest.mark.parametrize("algo", ["demaddpg", "maddpg"])
+def test_paper_budget_is_20000_episodes(algo: str, tmp_path: Path) -> None:
+    manager = _manager(tmp_path, algo, CONFIGS / "paper" / f"{algo}.yml")
+    model, _ = manager.setup_experiment()  # type: ignore[misc]
+    (stop,) = [c for c in manager.callbacks if isinstance(c, StopTrainingOnMaxEpisodes)]
+    assert stop.max_episodes * manager.n_envs == 20_000  # StopTrainingOnMaxEpisodes counts per env
+    assert manager.n_timesteps == 20_000 * model.env.unwrapped.config.max_steps == 4_000_000
+    assert (model.gamma, model.tau, model.batch_size, model.buffer_size) == (0.99, 0.1, 1024, 200_000)
+    assert model.lr_schedule(1.0) == model.critic_lr_schedule(1.0) == 0.001
+    assert model.gradient_steps == manager.n_envs  # Algorithm 1: one update per transition
+
+
+def test_env_kwargs_merge_into_the_yaml(tmp_path: Path) -> None:
+    config = tmp_path / "conf.yml"
+    entry = yaml.safe_load((CONFIGS / "demaddpg.yml").read_text())["UAVCluster-v0"]
+    entry["env_kwargs"] = {"n_uavs": 8, "max_steps": 60}
+    config.write_text(yaml.dump({"UAVCluster-v0": entry}))
+    manager = _manager(tmp_path, "demaddpg", config, env_kwargs={"n_uavs": 10})
+    model, _ = manager.setup_experiment()  # type: ignore[misc]
+    assert manager.env_kwargs == {"n_uavs": 10, "max_steps": 60}
+    assert model.observation_space.shape == (10, 3) and model.env.unwrapped.config.max_steps == 60
+    # the eval env is the test env of that config unless --eval-env-kwargs say otherwise
+    (evaluation,) = [c for c in manager.callbacks if isinstance(c, ClusterEvalCallback)]
+    assert evaluation.env_kwargs == {"boundary": "fail"}
+    manager = _manager(tmp_path, "demaddpg", config, eval_env_kwargs={"boundary": "rebound"})
+    manager.setup_experiment()
+    (evaluation,) = [c for c in manager.callbacks if isinstance(c, ClusterEvalCallback)]
+    assert evaluation.env_kwargs == {"boundary": "rebound"}
+
+
+@pytest.mark.parametrize(("algo", "action_mode"), [("maddpg", "discrete"), ("demaddpg", "polar"), ("td3", "polar")])
+def test_noise_type_is_refused(algo: str, action_mode: str, tmp_path: Path) -> None:
+    # the multi-agent algorithms always, any algorithm on a joint-view env (rl-zoo3's noise would be (n_agents,))
+    manager = _manager(
+        tmp_path,
+        algo,
+        CONFIGS / "maddpg.yml",
+        hyperparams={"noise_type": "normal", "noise_std": 0.1},
+        env_kwargs={"action_mode": action_mode},
+    )
+    with pytest.raises(ValueError, match=r"noise_type 'normal'.*exploration_noise.*action_noise"):
+        manager.setup_experiment()
+
+
+def test_action_noise_string_and_bad_vec_env_class(tmp_path: Path) -> None:
+    noise = "NormalActionNoise(np.zeros((8, 3)), 0.2 * np.ones((8, 3)))"
+    manager = _manager(tmp_path, "demaddpg", CONFIGS / "demaddpg.yml", hyperparams={"action_noise": noise},
+                       env_kwargs={"action_mode": "cartesian"})  # fmt: skip
+    model, _ = manager.setup_experiment()  # type: ignore[misc]
+    assert model.action_noise is not None and model.action_noise().shape == (8, 3)
+    manager = _manager(tmp_path, "demaddpg", CONFIGS / "demaddpg.yml", hyperparams={"vec_env_class": "numpy.ndarray"})
+    with pytest.raises(ValueError, match="vec_env_class must name a VecEnv class"):
+        manager.setup_experiment()
+    dummy = "stable_baselines3.common.vec_env.DummyVecEnv"
+    manager = _manager(tmp_path, "demaddpg", CONFIGS / "demaddpg.yml", hyperparams={"vec_env_class": dummy, "n_envs": 2})
+    model, _ = manager.setup_experiment()  # type: ignore[misc]
+    assert isinstance(model.env, DummyVecEnv)
+
+
+@pytest.mark.parametrize("algo", ["demaddpg", "maddpg"])
+def test_sampler_and_converter(algo: str) -> None:
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0), direction="maximize")
+    env = make_cluster_vec_env(2, seed=0, n_uavs=3)
+    for _ in range(3):
+        trial = study.ask()
+        sampled = HYPERPARAMS_SAMPLER[algo](trial, 3, 2, {})
+        assert HYPERPARAMS_CONVERTER[algo](trial.params) == sampled
+        assert ("local_weight" in sampled) == (algo == "demaddpg")
+        assert {"learning_rate", "critic_learning_rate", "batch_size", "tau", "gamma", "gumbel_temperature",
+                "train_freq", "gradient_steps", "share_parameters", "policy_kwargs"} <= set(sampled)  # fmt: skip
+        model = ALGOS[algo]("MlpPolicy", env, **sampled)
+        assert model.batch_size == sampled["batch_size"]
+        study.tell(trial, 0.0)
+
+
+def test_cluster_eval_callback_direct_use(tmp_path: Path) -> None:
+    model = MADDPG("MlpPolicy", make_cluster_vec_env(4, seed=0, **EASY), learning_starts=100, batch_size=32, seed=0)
+    callback = ClusterEvalCallback(eval_freq=25, n_eval_episodes=6, log_path=str(tmp_path), verbose=0)
+    model.learn(200, callback=callback)
+    assert callback.eval_config is not None
+    assert callback.eval_config.boundary == "fail" and callback.eval_config.n_uavs == 3  # the training env's, tested
+    assert callback.evaluations_timesteps == [100, 200]
+    expected = evaluate_cluster(model, 6, seed=callback.seed, **EASY)  # the test env of the training config
+    assert np.array_equal(callback.evaluate().team_return, expected.team_return)
+    assert callback.last_evaluation is callback.evaluations[-1]
+    assert set(np.load(tmp_path / "evaluations.npz")) == {"timesteps", "results", "ep_lengths", "successes", "exceeded"}
+    # one Gymnasium env in a DummyVecEnv: its config is read through the wrappers
+    model = DEMADDPG("MlpPolicy", UAVClusterEnv(n_uavs=3, boundary="rebound"), learning_starts=10, seed=0)
+    callback = ClusterEvalCallback(eval_freq=20, n_eval_episodes=2, env_kwargs={"max_steps": 5}, verbose=0)
+    model.learn(20, callback=callback)
+    assert callback.eval_config is not None and (callback.eval_config.boundary, callback.eval_config.max_steps) == ("fail", 5)
+    with pytest.raises(ValueError, match="n_eval_episodes"):
+        ClusterEvalCallback(n_eval_episodes=0)
+    with pytest.raises(TypeError, match="no_such_field"):
+        ClusterEvalCallback(env_kwargs={"no_such_field": 1})
+
+
+def test_success_score_orders_by_success_then_steps() -> None:
+    def evaluation(success: list[bool], steps: list[int]) -> Any:
+        from uav_cluster.evaluation import ClusterEvaluation
+
+        s, n = np.array(success), np.array(steps)
+        return ClusterEvaluation(len(s), s.mean(), n[s].mean() if s.any() else math.nan, 0.0, 0.0, 0.0, s, n, s, n * 0.0)
+
+    worse = success_score(evaluation([True, False, False], [1, 200, 200]), 200)  # 1/3 success, fastest possible
+    better = success_score(evaluation([True, True, False], [200, 200, 200]), 200)  # 2/3 success, slowest possible
+    faster = success_score(evaluation([True, True, False], [10, 20, 200]), 200)
+    none = success_score(evaluation([False, False, False], [200, 200, 200]), 200)
+    assert none < worse < better < faster
+
+
+def test_two_workers_tune_one_journal_study(tmp_path: Path) -> None:
+    storage = tmp_path / "study.log"
+    command = [
+        sys.executable, "-m", "sb3_demaddpg.zoo", "train", "--algo", "demaddpg", "--env", "UAVCluster-v0",
+        "--conf-file", str(CONFIGS / "demaddpg.yml"), "-optimize", "--storage", str(storage), "--study-name", "S",
+        "--n-trials", "2", "-n", "160", "--n-evaluations", "1", "--eval-episodes", "4", "--sampler", "random",
+        "--pruner", "none", "--no-optim-plots", "--num-threads", "1", "--verbose", "0",
+        "--env-kwargs", "n_uavs:3", "max_steps:30", "-params", "n_envs:4", "learning_starts:80",
+    ]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    workers = [
+        subprocess.Popen(
+            [*command, "-f", str(tmp_path / f"worker{i}")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env
+        )
+        for i in range(2)
+    ]
+    outputs = [worker.communicate(timeout=240)[0].decode() for worker in workers]
+    for worker, output in zip(workers, outputs):
+        assert worker.returncode == 0, output[-3000:]
+    study = optuna.load_study(
+        study_name="S", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(storage)))
+    )
+    trials = study.get_trials(states=[optuna.trial.TrialState.COMPLETE])
+    assert len(trials) == 4
+    assert len({trial.user_attrs["worker"] for trial in trials}) == 2  # trials from both workers
+    assert all(-1.0 <= trial.value <= 1.0 and "success_rate" in trial.user_attrs for trial in trials)
+
+    # --trial-id loads a trial's hyperparameters through the converter (rl-zoo3 skips trial 0)
+    manager = _manager(tmp_path, "demaddpg", CONFIGS / "demaddpg.yml", storage=str(storage), study_name="S", trial_id=1,
+                       env_kwargs={"n_uavs": 3})  # fmt: skip
+    model, _ = manager.setup_experiment()  # type: ignore[misc]
+    params = study.trials[1].params
+    assert model.tau == params["tau"] and model.batch_size == 2 ** params["batch_size_pow"]
+    assert model.local_weight == params["local_weight"]

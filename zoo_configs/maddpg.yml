@@ -1,0 +1,27 @@
+# MADDPG for rl-zoo3: `python -m sb3_demaddpg.zoo train --algo maddpg --env UAVCluster-v0` (or `sb3-demaddpg train ...`).
+# demaddpg.yml has the same keys in the same order where the methods share them:
+# `diff zoo_configs/maddpg.yml zoo_configs/demaddpg.yml` shows only what differs between the two methods.
+UAVCluster-v0:
+  n_timesteps: 200000  # env steps over all clusters (one env step moves every UAV of one cluster once)
+  n_envs: 16
+  vec_env_class: sb3_demaddpg.ClusterVecEnv  # the 16 clusters stepped as one batch (rl-zoo3's --vec-env is ignored)
+  env_kwargs:  # ClusterConfig fields; --env-kwargs n_uavs:10 merges into them
+    n_uavs: 8
+  policy: MlpPolicy
+  learning_rate: 0.001
+  critic_learning_rate: 0.001
+  buffer_size: 200000
+  learning_starts: 1000
+  batch_size: 256
+  tau: 0.01
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  exploration_noise: 0.1  # epsilon-greedy (discrete moves); never rl-zoo3's noise_type for these algorithms
+  gumbel_temperature: 1.0
+  straight_through: true
+  logit_reg: 0.001
+  max_grad_norm: 0.5
+  share_parameters: false
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], qf=[64, 64]))"
+  reward: team
