@@ -116,6 +116,7 @@ def _sample_shared(trial: optuna.Trial) -> dict[str, Any]:
         "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-3, 0.05, log=True),
         "net_arch": trial.suggest_categorical("net_arch", list(NET_ARCHS)),
         "gumbel_temperature": trial.suggest_float("gumbel_temperature", 0.3, 3.0, log=True),
+        "discrete_gradient": trial.suggest_categorical("discrete_gradient", ["expected", "gumbel"]),
         "exploration_noise": trial.suggest_float("exploration_noise", 0.02, 0.3, log=True),
         # update ratio: gradient_steps updates every train_freq vectorised steps
         "train_freq": trial.suggest_categorical("train_freq", [1, 2, 4]),
@@ -129,8 +130,8 @@ def _sample_shared(trial: optuna.Trial) -> dict[str, Any]:
 
 def sample_maddpg_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Optuna sampler of MADDPG: learning rates, batch size, tau, gamma, network sizes, Gumbel temperature, exploration,
-    train_freq / gradient_steps, share_parameters.
+    Optuna sampler of MADDPG: learning rates, batch size, tau, gamma, network sizes, Gumbel temperature, discrete
+    gradient, exploration, train_freq / gradient_steps, share_parameters.
 
     :param trial: The Optuna trial
     :param n_actions: rl-zoo3's action count (unused: the joint action's shape comes from the env)

@@ -136,6 +136,7 @@ def _demaddpg_with_batch(local_weight: float, batch: MultiAgentReplayBufferSampl
         "MlpPolicy",
         make_gather_vec_env(1, discrete=False),
         local_weight=local_weight,
+        local_critic="ddpg",  # eq. (17): one local critic per agent
         learning_rate=lr,
         critic_learning_rate=lr,
         max_grad_norm=None,
@@ -233,3 +234,63 @@ def test_maddpg_team_vs_individual_targets():
         model.train(1, 32)
     team, indiv = (list(m.critic.parameters()) for m in models.values())
     assert any(not th.allclose(a, b) for a, b in zip(team, indiv))
+
+
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
+def test_expected_discrete_gradient_equals_reference(algo):
+    """discrete_gradient="expected": the actor loss is -sum_k p_ik Q(.., e_k in agent i's place, ..), written out."""
+    kwargs = {"local_weight": 0.7} if algo is DEMADDPG else {}
+    model = algo(
+        "MlpPolicy",
+        make_gather_vec_env(1, discrete=True),
+        discrete_gradient="expected",
+        gumbel_temperature=0.8,
+        **kwargs,
+        **FAST,
+    )
+    n, k = model.n_agents, model.n_actions
+    g = th.Generator().manual_seed(1)
+    obs = th.rand(16, n, 2, generator=g) * 2 - 1
+    actions = F.one_hot(th.randint(0, k, (16, n), generator=g), k).float()
+    raw = model.actor.raw(obs)
+    probs = th.softmax(raw / 0.8, dim=-1)
+    critic = model.global_critic if algo is DEMADDPG else model.critic
+    reference = 0.0
+    for i in range(n):
+        for c in range(k):
+            joint = actions.clone()
+            joint[:, i] = F.one_hot(th.tensor(c), k).float()
+            q = (
+                critic(obs[None], joint[None])[0]
+                if algo is DEMADDPG
+                else critic(obs[None].expand(n, -1, -1, -1), joint[None].expand(n, -1, -1, -1))[i]
+            )
+            if algo is DEMADDPG:
+                q = q + 0.7 * model.local_critic(obs, joint)[0][:, i]
+            reference = reference - (probs[:, i, c] * q.detach()).mean()
+    reference = reference + model._logit_regulariser(raw).sum()
+    loss = model._expected_actor_loss(obs, actions)
+    th.testing.assert_close(loss, reference, rtol=1e-5, atol=1e-5)
+    model.actor.zero_grad()
+    critic.zero_grad()
+    loss.backward()
+    grads = [p.grad for p in critic.parameters()]
+    assert all(gr is None or th.count_nonzero(gr) == 0 for gr in grads)  # the critics are constants here
+    first = next(model.actor.parameters())
+    assert all(first.grad[i].abs().sum() > 0 for i in range(n))  # every actor moves
+
+
+def test_expected_gradient_global_term_alone_reaches_every_actor():
+    model = DEMADDPG("MlpPolicy", make_gather_vec_env(1, discrete=True), local_weight=0.0, **FAST)
+    assert model.discrete_gradient == "expected"  # the default
+    obs = th.rand(16, model.n_agents, 2) * 2 - 1
+    actions = F.one_hot(th.randint(0, model.n_actions, (16, model.n_agents)), model.n_actions).float()
+    model.actor.zero_grad()
+    model._expected_actor_loss(obs, actions).backward()
+    first = model.actor.mu.net[0].weight
+    assert all(first.grad[i].abs().sum() > 0 for i in range(model.n_agents))
+
+
+def test_expected_gradient_is_refused_by_name():
+    with pytest.raises(ValueError, match="discrete_gradient"):
+        DEMADDPG("MlpPolicy", make_gather_vec_env(1), discrete_gradient="reinforce", **FAST)

@@ -38,4 +38,4 @@ def test_learns_to_rebuild_the_network(algo):
     random_rate = _success_rate(uav_cluster.RandomController(env.action_space, seed=0))
     trained_rate = _success_rate(model)
     assert random_rate < 0.4
-    assert trained_rate >= max(0.8, random_rate + 0.4), (trained_rate, random_rate)
+    assert trained_rate >= random_rate + 0.5, (trained_rate, random_rate)

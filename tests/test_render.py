@@ -111,10 +111,10 @@ def test_human_mode_headless() -> None:
     par.reset(seed=0)
     while par.agents:
         assert par.step(dict.fromkeys(par.agents, 0))[0]
-    window = par._figure
+    window = par._viewer._figure
     assert window is not None and plt.fignum_exists(window.number)
     par.close()
-    assert par._figure is None and not plt.fignum_exists(window.number)
+    assert par._viewer._figure is None and not plt.fignum_exists(window.number)
 
 
 def test_plot_tracks_writes_png(tmp_path: Path) -> None:

@@ -8,22 +8,23 @@ UAVCluster-v0:
   env_kwargs:  # ClusterConfig fields; --env-kwargs n_uavs:10 merges into them
     n_uavs: 8
   policy: MlpPolicy
-  learning_rate: 0.001
+  learning_rate: 0.0003
   critic_learning_rate: 0.001
   buffer_size: 200000
   learning_starts: 1000
   batch_size: 256
-  tau: 0.01
+  tau: 0.005
   gamma: 0.99
   train_freq: 1
   gradient_steps: 1
   exploration_noise: 0.1  # epsilon-greedy (discrete moves); never rl-zoo3's noise_type for these algorithms
   gumbel_temperature: 1.0
-  straight_through: true
+  straight_through: true  # only with discrete_gradient: gumbel
+  discrete_gradient: expected  # the actors ascend the critics' expectation over their softmax
   logit_reg: 0.001
   max_grad_norm: 0.5
   share_parameters: false
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], qf=[64, 64], local_qf=[64]))"
   local_weight: 1.0
-  local_critic: ddpg
+  local_critic: td3
   joint_actions: replay

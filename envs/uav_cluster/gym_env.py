@@ -20,6 +20,7 @@ import numpy as np
 from gymnasium import spaces
 
 from uav_cluster.config import N_DISCRETE_ACTIONS, ClusterConfig, make_config
+from uav_cluster.render import Viewer
 from uav_cluster.sim import ClusterSim, StepResult
 
 
@@ -77,7 +78,7 @@ class UAVClusterEnv(gym.Env):
         self.observation_space = observation_space(self.config)
         self.action_space = action_space(self.config)
         self._track: list[np.ndarray] = []
-        self._figure: Any = None
+        self._viewer = Viewer(render_mode)
 
     @property
     def n_uavs(self) -> int:
@@ -114,20 +115,10 @@ class UAVClusterEnv(gym.Env):
         return np.stack(self._track)
 
     def render(self) -> np.ndarray | None:
-        from uav_cluster import render
-
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
-            return None
-        frame = render.render_frame(self.sim.positions[0], self.config, track=self.track)
-        if self.render_mode == "rgb_array":
-            return frame
-        self._figure = render.show_frame(frame, self._figure)
-        return None
+        """The 3D scene: an (H, W, 3) uint8 image for ``"rgb_array"``; drawn in a window for ``"human"``."""
+        track = None if self.render_mode is None else self.track
+        return self._viewer.render(self.sim.positions[0], self.config, track=track)
 
     def close(self) -> None:
-        if self._figure is not None:
-            from uav_cluster import render
-
-            render.close_figure(self._figure)
-            self._figure = None
+        """Close the ``"human"`` window, if one is open."""
+        self._viewer.close()

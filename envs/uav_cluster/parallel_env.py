@@ -95,7 +95,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -104,6 +103,7 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 
 from uav_cluster.config import N_DISCRETE_ACTIONS, ClusterConfig, make_config
 from uav_cluster.gym_env import observation_space, step_info
+from uav_cluster.render import Viewer
 from uav_cluster.sim import ClusterSim
 
 __all__ = ["UAVClusterParallelEnv", "env", "parallel_env"]
@@ -151,7 +151,7 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
         self._track: list[np.ndarray] = []
-        self._figure: Any = None
+        self._viewer = Viewer(render_mode)
 
     def _make_action_space(self) -> spaces.Space[Any]:
         if self.config.action_mode == "discrete":
@@ -289,24 +289,12 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
 
     def render(self) -> np.ndarray | None:
         """The 3D scene: an (H, W, 3) uint8 image for ``"rgb_array"``; drawn in a window for ``"human"``."""
-        from uav_cluster import render
-
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
-            return None
-        frame = render.render_frame(self.sim.positions[0], self.config, track=self.track)
-        if self.render_mode == "rgb_array":
-            return frame
-        self._figure = render.show_frame(frame, self._figure)
-        return None
+        track = None if self.render_mode is None else self.track
+        return self._viewer.render(self.sim.positions[0], self.config, track=track)
 
     def close(self) -> None:
         """Close the ``"human"`` window, if one is open."""
-        if self._figure is not None:
-            from uav_cluster import render
-
-            render.close_figure(self._figure)
-            self._figure = None
+        self._viewer.close()
 
 
 def parallel_env(render_mode: str | None = None, config: ClusterConfig | None = None, **kwargs: Any) -> UAVClusterParallelEnv:

@@ -28,7 +28,7 @@ from uav_cluster.config import ClusterConfig
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["FRAME_HEIGHT", "FRAME_WIDTH", "close_figure", "plot_tracks", "render_frame", "show_frame"]
+__all__ = ["FRAME_HEIGHT", "FRAME_WIDTH", "Viewer", "close_figure", "plot_tracks", "render_frame", "show_frame"]
 
 #: Size of a frame returned by :func:`render_frame`, pixels.
 FRAME_WIDTH, FRAME_HEIGHT = 480, 480
@@ -271,3 +271,34 @@ def plot_tracks(
         target.parent.mkdir(parents=True, exist_ok=True)
         figure.savefig(target, format="png")
     return figure
+
+
+class Viewer:
+    """
+    The rendering of one cluster that the env faces share: a frame for ``"rgb_array"``, a window for ``"human"``.
+
+    :param render_mode: None, ``"rgb_array"`` or ``"human"``
+    """
+
+    def __init__(self, render_mode: str | None) -> None:
+        self.render_mode = render_mode
+        self._figure: Figure | None = None
+
+    def render(self, positions: np.ndarray, config: ClusterConfig, track: np.ndarray | None = None) -> np.ndarray | None:
+        """The scene as an (H, W, 3) uint8 image (``"rgb_array"``), or drawn in the window (``"human"``, returns None)."""
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        frame = render_frame(positions, config, track=track)
+        if self.render_mode == "rgb_array":
+            return frame
+        self._figure = show_frame(frame, self._figure)
+        return None
+
+    def close(self) -> None:
+        """Close the window, if one is open."""
+        if self._figure is not None:
+            close_figure(self._figure)
+            self._figure = None

@@ -3,7 +3,7 @@
 import copy
 import sys
 from collections import deque
-from typing import Any, ClassVar, TypedDict, TypeVar
+from typing import Any, ClassVar, Literal, TypedDict, TypeVar
 
 import numpy as np
 import torch as th
@@ -18,12 +18,14 @@ from torch import nn
 
 from sb3_demaddpg.common.buffers import MultiAgentReplayBuffer
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
-from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, check_joint_spaces
+from sb3_demaddpg.common.policies import CentralCritics, MultiAgentActor, MultiAgentPolicy, check_joint_spaces
 
 if sys.version_info >= (3, 11):
     from typing import NotRequired
 else:  # pragma: no cover
     from typing_extensions import NotRequired
+
+DiscreteGradient = Literal["gumbel", "expected"]
 
 SelfMultiAgentOffPolicyAlgorithm = TypeVar("SelfMultiAgentOffPolicyAlgorithm", bound="MultiAgentOffPolicyAlgorithm")
 
@@ -44,6 +46,7 @@ class MultiAgentKwargs(TypedDict):
     action_noise: NotRequired[ActionNoise | None]
     gumbel_temperature: NotRequired[float]
     straight_through: NotRequired[bool]
+    discrete_gradient: NotRequired[DiscreteGradient]
     logit_reg: NotRequired[float]
     max_grad_norm: NotRequired[float | None]
     share_parameters: NotRequired[bool]
@@ -75,13 +78,14 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     :param policy: The policy model to use (``"MlpPolicy"``)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param learning_rate: Actor learning rate (Adam), or a schedule of the progress remaining (from 1 to 0)
+    :param learning_rate: Actor learning rate (Adam), or a schedule of the progress remaining (from 1 to 0). Slower
+        than the critics' (the paper uses 1e-3 for both): an actor that outpaces its critics exploits their errors
     :param critic_learning_rate: Learning rate of every critic, or a schedule
     :param buffer_size: Size of the replay buffer (transitions, over all envs)
     :param learning_starts: Steps of uniform random actions collected before learning starts
     :param batch_size: Minibatch size of each gradient update; one minibatch serves every network
     :param tau: Soft (Polyak) update coefficient of all target networks, every update. The paper's 0.1 is for far
-        fewer updates; with one update per vectorised step 0.01 (openai/maddpg's value) is stabler
+        fewer updates; with one update per vectorised step 0.005 (TD3's value) keeps the targets steady
     :param gamma: Discount factor
     :param train_freq: Update the model every ``train_freq`` steps (or ``(n, "episode")`` with one env)
     :param gradient_steps: Gradient steps per update round (-1: as many as vectorised steps collected)
@@ -90,6 +94,12 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     :param action_noise: SB3 action noise of shape (n_agents, act_dim), Box action spaces only
     :param gumbel_temperature: Temperature of the Gumbel-softmax in the actor's update (discrete actions)
     :param straight_through: Straight-through (hard, one-hot forward) Gumbel-softmax, else the soft sample
+    :param discrete_gradient: How a discrete actor is differentiated: ``"gumbel"`` (through a Gumbel-softmax
+        sample fed to the critics, as openai/maddpg), or ``"expected"`` (default): agent i ascends the critics' expectation
+        over its softmax(logits / ``gumbel_temperature``), ``sum_k p_ik Q(.., a_i = e_k, ..)``, with every category's
+        value from the critics at one-hot actions (where they were trained; no sampling, no gradient through the
+        critics). The Gumbel estimator is biased: the critic's slope at one one-hot point need not point to a
+        better category, and actors can stall on actions both critics rank lower
     :param logit_reg: Weight of the actor regulariser, the mean square of the actor's raw outputs (logits or
         pre-tanh actions), as openai/maddpg's 1e-3
     :param max_grad_norm: Gradient norm clip of each network of each agent (per agent, as openai/maddpg); None: off
@@ -115,12 +125,12 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self,
         policy: str | type[MultiAgentPolicy],
         env: GymEnv | str | None,
-        learning_rate: float | Schedule = 1e-3,
+        learning_rate: float | Schedule = 3e-4,
         critic_learning_rate: float | Schedule = 1e-3,
         buffer_size: int = 200_000,
         learning_starts: int = 1_000,
         batch_size: int = 256,
-        tau: float = 0.01,
+        tau: float = 0.005,
         gamma: float = 0.99,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
@@ -128,6 +138,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         action_noise: ActionNoise | None = None,
         gumbel_temperature: float = 1.0,
         straight_through: bool = True,
+        discrete_gradient: DiscreteGradient = "expected",
         logit_reg: float = 1e-3,
         max_grad_norm: float | None = 0.5,
         share_parameters: bool = False,
@@ -152,6 +163,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
         if not isinstance(learning_starts, int | np.integer) or learning_starts < 0:
             raise ValueError(f"learning_starts must be an int >= 0, got {learning_starts!r}")
+        if discrete_gradient not in ("gumbel", "expected"):
+            raise ValueError(f"discrete_gradient must be 'gumbel' or 'expected', got {discrete_gradient!r}")
         if replay_buffer_class is not None and not issubclass(replay_buffer_class, MultiAgentReplayBuffer):
             raise ValueError(f"replay_buffer_class must be a MultiAgentReplayBuffer subclass, got {replay_buffer_class}")
         super().__init__(
@@ -183,6 +196,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.exploration_noise = exploration_noise
         self.gumbel_temperature = gumbel_temperature
         self.straight_through = straight_through
+        self.discrete_gradient = discrete_gradient
         self.logit_reg = logit_reg
         self.max_grad_norm = max_grad_norm
         self.share_parameters = share_parameters
@@ -380,6 +394,42 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         """
         raw = self.actor.raw(obs)
         return raw, self.actor.relaxed(raw, self.gumbel_temperature, self.straight_through)
+
+    @property
+    def _expected_gradient(self) -> bool:
+        """Whether the actor's update is the exact expectation over its discrete actions."""
+        return self.discrete and self.discrete_gradient == "expected"
+
+    def _category_actions(self, batch: int) -> th.Tensor:
+        """Every category as a one-hot action of every agent, stacked over the batch: (k * batch, n_agents, k)."""
+        eye = th.eye(self.n_actions, device=self.device)
+        return eye[:, None, None, :].expand(-1, batch, self.n_agents, -1).reshape(-1, self.n_agents, self.n_actions)
+
+    def _own_category_values(self, critic: CentralCritics, obs: th.Tensor, others: th.Tensor) -> th.Tensor:
+        """
+        Centralised critic j's value of agent j taking each category, the other agents' actions kept.
+
+        :param critic: Critics with ``forward_own_action_replaced`` (per-agent, shared or one global critic)
+        :param obs: (batch, n_agents, obs_dim)
+        :param others: The other agents' actions, (batch, n_agents, k)
+        :return: (batch, n_agents, k): entry (b, j, c) = Q_j(s, a_1..e_c..a_n) with e_c in agent j's place
+        """
+        batch, k = obs.shape[0], self.n_actions
+        values = critic.forward_own_action_replaced(
+            obs.repeat(k, 1, 1), others.repeat(k, 1, 1), self._category_actions(batch)
+        )  # (n, k * batch)
+        return values.reshape(self.n_agents, k, batch).permute(2, 0, 1)
+
+    def _expected_objective(self, raw: th.Tensor, values: th.Tensor) -> th.Tensor:
+        """
+        Per-agent objective E_{a_i ~ softmax(raw_i / T)}[values_i(a_i)]: the actor's side of ``"expected"``.
+
+        :param raw: Actor logits, (batch, n_agents, k)
+        :param values: Critic values of each category, (batch, n_agents, k), without gradient
+        :return: (n_agents,) mean over the batch
+        """
+        probs = th.softmax(raw / self.gumbel_temperature, dim=-1)
+        return (probs * values).sum(dim=-1).mean(dim=0)
 
     def _logit_regulariser(self, raw: th.Tensor) -> th.Tensor:
         """(n_agents,) ``logit_reg`` * mean square of each agent's raw actor output."""

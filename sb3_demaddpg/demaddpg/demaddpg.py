@@ -35,8 +35,9 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
     :param env: The environment to learn from (if registered in Gym, can be str); its step infos must carry
         ``info["local_rewards"]`` (n_agents,) and ``info["global_reward"]``
     :param local_weight: Weight of the local critic's term in the actor loss (eq. 15 has 1)
-    :param local_critic: ``"ddpg"`` (eq. 17: one local critic per agent) or ``"td3"`` (the DE-MADDPG paper's twin
-        local critics, clipped double-Q target and target policy smoothing). Smoothing for discrete actions: the
+    :param local_critic: ``"ddpg"`` (eq. 17: one local critic per agent) or ``"td3"`` (default; the DE-MADDPG paper's
+        twin local critics, clipped double-Q target and target policy smoothing: the single local critic of eq. 17
+        overestimates its return while the policy degrades). Smoothing for discrete actions: the
         target action is a one-hot Gumbel-max sample of the target actor's logits at ``gumbel_temperature``
         instead of its argmax
     :param joint_actions: Agent i's term of the global critic in the actor loss is evaluated at ``"replay"``: the
@@ -59,7 +60,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         policy: str | type[DEMADDPGPolicy],
         env: GymEnv | str | None,
         local_weight: float = 1.0,
-        local_critic: LocalCriticMode = "ddpg",
+        local_critic: LocalCriticMode = "td3",
         joint_actions: JointActionMode = "replay",
         target_policy_noise: float = 0.2,
         target_noise_clip: float = 0.5,
@@ -104,7 +105,6 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rates()
-        n = self.n_agents
         actor_losses, global_losses, local_losses = [], [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -137,17 +137,10 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             self._optimize(local_loss, self.local_critic, self.local_critic.n_nets)
 
             # eq. (15), Alg. 1 l. 18: -(Q_psi(s, a_1..pi_i(o_i)..a_n) + local_weight * Q_phi_i(o_i, pi_i(o_i)))
-            raw, policy_actions = self._relaxed_policy_actions(obs)  # (batch, n, act_dim)
-            q_local_pi = self.local_critic(obs, policy_actions)[0]  # (batch, n), first critic as TD3
-            per_agent = -self.local_weight * q_local_pi.mean(dim=0) + self._logit_regulariser(raw)  # (n,)
-            if self.joint_actions == "replay":
-                # (n, batch): row i at (a_1..pi_i(o_i)..a_n)
-                q_global_pi = self.global_critic.forward_own_action_replaced(obs, actions, policy_actions)
-                actor_loss = self._agent_reduce(per_agent - q_global_pi.mean(dim=1))
+            if self._expected_gradient:
+                actor_loss = self._expected_actor_loss(obs, actions)
             else:
-                q_global_pi = self.global_critic(obs[None], policy_actions[None])  # (1, batch)
-                scale = 1.0 if not self.share_parameters else 1.0 / n  # same per-agent weight as "replay"
-                actor_loss = self._agent_reduce(per_agent) - scale * q_global_pi.mean()
+                actor_loss = self._relaxed_actor_loss(obs, actions)
             self._optimize(actor_loss, self.actor, self.actor.n_nets)
 
             # Alg. 1 l. 12 and 20: soft update of all targets
@@ -167,6 +160,34 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self.logger.record("train/global_critic_loss", th.stack(global_losses).mean().item())
         self.logger.record("train/local_critic_loss", th.stack(local_losses).mean().item())
+
+    def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """Eq. (15) through relaxed policy actions (Gumbel-softmax or tanh), summed (or averaged) over agents."""
+        n = self.n_agents
+        raw, policy_actions = self._relaxed_policy_actions(obs)  # (batch, n, act_dim)
+        q_local_pi = self.local_critic(obs, policy_actions)[0]  # (batch, n), first critic as TD3
+        per_agent = -self.local_weight * q_local_pi.mean(dim=0) + self._logit_regulariser(raw)  # (n,)
+        if self.joint_actions == "replay":
+            # (n, batch): row i at (a_1..pi_i(o_i)..a_n)
+            q_global_pi = self.global_critic.forward_own_action_replaced(obs, actions, policy_actions)
+            return self._agent_reduce(per_agent - q_global_pi.mean(dim=1))
+        q_global_pi = self.global_critic(obs[None], policy_actions[None])  # (1, batch)
+        scale = 1.0 if not self.share_parameters else 1.0 / n  # same per-agent weight as "replay"
+        return self._agent_reduce(per_agent) - scale * q_global_pi.mean()
+
+    def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """
+        Eq. (15) in expectation over agent i's own categories (``discrete_gradient="expected"``):
+        -sum_k p_ik (Q_psi(s, a_1..e_k..a_n) + local_weight * Q_phi_i(o_i, e_k)), p_i = softmax(logits_i / T).
+        """
+        raw = self.actor.raw(obs)  # (batch, n, k)
+        with th.no_grad():
+            others = actions if self.joint_actions == "replay" else self.actor(obs)  # replayed or greedy one-hot
+            q_global = self._own_category_values(self.global_critic, obs, others)  # (batch, n, k)
+            k, batch = self.n_actions, obs.shape[0]
+            q_local = self.local_critic(obs.repeat(k, 1, 1), self._category_actions(batch))[0]  # (k * batch, n)
+            values = q_global + self.local_weight * q_local.reshape(k, batch, self.n_agents).permute(1, 2, 0)
+        return self._agent_reduce(self._logit_regulariser(raw) - self._expected_objective(raw, values))
 
     def learn(
         self: SelfDEMADDPG,

@@ -97,9 +97,12 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
             self._optimize(critic_loss, self.critic, self.critic.n_nets)
 
             # eq. (13): agent i ascends Q_i(s, a_1..pi_i(o_i)..a_n), the others' actions replayed
-            raw, policy_actions = self._relaxed_policy_actions(obs)
-            q_pi = self.critic.forward_own_action_replaced(obs, actions, policy_actions)  # (n, batch): row i by critic i
-            actor_loss = self._agent_reduce(-q_pi.mean(dim=1) + self._logit_regulariser(raw))
+            if self._expected_gradient:
+                actor_loss = self._expected_actor_loss(obs, actions)
+            else:
+                raw, policy_actions = self._relaxed_policy_actions(obs)
+                q_pi = self.critic.forward_own_action_replaced(obs, actions, policy_actions)  # (n, batch): row i by critic i
+                actor_loss = self._agent_reduce(-q_pi.mean(dim=1) + self._logit_regulariser(raw))
             self._optimize(actor_loss, self.actor, self.actor.n_nets)
 
             # Soft update of all targets
@@ -111,6 +114,13 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
+
+    def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """Eq. (13) in expectation over agent i's categories (``discrete_gradient="expected"``): sum_k p_ik Q_i(..e_k..)."""
+        raw = self.actor.raw(obs)  # (batch, n, k)
+        with th.no_grad():
+            values = self._own_category_values(self.critic, obs, actions)  # (batch, n, k)
+        return self._agent_reduce(self._logit_regulariser(raw) - self._expected_objective(raw, values))
 
     def learn(
         self: SelfMADDPG,
