@@ -8,6 +8,11 @@ also uses the same first-layer decomposition of the own-action-replaced critic i
 (``CentralCritics.forward_own_action_replaced``), so the two differ only in batching over agents. Before timing,
 one update of each on a fixed minibatch and a fixed RNG state must give the same parameters (n = 4).
 
+The timed update is the paper's: the actors differentiated through the straight-through Gumbel-softmax
+(``discrete_gradient="gumbel"``) and one local critic per agent (``local_critic="ddpg"``), which the loop variant
+writes out; ``--defaults`` times the batched update at the algorithms' defaults instead (``discrete_gradient=
+"expected"``, DEMADDPG's twin local critics), without the loop.
+
 The env is the UAV joint view, ``make_cluster_vec_env(1, n_uavs=n)``: observation (n, 3), ``MultiDiscrete([6] * n)``;
 the replay buffer is pre-filled with random transitions (one-hot actions). Each cell is the median over
 ``--repeats`` interleaved repeats (batched, loop, batched, loop, ...) of the mean of ``--updates`` updates.
@@ -36,6 +41,13 @@ from sb3_demaddpg.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_demaddpg.common.policies import CentralCritics
 
 Algo = MultiAgentOffPolicyAlgorithm
+
+
+#: The configuration the per-agent loop writes out (the paper's update)
+PAPER_UPDATE: dict[str, dict[str, Any]] = {
+    "MADDPG": {"discrete_gradient": "gumbel"},
+    "DEMADDPG": {"discrete_gradient": "gumbel", "local_critic": "ddpg"},
+}
 
 
 def make_model(algo: type[Algo], n: int, buffer_transitions: int = 50_000, seed: int = 0, **kwargs: Any) -> Algo:
@@ -179,7 +191,7 @@ def check_same_update(algo: type[Algo], n: int = 4, batch_size: int = 64) -> Non
     """
     sgd = {"optimizer_class": th.optim.SGD}
     lrs = {"learning_rate": 0.01, "critic_learning_rate": 0.01}
-    models = [make_model(algo, n, buffer_transitions=1_000, policy_kwargs=sgd, **lrs), None]
+    models = [make_model(algo, n, buffer_transitions=1_000, policy_kwargs=sgd, **lrs, **PAPER_UPDATE[algo.__name__]), None]
     models[1] = copy.deepcopy(models[0])
     batch: MultiAgentReplayBufferSamples = models[0].replay_buffer.sample(batch_size)
     for model, update in zip(models, (batched_update, loop_update)):
@@ -211,12 +223,15 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
     parser.add_argument("--batched-only", action="store_true", help="time train() alone (e.g. another version's)")
     parser.add_argument("--quick", action="store_true", help="n in {4, 8}, batch 256, 5 repeats of 3 updates")
+    parser.add_argument("--defaults", action="store_true", help="time the batched update at the defaults (no loop)")
     args = parser.parse_args()
     if args.quick:
         args.n_agents, args.batch_sizes, args.repeats, args.updates = [4, 8], [256], 5, 3
+    args.batched_only = args.batched_only or args.defaults
     th.set_num_threads(args.threads)
     cpu = platform.processor() or platform.machine()
     print(f"torch {th.__version__}, {args.threads} thread(s), {cpu}, python {platform.python_version()}")
+    print("update: the defaults" if args.defaults else f"update: {PAPER_UPDATE}")
     if not args.batched_only:
         for algo in (MADDPG, DEMADDPG):
             check_same_update(algo)
@@ -229,7 +244,7 @@ def main() -> None:
     print("|---|---|---|" + "---|" * (len(variants) + (len(variants) > 1)))
     for algo in (MADDPG, DEMADDPG):
         for n in args.n_agents:
-            model = make_model(algo, n)
+            model = make_model(algo, n, **({} if args.defaults else PAPER_UPDATE[algo.__name__]))
             for batch_size in args.batch_sizes:
                 for update in variants.values():  # warm-up
                     time_updates(update, model, batch_size, 2)

@@ -21,10 +21,9 @@ import numpy as np
 import torch as th
 
 from sb3_demaddpg import DEMADDPG, make_cluster_vec_env
+from sb3_demaddpg.common.callbacks import EVAL_SEED
 from uav_cluster import ClusterEvaluation, FlyToNavigator, RandomController, UAVClusterEnv, evaluate_cluster
 from uav_cluster.render import plot_tracks
-
-EVAL_SEED = 1_000_000  # test episodes never seen in training
 
 
 def rollout_track(policy: Any, seed: int, **config: Any) -> tuple[np.ndarray, dict[str, Any]]:
