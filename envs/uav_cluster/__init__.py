@@ -33,7 +33,9 @@ Discrete actions: 0 = +x, 1 = -x, 2 = +y, 3 = -y, 4 = +z (down), 5 = -z (up), at
 
 Rewards of UAV i at distance d_i from the navigator, with l_max = ``shaping_radius`` (default:
 the link range): ``-exp(d_i / sigma1)`` if d_i > l_max and it did not get closer,
-``exp(d_i / sigma2)`` if d_i > l_max and it got closer, 0 inside l_max (eq. 18); plus ``r_c``
+``exp(d_i / sigma2)`` if d_i > l_max and it got closer (with ``shaping="progress"``, the default,
+times the fraction of ``v_max * dt`` it flew inwards, so that creeping in earns nothing extra),
+0 inside l_max (eq. 18); plus ``r_c``
 if it tried to leave the cube (eq. 20). The global reward is ``r2`` on the step the target is
 reached (eq. 19). ``sigma1 <= sigma2`` is enforced: otherwise flying in and out of l_max earns
 reward forever.
@@ -42,7 +44,7 @@ reward forever.
 
 Every field of :class:`~uav_cluster.config.ClusterConfig` is a keyword of every face:
 ``n_uavs=8, cube_size=100.0, v_max=2.0, dt=1.0, comm_range=30.0 (or a RadioModel),
-shaping_radius=None, max_steps=200, action_mode="discrete", boundary="rebound",
+shaping_radius=None, shaping="progress", max_steps=200, action_mode="discrete", boundary="rebound",
 connectivity="connected", link_dropout=0.0, sigma1=50.0, sigma2=100.0, r2=100.0, r_c=-10.0,
 navigator_velocity=(2.0, 1.0, -0.5), navigator_position=(0.0, 0.0, -100.0),
 observation_units="normalized"``.
