@@ -15,27 +15,14 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import Any
 
-import numpy as np
 import torch as th
 
 from sb3_demaddpg import DEMADDPG, make_cluster_vec_env
 from sb3_demaddpg.common.callbacks import EVAL_SEED
 from uav_cluster import ClusterEvaluation, FlyToNavigator, RandomController, UAVClusterEnv, evaluate_cluster
+from uav_cluster.evaluation import rollout_track
 from uav_cluster.render import plot_tracks
-
-
-def rollout_track(policy: Any, seed: int, **config: Any) -> tuple[np.ndarray, dict[str, Any]]:
-    """One test-env episode of ``policy``: its track (steps + 1, n, 3) in metres and the last info."""
-    env = UAVClusterEnv(boundary="fail", **config)
-    obs, info = env.reset(seed=seed)
-    done = False
-    while not done:
-        action, _ = policy.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-    return env.track, info
 
 
 def _row(name: str, n: int, result: ClusterEvaluation) -> str:

@@ -129,3 +129,24 @@ def evaluate_cluster(
         exceeded=exceeded,
         team_return=team_return,
     )
+
+
+def rollout_track(policy: Predictor, seed: int, **config_kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
+    """
+    One test-env episode (``boundary="fail"``) of a joint-view policy, for pictures like the paper's Fig. 7.
+
+    :param policy: anything with SB3's ``predict``, acting deterministically
+    :param seed: the episode's seed (``evaluate_cluster``'s episode k is seed + k)
+    :param config_kwargs: ClusterConfig fields (``boundary`` is always ``"fail"``)
+    :return: the track in the cluster frame, metres, (steps + 1, n, 3), and the last step's info
+    """
+    from uav_cluster.gym_env import UAVClusterEnv
+
+    env = UAVClusterEnv(**{**config_kwargs, "boundary": "fail"})
+    obs, info = env.reset(seed=seed)
+    done = False
+    while not done:
+        action, _ = policy.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    return env.track, info

@@ -74,7 +74,7 @@ from sb3_demaddpg.experiments.runner import (
     run_grid,
 )
 from uav_cluster.config import ClusterConfig, make_config
-from uav_cluster.gym_env import UAVClusterEnv
+from uav_cluster.evaluation import rollout_track
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -252,24 +252,6 @@ def _of_grid(frame: pd.DataFrame, specs: Sequence[RunSpec]) -> pd.DataFrame:
 def _write_csv(frame: pd.DataFrame, path: Path) -> Path:
     frame.to_csv(path, index=False, float_format="%.6g")
     return path
-
-
-def rollout_track(policy: Any, seed: int, **env_kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
-    """
-    One test-env episode (``boundary="fail"``) of a joint-view policy: its track (steps + 1, n, 3) and last info.
-
-    :param policy: anything with SB3's ``predict``
-    :param seed: the episode's seed
-    :param env_kwargs: ClusterConfig fields
-    """
-    env = UAVClusterEnv(**{**env_kwargs, "boundary": "fail"})
-    obs, info = env.reset(seed=seed)
-    done = False
-    while not done:
-        action, _ = policy.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-    return env.track, info
 
 
 def _fig7(out: Path, spec: RunSpec, run_dir: Path, evaluations: pd.DataFrame) -> list[dict[str, Any]]:
