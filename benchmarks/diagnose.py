@@ -39,9 +39,7 @@ def _load(path: Path) -> DEMADDPG | MADDPG:
 def _category_values(model: DEMADDPG | MADDPG, obs: th.Tensor, greedy: th.Tensor) -> th.Tensor:
     """(batch, n, k): the critics' value of each agent's move, the others' greedy moves kept."""
     if isinstance(model, DEMADDPG):
-        k, batch = model.n_actions, obs.shape[0]
-        local = model.local_critic(obs.repeat(k, 1, 1), model._category_actions(batch))[0]
-        return local.reshape(k, batch, model.n_agents).permute(1, 2, 0)
+        return model.local_critic.forward_categories(obs, model.n_actions)
     return model._own_category_values(model.critic, obs, greedy)
 
 

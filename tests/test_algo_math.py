@@ -10,7 +10,7 @@ from torch.nn import functional as F
 
 from sb3_demaddpg import DEMADDPG, MADDPG
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
-from sb3_demaddpg.common.distributions import gumbel_softmax
+from sb3_demaddpg.common.distributions import gumbel_max_onehot, gumbel_softmax
 from sb3_demaddpg.common.layers import BatchedMLP, clip_grad_norm_per_net
 
 th.set_num_threads(1)
@@ -51,6 +51,15 @@ def test_straight_through_gumbel_softmax():
     assert logits.grad is not None and logits.grad.abs().sum() > 0
     soft = gumbel_softmax(logits, hard=False)
     assert th.all((soft > 0) & (soft < 1))
+
+
+def test_gumbel_max_samples_the_softmax_distribution():
+    th.manual_seed(0)
+    logits = th.tensor([[2.0, 0.0, -1.0, 0.5]]).expand(40_000, -1)
+    sample = gumbel_max_onehot(logits)
+    np.testing.assert_array_equal(sample.sum(-1).numpy(), 1.0)
+    frequencies = sample.mean(dim=0)
+    th.testing.assert_close(frequencies, th.softmax(logits[0], dim=-1), atol=0.01, rtol=0.0)
 
 
 @pytest.mark.parametrize("discrete", [True, False])
@@ -236,8 +245,9 @@ def test_maddpg_team_vs_individual_targets():
     assert any(not th.allclose(a, b) for a, b in zip(team, indiv))
 
 
+@pytest.mark.parametrize("share_parameters", [False, True])
 @pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
-def test_expected_discrete_gradient_equals_reference(algo):
+def test_expected_discrete_gradient_equals_reference(algo, share_parameters):
     """discrete_gradient="expected": the actor loss is -sum_k p_ik Q(.., e_k in agent i's place, ..), written out."""
     kwargs = {"local_weight": 0.7} if algo is DEMADDPG else {}
     model = algo(
@@ -245,6 +255,7 @@ def test_expected_discrete_gradient_equals_reference(algo):
         make_gather_vec_env(1, discrete=True),
         discrete_gradient="expected",
         gumbel_temperature=0.8,
+        share_parameters=share_parameters,
         **kwargs,
         **FAST,
     )
@@ -269,6 +280,8 @@ def test_expected_discrete_gradient_equals_reference(algo):
                 q = q + 0.7 * model.local_critic(obs, joint)[0][:, i]
             reference = reference - (probs[:, i, c] * q.detach()).mean()
     reference = reference + model._logit_regulariser(raw).sum()
+    if share_parameters:  # one shared actor: the agents' losses are averaged, not summed
+        reference = reference / n
     loss = model._expected_actor_loss(obs, actions)
     th.testing.assert_close(loss, reference, rtol=1e-5, atol=1e-5)
     model.actor.zero_grad()
@@ -277,7 +290,7 @@ def test_expected_discrete_gradient_equals_reference(algo):
     grads = [p.grad for p in critic.parameters()]
     assert all(gr is None or th.count_nonzero(gr) == 0 for gr in grads)  # the critics are constants here
     first = next(model.actor.parameters())
-    assert all(first.grad[i].abs().sum() > 0 for i in range(n))  # every actor moves
+    assert all(first.grad[i].abs().sum() > 0 for i in range(first.shape[0]))  # every actor moves
 
 
 def test_expected_gradient_global_term_alone_reaches_every_actor():

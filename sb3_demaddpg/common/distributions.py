@@ -14,6 +14,20 @@ def onehot_from_logits(logits: th.Tensor) -> th.Tensor:
     return F.one_hot(logits.argmax(dim=-1), logits.shape[-1]).to(logits.dtype)
 
 
+def gumbel_max_onehot(logits: th.Tensor) -> th.Tensor:
+    """
+    A one-hot sample of the categorical distribution softmax(logits), by the Gumbel-max trick (no gradient).
+
+    It is the forward value of ``gumbel_softmax(logits, T, hard=True)`` at any temperature T, without the softmax.
+
+    :param logits: Unnormalised log-probabilities, (..., k)
+    :return: (..., k) float one-hot of argmax(logits + Gumbel(0, 1) noise)
+    """
+    # Gumbel(0, 1) noise: -log(-log(U)), U ~ U[0, 1)
+    uniform = th.rand_like(logits)
+    return onehot_from_logits(logits - uniform.log_().neg_().log_())
+
+
 def gumbel_softmax(logits: th.Tensor, temperature: float = 1.0, hard: bool = True) -> th.Tensor:
     """
     Gumbel-softmax sample (Jang et al. 2017; Maddison et al. 2017), as openai/maddpg relaxes discrete actions.

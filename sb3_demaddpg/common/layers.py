@@ -84,21 +84,28 @@ class BatchedMLP(nn.Module):
         # shared parameters: (k, batch, in) -> (1, k * batch, in) -> (k, batch, out)
         return self.net(x.reshape(1, k * batch, -1)).reshape(k, batch, -1)
 
-    def forward_hidden(self, h: th.Tensor) -> th.Tensor:
+    def forward_hidden(self, h: th.Tensor, n_first: int | None = None) -> th.Tensor:
         """
         The networks from the first layer's output (pre-activation) on, for callers that compute the first layer
-        themselves (``CentralCritics.forward_own_action_replaced``).
+        themselves (``CentralCritics.forward_own_action_replaced``, the critics' per-category values).
 
-        :param h: First-layer outputs, (n_nets, batch, hidden), or (k, batch, hidden) when ``n_nets == 1``
-        :return: (n_nets or k, batch, output_dim)
+        :param h: First-layer outputs, (n_used, batch, hidden), or (k, batch, hidden) when ``n_used == 1``
+        :param n_first: Evaluate only the first ``n_first`` stacked nets (default: all ``n_nets``)
+        :return: (n_used or k, batch, output_dim)
         """
+        n_used = self.n_nets if n_first is None else n_first
+        if not 1 <= n_used <= self.n_nets:
+            raise ValueError(f"n_first must be in [1, {self.n_nets}], got {n_first}")
         k, batch = h.shape[0], h.shape[1]
-        if k != self.n_nets:
-            if self.n_nets != 1:
-                raise ValueError(f"BatchedMLP with n_nets={self.n_nets} got an input with leading dimension {k}")
+        if k != n_used:
+            if n_used != 1:
+                raise ValueError(f"BatchedMLP evaluating {n_used} nets got an input with leading dimension {k}")
             h = h.reshape(1, k * batch, -1)
         for module in itertools.islice(self.net, 1, None):
-            h = module(h)
+            if isinstance(module, BatchedLinear):
+                h = th.baddbmm(module.bias[:n_used], h, module.weight[:n_used])
+            else:
+                h = module(h)
         return h.reshape(k, batch, -1)
 
     def forward_net(self, x: th.Tensor, index: int) -> th.Tensor:

@@ -400,25 +400,16 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         """Whether the actor's update is the exact expectation over its discrete actions."""
         return self.discrete and self.discrete_gradient == "expected"
 
-    def _category_actions(self, batch: int) -> th.Tensor:
-        """Every category as a one-hot action of every agent, stacked over the batch: (k * batch, n_agents, k)."""
-        eye = th.eye(self.n_actions, device=self.device)
-        return eye[:, None, None, :].expand(-1, batch, self.n_agents, -1).reshape(-1, self.n_agents, self.n_actions)
-
     def _own_category_values(self, critic: CentralCritics, obs: th.Tensor, others: th.Tensor) -> th.Tensor:
         """
         Centralised critic j's value of agent j taking each category, the other agents' actions kept.
 
-        :param critic: Critics with ``forward_own_action_replaced`` (per-agent, shared or one global critic)
+        :param critic: Critics with ``forward_own_categories`` (per-agent, shared or one global critic)
         :param obs: (batch, n_agents, obs_dim)
         :param others: The other agents' actions, (batch, n_agents, k)
         :return: (batch, n_agents, k): entry (b, j, c) = Q_j(s, a_1..e_c..a_n) with e_c in agent j's place
         """
-        batch, k = obs.shape[0], self.n_actions
-        values = critic.forward_own_action_replaced(
-            obs.repeat(k, 1, 1), others.repeat(k, 1, 1), self._category_actions(batch)
-        )  # (n, k * batch)
-        return values.reshape(self.n_agents, k, batch).permute(2, 0, 1)
+        return critic.forward_own_categories(obs, others)
 
     def _expected_objective(self, raw: th.Tensor, values: th.Tensor) -> th.Tensor:
         """
@@ -428,8 +419,10 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         :param values: Critic values of each category, (batch, n_agents, k), without gradient
         :return: (n_agents,) mean over the batch
         """
-        probs = th.softmax(raw / self.gumbel_temperature, dim=-1)
-        return (probs * values).sum(dim=-1).mean(dim=0)
+        # softmax written out: sum_k e_k v_k / sum_k e_k, with e = exp(raw / T - max); cheaper than F.softmax on k = 6
+        scaled = raw / self.gumbel_temperature
+        weights = (scaled - scaled.detach().amax(dim=-1, keepdim=True)).exp()
+        return ((weights * values).sum(dim=-1) / weights.sum(dim=-1)).mean(dim=0)
 
     def _logit_regulariser(self, raw: th.Tensor) -> th.Tensor:
         """(n_agents,) ``logit_reg`` * mean square of each agent's raw actor output."""

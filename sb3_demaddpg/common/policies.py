@@ -139,6 +139,34 @@ class CentralCritics(nn.Module):
         delta = th.bmm((policy_actions - actions).transpose(0, 1), w_own)  # (n, batch, hidden)
         return self.q_net.forward_hidden(base + delta).squeeze(-1)
 
+    @th.no_grad()
+    def forward_own_categories(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """
+        Critic j's value of agent j taking each of its ``k`` discrete actions, the other agents' actions kept.
+
+        Equals ``forward_own_action_replaced`` with every one-hot ``e_c`` in agent j's place, one ``c`` at a time, but
+        the first layer is computed once per sample: ``h_jc = [s, a] W + b + (e_c - a_j) W_{a_j}``, where ``e_c W_{a_j}``
+        is row ``c`` of agent j's action block. No gradient (the values weight the actor's expected objective).
+
+        :param obs: Joint observation, (batch, n_agents, obs_dim)
+        :param actions: Joint one-hot actions, (batch, n_agents, k)
+        :return: (batch, n_agents, k): entry (b, j, c) = Q_j(s, a_1..e_c..a_n)
+        """
+        batch, n, k = actions.shape
+        first: BatchedLinear = self.q_net.net[0]  # type: ignore[assignment]
+        joint_dim = n * (obs.shape[-1] + k)
+        x = th.cat([obs.reshape(batch, -1), actions.reshape(batch, -1)], dim=-1)  # (batch, joint_dim)
+        base = th.matmul(x, first.weight[:, :joint_dim]) + first.bias  # (n_nets, batch, hidden)
+        if self.agent_id:
+            base = base + first.weight[0, joint_dim:].unsqueeze(1)
+        w_act = first.weight[:, joint_dim - n * k : joint_dim].reshape(self.n_nets, n, k, -1)
+        w_own = w_act[0] if self.n_nets == 1 else w_act.diagonal(dim1=0, dim2=1).permute(2, 0, 1)  # (n, k, hidden)
+        # (n, batch, hidden): a_j W_{a_j}, taken out again
+        replayed = th.bmm(actions.transpose(0, 1), w_own)
+        h = (base - replayed).unsqueeze(2) + w_own.unsqueeze(1)  # (n, batch, k, hidden)
+        values = self.q_net.forward_hidden(h.reshape(n, batch * k, -1))  # (n, batch * k, 1)
+        return values.reshape(n, batch, k).transpose(0, 1)
+
 
 class LocalCritics(nn.Module):
     """
@@ -187,6 +215,32 @@ class LocalCritics(nn.Module):
             # (n_critics * n_agents, batch, in), critic-major
             x = x.repeat(self.n_critics, 1, 1)
         return self.q_net(x).reshape(self.n_critics, self.n_agents, batch).transpose(1, 2)
+
+    @th.no_grad()
+    def forward_categories(self, obs: th.Tensor, n_actions: int) -> th.Tensor:
+        """
+        The first local critic of every agent on each of its ``n_actions`` one-hot actions (no gradient).
+
+        The first layer is linear in the action, so it is computed once per observation and row ``c`` of the
+        action block is added for category ``c``: ``h_c = o W_o + b + W_a[c]``.
+
+        :param obs: (batch, n_agents, obs_dim)
+        :param n_actions: Number of discrete actions k (the action row is a one-hot of size k)
+        :return: (batch, n_agents, k): entry (b, i, c) = Q_phi_i(o_i, e_c)
+        """
+        batch, n, obs_dim = obs.shape
+        first: BatchedLinear = self.q_net.net[0]  # type: ignore[assignment]
+        m = self.n_agent_nets  # the first critic of each agent: nets 0..m-1 (critic-major)
+        w_obs, w_act, bias = first.weight[:m, :obs_dim], first.weight[:m, obs_dim:], first.bias[:m]
+        if m == 1:
+            h_obs = th.matmul(obs.reshape(1, batch * n, obs_dim), w_obs) + bias  # (1, batch * n, hidden)
+            h = h_obs.reshape(batch * n, 1, -1) + w_act.reshape(1, n_actions, -1)  # (batch * n, k, hidden)
+            values = self.q_net.forward_hidden(h.reshape(1, batch * n * n_actions, -1), n_first=1)
+            return values.reshape(batch, n, n_actions)
+        h_obs = th.baddbmm(bias, obs.transpose(0, 1), w_obs)  # (n, batch, hidden)
+        h = h_obs.unsqueeze(2) + w_act.unsqueeze(1)  # (n, batch, k, hidden)
+        values = self.q_net.forward_hidden(h.reshape(m, batch * n_actions, -1), n_first=m)  # (n, batch * k, 1)
+        return values.reshape(n, batch, n_actions).transpose(0, 1)
 
 
 class ExportedActor(nn.Module):

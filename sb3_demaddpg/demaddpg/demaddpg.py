@@ -7,7 +7,7 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
-from sb3_demaddpg.common.distributions import gumbel_softmax
+from sb3_demaddpg.common.distributions import gumbel_max_onehot
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm, _check_range
 from sb3_demaddpg.common.policies import CentralCritics, LocalCritics
 from sb3_demaddpg.demaddpg.policies import DEMADDPGPolicy, MlpPolicy
@@ -38,8 +38,8 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
     :param local_critic: ``"ddpg"`` (eq. 17: one local critic per agent) or ``"td3"`` (default; the DE-MADDPG paper's
         twin local critics, clipped double-Q target and target policy smoothing: the single local critic of eq. 17
         overestimates its return while the policy degrades). Smoothing for discrete actions: the
-        target action is a one-hot Gumbel-max sample of the target actor's logits at ``gumbel_temperature``
-        instead of its argmax
+        target action is a one-hot Gumbel-max sample of the target actor's categorical distribution instead of its
+        argmax
     :param joint_actions: Agent i's term of the global critic in the actor loss is evaluated at ``"replay"``: the
         replayed actions of the other agents (eq. 15; one global-critic pass over n_agents * batch), or
         ``"policy"``: all agents' current policy actions at once (one pass over the batch, cheaper)
@@ -96,7 +96,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
     def _smoothed_target_actions(self, next_obs: th.Tensor, next_actions: th.Tensor) -> th.Tensor:
         """TD3's target policy smoothing for the local critics; (batch, n, act_dim)."""
         if self.discrete:
-            return gumbel_softmax(self.actor_target.raw(next_obs), self.gumbel_temperature, hard=True)
+            return gumbel_max_onehot(self.actor_target.raw(next_obs))
         noise = (
             th.randn_like(next_actions).mul_(self.target_policy_noise).clamp_(-self.target_noise_clip, self.target_noise_clip)
         )
@@ -184,9 +184,8 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         with th.no_grad():
             others = actions if self.joint_actions == "replay" else self.actor(obs)  # replayed or greedy one-hot
             q_global = self._own_category_values(self.global_critic, obs, others)  # (batch, n, k)
-            k, batch = self.n_actions, obs.shape[0]
-            q_local = self.local_critic(obs.repeat(k, 1, 1), self._category_actions(batch))[0]  # (k * batch, n)
-            values = q_global + self.local_weight * q_local.reshape(k, batch, self.n_agents).permute(1, 2, 0)
+            q_local = self.local_critic.forward_categories(obs, self.n_actions)  # (batch, n, k), first critic as TD3
+            values = q_global + self.local_weight * q_local
         return self._agent_reduce(self._logit_regulariser(raw) - self._expected_objective(raw, values))
 
     def learn(
