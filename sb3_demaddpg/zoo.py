@@ -14,7 +14,8 @@ rl-zoo3's own ``train`` / ``enjoy`` entry points, so every rl-zoo3 flag works. W
   training env's kwargs). ``enjoy`` runs the test env too unless ``--env-kwargs boundary:"'rebound'"`` says otherwise.
 - The Optuna objective is the eval success rate, ties broken by fewer steps to connect
   (:func:`~sb3_demaddpg.common.callbacks.success_score`); each trial records its worker (``host:pid``) and its last
-  evaluation's metrics as user attributes.
+  evaluation's metrics as user attributes. Trials are seeded with ``--seed`` (rl-zoo3 leaves them unseeded), so the
+  trials of a sweep, and two algorithms' sweeps, differ by their hyperparameters only.
 
 For every env:
 
@@ -428,7 +429,7 @@ class ClusterExperimentManager(ExperimentManager):
         model = ALGOS[self.algo](
             env=env,
             tensorboard_log=None,
-            seed=None,  # trials are not seeded (as rl-zoo3)
+            seed=self.seed,  # --seed: every trial trains on the same draws as the env (rl-zoo3 leaves trials unseeded)
             verbose=self.verbose if self.verbose >= 2 else 0,
             device=self.device,
             **kwargs,

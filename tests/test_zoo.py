@@ -291,3 +291,29 @@ def test_two_workers_tune_one_journal_study(tmp_path: Path) -> None:
     params = study.trials[1].params
     assert model.tau == params["tau"] and model.batch_size == 2 ** params["batch_size_pow"]
     assert model.local_weight == params["local_weight"]
+
+
+def test_tune_benchmark_runs_the_same_candidates_for_both_algorithms(tmp_path: Path) -> None:
+    import importlib.util
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "tune.py"
+    module_spec = importlib.util.spec_from_file_location("tune", path)
+    assert module_spec is not None and module_spec.loader is not None
+    tune = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(tune)
+    argv = ["--budget", "128", "--eval-interval", "64", "--eval-episodes", "4", "--candidates", "defaults", "clr3e-4"]
+    argv += ["--out", str(tmp_path), "--zoo-args", "-params n_envs:4 learning_starts:16 --env-kwargs n_uavs:3 max_steps:10"]
+    text = tune.main(argv)
+    assert text.count("| defaults | (defaults) |") == 2 and text.count("| clr3e-4 | critic_learning_rate=0.0003 |") == 2
+    for algo in ("demaddpg", "maddpg"):
+        study = optuna.load_study(study_name=f"{algo}-sweep", storage=tune.storage_of(tmp_path, algo))
+        trials = study.get_trials(states=[optuna.trial.TrialState.COMPLETE])
+        assert {t.user_attrs["candidate"]: t.params["critic_learning_rate"] for t in trials} == {
+            "defaults": 1e-3,
+            "clr3e-4": 3e-4,
+        }
+    # Rerun: nothing left to do, no trial added
+    tune.main(argv)
+    assert len(optuna.load_study(study_name="maddpg-sweep", storage=tune.storage_of(tmp_path, "maddpg")).trials) == 2
+    with pytest.raises(ValueError, match="candidate must be one of"):
+        tune.candidate_params("maddpg", "nope")

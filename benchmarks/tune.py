@@ -1,0 +1,185 @@
+"""Hyperparameter sweep of both algorithms through the zoo's Optuna tuning, with the same candidates and seed.
+
+One Optuna study per algorithm (a journal file, so it resumes) gets the same candidate settings enqueued as trials;
+``python -m sb3_demaddpg.zoo train --optimize`` workers then run them: rl-zoo3's own tuning loop, with this
+package's samplers, the test-env evaluation and the objective of the zoo (success rate, ties broken by fewer steps to
+connect, at the last evaluation). Every trial is seeded with ``--seed``, so candidates and algorithms differ by their
+hyperparameters only. A candidate names the sampler parameters it changes; the others take the shared defaults.
+
+Usage::
+
+    python benchmarks/tune.py --algos demaddpg maddpg --budget 200000 --eval-interval 20000 --seed 105 \\
+        --workers 2 --out runs/tune
+
+Rerun the same command after an interruption: finished trials are kept, an interrupted one is run again. Prints, per
+algorithm, one row per candidate: its changes, success rate and steps to connect at the last evaluation, the lowest
+success rate from half the budget on, and the trial's wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+from optuna.storages.journal import JournalFileBackend
+from optuna.trial import TrialState
+
+# The sampler's parameters (sb3_demaddpg.zoo._sample_shared) at the shared defaults of MultiAgentOffPolicyAlgorithm
+DEFAULT_PARAMS: dict[str, Any] = {
+    "learning_rate": 3e-4,
+    "critic_learning_rate": 1e-3,
+    "batch_size_pow": 8,
+    "tau": 0.005,
+    "one_minus_gamma": 0.01,
+    "net_arch": "small",
+    "gumbel_temperature": 1.0,
+    "discrete_gradient": "expected",
+    "exploration_noise": 0.1,
+    "train_freq": 1,
+    "gradient_steps": 1,
+    "share_parameters": False,
+}
+ALGO_PARAMS: dict[str, dict[str, Any]] = {"demaddpg": {"local_weight": 1.0}, "maddpg": {}}
+
+# The sweep: what each candidate changes from the defaults (the suspects of the collapse study: critic learning
+# rate, update ratio, target speed, actor learning rate, batch size)
+CANDIDATES: dict[str, dict[str, Any]] = {
+    "defaults": {},
+    "clr3e-4": {"critic_learning_rate": 3e-4},
+    "clr3e-4,tf2": {"critic_learning_rate": 3e-4, "train_freq": 2},
+    "clr3e-4,b128": {"critic_learning_rate": 3e-4, "batch_size_pow": 7},
+    "clr3e-4,tau0.01": {"critic_learning_rate": 3e-4, "tau": 0.01},
+    "clr3e-4,lr1e-4": {"critic_learning_rate": 3e-4, "learning_rate": 1e-4},
+}
+
+
+def candidate_params(algo: str, name: str) -> dict[str, Any]:
+    """
+    The full sampler parameters of candidate ``name`` for ``algo``.
+
+    :param algo: ``"demaddpg"`` or ``"maddpg"``
+    :param name: A key of ``CANDIDATES``
+    """
+    if algo not in ALGO_PARAMS:
+        raise ValueError(f"algo must be one of {sorted(ALGO_PARAMS)}, got {algo!r}")
+    if name not in CANDIDATES:
+        raise ValueError(f"candidate must be one of {sorted(CANDIDATES)}, got {name!r}")
+    return {**DEFAULT_PARAMS, **ALGO_PARAMS[algo], **CANDIDATES[name]}
+
+
+def storage_of(out: Path, algo: str) -> optuna.storages.JournalStorage:
+    """The journal storage of ``algo``'s study under ``out``."""
+    return optuna.storages.JournalStorage(JournalFileBackend(str(out / f"{algo}.log")))
+
+
+def prepare_study(out: Path, algo: str, names: Sequence[str]) -> int:
+    """
+    Create (or reopen) the study of ``algo`` and enqueue the candidates it has not run yet.
+
+    A trial left running by an interrupted sweep is marked failed and its candidate enqueued again.
+
+    :return: the number of trials the study must hold when the sweep is done
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    storage = storage_of(out, algo)
+    study = optuna.create_study(study_name=f"{algo}-sweep", storage=storage, load_if_exists=True, direction="maximize")
+    for trial in study.get_trials(deepcopy=False, states=[TrialState.RUNNING]):
+        storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)
+    done = {t.user_attrs.get("candidate") for t in study.get_trials(states=[TrialState.COMPLETE, TrialState.WAITING])}
+    for name in names:
+        if name not in done:
+            study.enqueue_trial(candidate_params(algo, name), user_attrs={"candidate": name})
+    counted = study.get_trials(states=[TrialState.COMPLETE, TrialState.PRUNED])
+    return len(counted) + sum(1 for t in study.get_trials(states=[TrialState.WAITING]))
+
+
+def worker_command(
+    algo: str, out: Path, total_trials: int, budget: int, eval_interval: int, seed: int, eval_episodes: int = 100
+) -> list[str]:
+    """The zoo's tuning command line of one worker."""
+    return [
+        sys.executable, "-m", "sb3_demaddpg.zoo", "train", "--algo", algo, "--env", "UAVCluster-v0", "-optimize",
+        "--storage", str(out / f"{algo}.log"), "--study-name", f"{algo}-sweep", "--max-total-trials", str(total_trials),
+        "--n-trials", str(total_trials), "-n", str(budget), "--n-evaluations", str(budget // eval_interval),
+        "--eval-episodes", str(eval_episodes), "--sampler", "random", "--pruner", "none", "--no-optim-plots",
+        "--num-threads", "1",
+        "--seed", str(seed), "--optimization-log-path", str(out / algo / "trials"), "-f", str(out / algo / "logs"),
+        "--verbose", "0",
+    ]  # fmt: skip
+
+
+def lowest_late_success(out: Path, algo: str, number: int) -> float:
+    """Lowest success rate of trial ``number`` from half its evaluations on (NaN when it wrote none)."""
+    path = out / algo / "trials" / f"trial_{number}" / "evaluations.npz"
+    if not path.exists():
+        return float("nan")
+    successes = np.load(path)["successes"].mean(axis=1)
+    return float(successes[len(successes) // 2 :].min())
+
+
+def table(out: Path, algo: str) -> str:
+    """Markdown table of the finished trials of ``algo``'s study."""
+    study = optuna.load_study(study_name=f"{algo}-sweep", storage=storage_of(out, algo))
+    rows = [
+        "| candidate | changes | success | steps to connect | lowest success, 2nd half | wall (s) |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for trial in study.get_trials(states=[TrialState.COMPLETE]):
+        name = trial.user_attrs.get("candidate", f"trial {trial.number}")
+        changes = ", ".join(f"{k}={v}" for k, v in CANDIDATES.get(name, {}).items()) or "(defaults)"
+        steps = trial.user_attrs.get("mean_steps_to_connect")
+        assert trial.datetime_start is not None and trial.datetime_complete is not None
+        wall = (trial.datetime_complete - trial.datetime_start).total_seconds()
+        rows.append(
+            f"| {name} | {changes} | {trial.user_attrs['success_rate']:.2f} | "
+            f"{'-' if steps is None else f'{steps:.1f}'} | {lowest_late_success(out, algo, trial.number):.2f} | {wall:.0f} |"
+        )
+    return "\n".join(rows)
+
+
+def main(argv: Sequence[str] | None = None) -> str:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--algos", nargs="+", default=["demaddpg", "maddpg"], choices=sorted(ALGO_PARAMS))
+    parser.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=list(CANDIDATES))
+    parser.add_argument("--budget", type=int, default=200_000, help="env steps per trial")
+    parser.add_argument("--eval-interval", type=int, default=20_000, help="env steps between evaluations")
+    parser.add_argument("--eval-episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=105, help="seed of every trial")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (split over the algorithms)")
+    parser.add_argument("--out", default="runs/tune")
+    parser.add_argument("--zoo-args", default="", help="more arguments of the zoo's train command, one string")
+    parser.add_argument("--report", action="store_true", help="print the tables only")
+    args = parser.parse_args(argv)
+    if args.budget <= 0 or args.eval_interval <= 0 or args.budget % args.eval_interval:
+        parser.error("--budget and --eval-interval must be positive, the budget a multiple of the interval")
+    if args.workers < 1:
+        parser.error("--workers must be at least 1")
+    out = Path(args.out)
+    if not args.report:
+        totals = {algo: prepare_study(out, algo, args.candidates) for algo in args.algos}
+        per_algo = max(1, args.workers // len(args.algos))
+        workers = [
+            subprocess.Popen(
+                worker_command(algo, out, totals[algo], args.budget, args.eval_interval, args.seed, args.eval_episodes)
+                + shlex.split(args.zoo_args)
+            )
+            for algo in args.algos
+            for _ in range(per_algo)
+        ]
+        codes = [worker.wait() for worker in workers]
+        if any(codes):
+            raise SystemExit(f"a tuning worker failed (exit codes {codes})")
+    text = "\n".join(f"\n### {algo}\n\n{table(out, algo)}" for algo in args.algos)
+    print(text)
+    return text
+
+
+if __name__ == "__main__":
+    main()
