@@ -8,12 +8,12 @@ hyperparameters only. A candidate names the sampler parameters it changes; the o
 
 Usage::
 
-    python benchmarks/tune.py --algos demaddpg maddpg --budget 200000 --eval-interval 20000 --seed 105 \\
+    python benchmarks/tune.py --algos demaddpg maddpg --budget 400000 --eval-interval 20000 --seed 105 \\
         --workers 2 --out runs/tune
 
 Rerun the same command after an interruption: finished trials are kept, an interrupted one is run again. Prints, per
 algorithm, one row per candidate: its changes, success rate and steps to connect at the last evaluation, the lowest
-success rate from half the budget on, and the trial's wall time.
+success rate from ``--hold-from`` env steps on, and the trial's wall time.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ DEFAULT_PARAMS: dict[str, Any] = {
     "learning_rate": 3e-4,
     "critic_learning_rate": 1e-3,
     "batch_size_pow": 8,
+    "buffer_size": 200_000,
     "tau": 0.005,
     "one_minus_gamma": 0.01,
     "net_arch": "small",
@@ -48,15 +49,13 @@ DEFAULT_PARAMS: dict[str, Any] = {
 }
 ALGO_PARAMS: dict[str, dict[str, Any]] = {"demaddpg": {"local_weight": 1.0}, "maddpg": {}}
 
-# The sweep: what each candidate changes from the defaults (the suspects of the collapse study: critic learning
-# rate, update ratio, target speed, actor learning rate, batch size)
+# The sweep: what each candidate changes from the defaults (the suspects of the collapse study: a critic as fast as
+# the actor's targets move, the replay buffer forgetting the early, diverse experience once full, the update ratio)
 CANDIDATES: dict[str, dict[str, Any]] = {
     "defaults": {},
     "clr3e-4": {"critic_learning_rate": 3e-4},
-    "clr3e-4,tf2": {"critic_learning_rate": 3e-4, "train_freq": 2},
-    "clr3e-4,b128": {"critic_learning_rate": 3e-4, "batch_size_pow": 7},
-    "clr3e-4,tau0.01": {"critic_learning_rate": 3e-4, "tau": 0.01},
-    "clr3e-4,lr1e-4": {"critic_learning_rate": 3e-4, "learning_rate": 1e-4},
+    "clr3e-4,buf1M": {"critic_learning_rate": 3e-4, "buffer_size": 1_000_000},
+    "clr3e-4,buf1M,tf2": {"critic_learning_rate": 3e-4, "buffer_size": 1_000_000, "train_freq": 2},
 }
 
 
@@ -115,20 +114,21 @@ def worker_command(
     ]  # fmt: skip
 
 
-def lowest_late_success(out: Path, algo: str, number: int) -> float:
-    """Lowest success rate of trial ``number`` from half its evaluations on (NaN when it wrote none)."""
+def lowest_success_from(out: Path, algo: str, number: int, start: int) -> float:
+    """Lowest success rate of trial ``number`` at the evaluations from ``start`` env steps on (NaN: none)."""
     path = out / algo / "trials" / f"trial_{number}" / "evaluations.npz"
     if not path.exists():
         return float("nan")
-    successes = np.load(path)["successes"].mean(axis=1)
-    return float(successes[len(successes) // 2 :].min())
+    data = np.load(path)
+    late = data["successes"].mean(axis=1)[data["timesteps"] >= start]
+    return float(late.min()) if late.size else float("nan")
 
 
-def table(out: Path, algo: str) -> str:
+def table(out: Path, algo: str, hold_from: int) -> str:
     """Markdown table of the finished trials of ``algo``'s study."""
     study = optuna.load_study(study_name=f"{algo}-sweep", storage=storage_of(out, algo))
     rows = [
-        "| candidate | changes | success | steps to connect | lowest success, 2nd half | wall (s) |",
+        f"| candidate | changes | success | steps to connect | lowest success from {hold_from:,} steps | wall (s) |",
         "|---|---|---:|---:|---:|---:|",
     ]
     for trial in study.get_trials(states=[TrialState.COMPLETE]):
@@ -139,7 +139,8 @@ def table(out: Path, algo: str) -> str:
         wall = (trial.datetime_complete - trial.datetime_start).total_seconds()
         rows.append(
             f"| {name} | {changes} | {trial.user_attrs['success_rate']:.2f} | "
-            f"{'-' if steps is None else f'{steps:.1f}'} | {lowest_late_success(out, algo, trial.number):.2f} | {wall:.0f} |"
+            f"{'-' if steps is None else f'{steps:.1f}'} | {lowest_success_from(out, algo, trial.number, hold_from):.2f} | "
+            f"{wall:.0f} |"
         )
     return "\n".join(rows)
 
@@ -148,9 +149,10 @@ def main(argv: Sequence[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algos", nargs="+", default=["demaddpg", "maddpg"], choices=sorted(ALGO_PARAMS))
     parser.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=list(CANDIDATES))
-    parser.add_argument("--budget", type=int, default=200_000, help="env steps per trial")
+    parser.add_argument("--budget", type=int, default=400_000, help="env steps per trial")
     parser.add_argument("--eval-interval", type=int, default=20_000, help="env steps between evaluations")
     parser.add_argument("--eval-episodes", type=int, default=100)
+    parser.add_argument("--hold-from", type=int, default=100_000, help="env steps from which lowest success counts")
     parser.add_argument("--seed", type=int, default=105, help="seed of every trial")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (split over the algorithms)")
     parser.add_argument("--out", default="runs/tune")
@@ -176,7 +178,7 @@ def main(argv: Sequence[str] | None = None) -> str:
         codes = [worker.wait() for worker in workers]
         if any(codes):
             raise SystemExit(f"a tuning worker failed (exit codes {codes})")
-    text = "\n".join(f"\n### {algo}\n\n{table(out, algo)}" for algo in args.algos)
+    text = "\n".join(f"\n### {algo}\n\n{table(out, algo, args.hold_from)}" for algo in args.algos)
     print(text)
     return text
 

@@ -113,6 +113,7 @@ def _sample_shared(trial: optuna.Trial) -> dict[str, Any]:
         "critic_learning_rate": trial.suggest_float("critic_learning_rate", 1e-4, 3e-3, log=True),
         # 64 .. 1024
         "batch_size_pow": trial.suggest_int("batch_size_pow", 6, 10),
+        "buffer_size": trial.suggest_categorical("buffer_size", [100_000, 200_000, 1_000_000]),
         "tau": trial.suggest_float("tau", 1e-3, 0.1, log=True),
         "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-3, 0.05, log=True),
         "net_arch": trial.suggest_categorical("net_arch", list(NET_ARCHS)),
@@ -131,8 +132,8 @@ def _sample_shared(trial: optuna.Trial) -> dict[str, Any]:
 
 def sample_maddpg_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Optuna sampler of MADDPG: learning rates, batch size, tau, gamma, network sizes, Gumbel temperature, discrete
-    gradient, exploration, train_freq / gradient_steps, share_parameters.
+    Optuna sampler of MADDPG: learning rates, batch size, replay buffer size, tau, gamma, network sizes, Gumbel
+    temperature, discrete gradient, exploration, train_freq / gradient_steps, share_parameters.
 
     :param trial: The Optuna trial
     :param n_actions: rl-zoo3's action count (unused: the joint action's shape comes from the env)

@@ -51,6 +51,12 @@ def test_straight_through_gumbel_softmax():
     assert logits.grad is not None and logits.grad.abs().sum() > 0
     soft = gumbel_softmax(logits, hard=False)
     assert th.all((soft > 0) & (soft < 1))
+    th.testing.assert_close(soft.sum(-1), th.ones(64))
+    # the forward one-hot is a sample of softmax(logits), whatever the temperature
+    th.manual_seed(0)
+    many = th.tensor([[1.0, -0.5, 0.0, 2.0, 0.3]]).expand(40_000, -1)
+    frequencies = gumbel_softmax(many, temperature=0.5, hard=True).mean(dim=0)
+    th.testing.assert_close(frequencies, th.softmax(many[0], dim=-1), atol=0.01, rtol=0.0)
 
 
 def test_gumbel_max_samples_the_softmax_distribution():

@@ -24,8 +24,7 @@ def gumbel_max_onehot(logits: th.Tensor) -> th.Tensor:
     :return: (..., k) float one-hot of argmax(logits + Gumbel(0, 1) noise)
     """
     # Gumbel(0, 1) noise: -log(-log(U)), U ~ U[0, 1)
-    uniform = th.rand_like(logits)
-    return onehot_from_logits(logits - uniform.log_().neg_().log_())
+    return onehot_from_logits(logits - th.rand_like(logits).log_().neg_().log_())
 
 
 def gumbel_softmax(logits: th.Tensor, temperature: float = 1.0, hard: bool = True) -> th.Tensor:
@@ -40,10 +39,13 @@ def gumbel_softmax(logits: th.Tensor, temperature: float = 1.0, hard: bool = Tru
     :param hard: Straight-through (one-hot forward) or soft
     :return: (..., k) relaxed one-hot sample, differentiable w.r.t. ``logits``
     """
-    # Gumbel(0, 1) noise: -log(Exp(1))
-    gumbels = -th.empty_like(logits).exponential_().log()
-    soft = F.softmax((logits + gumbels) / temperature, dim=-1)
+    # Gumbel(0, 1) noise: -log(-log(U)), U ~ U[0, 1)
+    gumbels = th.rand_like(logits).log_().neg_().log_().neg_()
+    z = (logits + gumbels) / temperature
+    # softmax written out (cheaper than F.softmax over k = 6 categories on a CPU)
+    weights = (z - z.detach().amax(dim=-1, keepdim=True)).exp()
+    soft = weights / weights.sum(dim=-1, keepdim=True)
     if not hard:
         return soft
-    hard_sample = F.one_hot(soft.argmax(dim=-1), logits.shape[-1]).to(soft.dtype)
+    hard_sample = onehot_from_logits(z.detach())
     return hard_sample - soft.detach() + soft
