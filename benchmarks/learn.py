@@ -16,7 +16,7 @@ Usage::
     python benchmarks/learn.py --algos demaddpg --label tau005 --set tau=0.005 --set learning_starts=5000
 
 Prints: per algorithm / variant / n, the final success rate (mean and min over seeds), mean steps to connect and
-median wall time; then the mean success rate at every evaluation point.
+median wall time; then the mean success rate at every evaluation point. ``--plot curves.png`` draws the curves.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from sb3_demaddpg.experiments import (
     read_zoo_settings,
     run_grid,
 )
+from sb3_demaddpg.experiments.figures import Method, aggregate_curves, method_name, plot_metric
 
 
 def base_settings(base: str, algo: str, zoo_dir: str) -> Settings:
@@ -85,6 +86,28 @@ def tables(evaluations: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def plot(evaluations: pd.DataFrame, path: Path) -> Path:
+    """
+    Test success rate against env steps, mean over seeds with a +- std band, one line per algorithm / label / n.
+
+    :param evaluations: ``read_evaluations`` of the runs
+    :param path: the PNG
+    """
+    curves = aggregate_curves(evaluations)
+    keys = curves[["algo", "label", "n_uavs", "connectivity"]].drop_duplicates()
+    methods = [Method(a, lab, int(n), c) for a, lab, n, c in keys.itertuples(index=False)]
+    several_n = len({m.n_uavs for m in methods}) > 1
+    return plot_metric(
+        curves,
+        methods,
+        "success_rate",
+        "test success rate (100 episodes)",
+        path,
+        "Learning curves (mean over seeds, band: +- std)",
+        name=lambda m: method_name(m.algo, m.label, m.connectivity, m.n_uavs if several_n else None),
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> str:
     """
     Run the grid and print the tables.
@@ -106,6 +129,7 @@ def main(argv: Sequence[str] | None = None) -> str:
     parser.add_argument("--out", type=Path, default=Path("runs/learn"))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--drop-buffers", action="store_true", help="delete the replay buffer of finished runs")
+    parser.add_argument("--plot", type=Path, default=None, help="write the success-rate curves to this PNG")
     args = parser.parse_args(argv)
 
     overrides = parse_overrides(args.overrides)
@@ -135,6 +159,9 @@ def main(argv: Sequence[str] | None = None) -> str:
     mask = [tuple(k) in wanted for k in evaluations[["algo", "label", "n_uavs", "seed"]].itertuples(index=False)]
     text = tables(evaluations[mask])
     print("\n" + text)
+    if args.plot is not None:
+        plot(evaluations[mask], args.plot)
+        print(f"\nlearning curves: {args.plot}")
     return text
 
 

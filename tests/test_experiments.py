@@ -226,8 +226,9 @@ def test_learn_benchmark_prints_tables(tmp_path, capsys):
     module_spec.loader.exec_module(learn)
     argv = ["--algos", "maddpg", "--seeds", "0", "1", "--n", "3", "--budget", "64", "--eval-interval", "32"]
     argv += ["--eval-episodes", "5", "--workers", "1", "--out", str(tmp_path), "--label", "tiny", "--set", "n_envs=4"]
-    text = learn.main([*argv, "--set", "learning_starts=16", "--set", "max_steps=10"])
+    text = learn.main([*argv, "--set", "learning_starts=16", "--set", "max_steps=10", "--plot", str(tmp_path / "c.png")])
     assert "| maddpg | tiny | 3 | 2 | 64 |" in text and "| 32 |" in text
+    assert (tmp_path / "c.png").stat().st_size > 10_000
     assert (tmp_path / "maddpg" / "tiny" / "n3" / "seed1" / "evaluations.csv").is_file()
 
 
