@@ -49,13 +49,20 @@ DEFAULT_PARAMS: dict[str, Any] = {
 }
 ALGO_PARAMS: dict[str, dict[str, Any]] = {"demaddpg": {"local_weight": 1.0}, "maddpg": {}}
 
-# The sweep: what each candidate changes from the defaults (the suspects of the collapse study: a critic as fast as
-# the actor's targets move, the replay buffer forgetting the early, diverse experience once full, the update ratio)
+# The sweep: what each candidate changes from the defaults. The suspects of the collapse study: the critics chasing
+# their own targets (critic learning rate), the replay buffer forgetting the early, diverse experience once full
+# (buffer size), and, once the UAVs are inside l_max where the local reward is 0, action gaps of the global critic
+# too small for its errors (gamma: the value of connecting one step sooner grows as gamma falls). Half the update
+# ratio (train_freq 2) halves the cost of a run.
 CANDIDATES: dict[str, dict[str, Any]] = {
     "defaults": {},
-    "clr3e-4": {"critic_learning_rate": 3e-4},
-    "clr3e-4,buf1M": {"critic_learning_rate": 3e-4, "buffer_size": 1_000_000},
     "clr3e-4,buf1M,tf2": {"critic_learning_rate": 3e-4, "buffer_size": 1_000_000, "train_freq": 2},
+    "clr3e-4,buf1M,tf2,g0.95": {
+        "critic_learning_rate": 3e-4,
+        "buffer_size": 1_000_000,
+        "train_freq": 2,
+        "one_minus_gamma": 0.05,
+    },
 }
 
 
