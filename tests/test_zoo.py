@@ -301,17 +301,18 @@ def test_tune_benchmark_runs_the_same_candidates_for_both_algorithms(tmp_path: P
     assert module_spec is not None and module_spec.loader is not None
     tune = importlib.util.module_from_spec(module_spec)
     module_spec.loader.exec_module(tune)
-    argv = ["--budget", "128", "--eval-interval", "64", "--eval-episodes", "4", "--candidates", "defaults", "clr3e-4"]
+    second = list(tune.CANDIDATES)[1]
+    changes = ", ".join(f"{k}={v}" for k, v in tune.CANDIDATES[second].items())
+    argv = ["--budget", "128", "--eval-interval", "64", "--eval-episodes", "4", "--candidates", "defaults", second]
     argv += ["--out", str(tmp_path), "--zoo-args", "-params n_envs:4 learning_starts:16 --env-kwargs n_uavs:3 max_steps:10"]
     text = tune.main(argv)
-    assert text.count("| defaults | (defaults) |") == 2 and text.count("| clr3e-4 | critic_learning_rate=0.0003 |") == 2
+    assert text.count("| defaults | (defaults) |") == 2 and text.count(f"| {second} | {changes} |") == 2
     for algo in ("demaddpg", "maddpg"):
         study = optuna.load_study(study_name=f"{algo}-sweep", storage=tune.storage_of(tmp_path, algo))
-        trials = study.get_trials(states=[optuna.trial.TrialState.COMPLETE])
-        assert {t.user_attrs["candidate"]: t.params["critic_learning_rate"] for t in trials} == {
-            "defaults": 1e-3,
-            "clr3e-4": 3e-4,
-        }
+        trials = {t.user_attrs["candidate"]: t.params for t in study.get_trials(states=[optuna.trial.TrialState.COMPLETE])}
+        assert set(trials) == {"defaults", second}
+        assert trials["defaults"]["critic_learning_rate"] == 1e-3
+        assert all(trials[second][k] == v for k, v in tune.CANDIDATES[second].items())
     # Rerun: nothing left to do, no trial added
     tune.main(argv)
     assert len(optuna.load_study(study_name="maddpg-sweep", storage=tune.storage_of(tmp_path, "maddpg")).trials) == 2
