@@ -63,6 +63,8 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "train_freq": 2,
         "one_minus_gamma": 0.05,
     },
+    "clr3e-4,buf1M": {"critic_learning_rate": 3e-4, "buffer_size": 1_000_000},
+    "buf1M,tf2": {"buffer_size": 1_000_000, "train_freq": 2},
 }
 
 
