@@ -85,6 +85,30 @@ def test_replay_buffer_save_load_resume(tmp_path):
     assert loaded.replay_buffer.pos == pos + 20 and loaded.num_timesteps == 140
 
 
+@pytest.mark.parametrize("fill", [10, 250])
+def test_replay_buffer_pickles_only_its_filled_rows(fill):
+    import pickle
+
+    space = spaces.Box(-1, 1, (3, 2), dtype=np.float32)
+    buffer = MultiAgentReplayBuffer(200 if fill > 200 else 100_000, space, spaces.MultiDiscrete([4] * 3), "cpu", n_envs=2)
+    rng = np.random.default_rng(0)
+    for _ in range(fill):
+        infos = [{"local_rewards": rng.random(3), "global_reward": 1.0, "TimeLimit.truncated": True}] * 2
+        action = np.eye(4, dtype=np.float32)[rng.integers(0, 4, (2, 3))]
+        buffer.add(rng.random((2, 3, 2)), rng.random((2, 3, 2)), action, rng.random(2), np.ones(2), infos)
+    data = pickle.dumps(buffer)
+    loaded = pickle.loads(data)
+    if fill < 200:  # 10 of 50,000 rows: the file holds the 10
+        assert not buffer.full and len(data) < 100_000
+    else:
+        assert buffer.full and buffer.pos == 50
+    assert (loaded.pos, loaded.full) == (buffer.pos, buffer.full)
+    for field in MultiAgentReplayBuffer._STORAGE:
+        np.testing.assert_array_equal(getattr(loaded, field), getattr(buffer, field))
+    loaded.add(*(np.zeros((2, 3, 2)),) * 2, np.zeros((2, 3, 4), np.float32), np.zeros(2), np.zeros(2), infos)
+    assert loaded.pos == buffer.pos + 1
+
+
 def test_set_env_and_subproc_vec_env():
     model = MADDPG("MlpPolicy", make_gather_vec_env(2), **FAST).learn(60)
     env = SubprocVecEnv([lambda: GatherEnv(), lambda: GatherEnv()])

@@ -92,6 +92,34 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self.dones = np.zeros(shape, dtype=np.float32)
         self.timeouts = np.zeros(shape, dtype=np.float32)
 
+    _STORAGE = (
+        "observations",
+        "next_observations",
+        "actions",
+        "rewards",
+        "local_rewards",
+        "global_rewards",
+        "dones",
+        "timeouts",
+    )
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle only the filled rows of a buffer that is not full (``save_replay_buffer`` of a large, young buffer)."""
+        state = self.__dict__.copy()
+        if not self.full:
+            for name in self._STORAGE:
+                state[name] = state[name][: self.pos].copy()
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        if not state["full"]:
+            rows = state["buffer_size"]
+            for name in self._STORAGE:
+                stored = state[name]
+                state[name] = np.zeros((rows, *stored.shape[1:]), dtype=stored.dtype)
+                state[name][: len(stored)] = stored
+        self.__dict__.update(state)
+
     def add(
         self,
         obs: np.ndarray,
