@@ -10,12 +10,12 @@ UAVCluster-v0:
   policy: MlpPolicy
   learning_rate: 0.0003
   critic_learning_rate: 0.001
-  buffer_size: 200000
+  buffer_size: 1000000
   learning_starts: 1000
   batch_size: 256
   tau: 0.005
   gamma: 0.99
-  train_freq: 1
+  train_freq: 2
   gradient_steps: 1
   exploration_noise: 0.1  # epsilon-greedy (discrete moves); never rl-zoo3's noise_type for these algorithms
   gumbel_temperature: 1.0

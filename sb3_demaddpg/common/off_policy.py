@@ -74,20 +74,24 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     ``learning_starts`` steps, actions are uniform.
 
     The update ratio: ``gradient_steps`` updates every ``train_freq`` vectorised steps, i.e. with ``n_envs`` envs
-    one update per ``train_freq * n_envs / gradient_steps`` transitions (defaults: one per ``n_envs``).
+    one update per ``train_freq * n_envs / gradient_steps`` transitions (defaults: one per ``2 * n_envs``).
 
     :param policy: The policy model to use (``"MlpPolicy"``)
     :param env: The environment to learn from (if registered in Gym, can be str)
     :param learning_rate: Actor learning rate (Adam), or a schedule of the progress remaining (from 1 to 0). Slower
         than the critics' (the paper uses 1e-3 for both): an actor that outpaces its critics exploits their errors
     :param critic_learning_rate: Learning rate of every critic, or a schedule
-    :param buffer_size: Size of the replay buffer (transitions, over all envs)
+    :param buffer_size: Size of the replay buffer (transitions, over all envs). The default, SB3's, holds every
+        transition of the first million env steps: a smaller buffer (the paper's 200,000), once full, forgets how
+        clusters that hover unconnected inside l_max fare, the critics lose their ranking of the moves there and
+        the success rate declines
     :param learning_starts: Steps of uniform random actions collected before learning starts
     :param batch_size: Minibatch size of each gradient update; one minibatch serves every network
     :param tau: Soft (Polyak) update coefficient of all target networks, every update. The paper's 0.1 is for far
         fewer updates; with one update per vectorised step 0.005 (TD3's value) keeps the targets steady
     :param gamma: Discount factor
-    :param train_freq: Update the model every ``train_freq`` steps (or ``(n, "episode")`` with one env)
+    :param train_freq: Update the model every ``train_freq`` steps (or ``(n, "episode")`` with one env); 2 learns as
+        fast per env step as 1 on the UAV task at half the cost
     :param gradient_steps: Gradient steps per update round (-1: as many as vectorised steps collected)
     :param exploration_noise: Discrete: epsilon of epsilon-greedy. Continuous: std of the Gaussian exploration
         noise (ignored when ``action_noise`` is given)
@@ -127,12 +131,12 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         env: GymEnv | str | None,
         learning_rate: float | Schedule = 3e-4,
         critic_learning_rate: float | Schedule = 1e-3,
-        buffer_size: int = 200_000,
+        buffer_size: int = 1_000_000,
         learning_starts: int = 1_000,
         batch_size: int = 256,
         tau: float = 0.005,
         gamma: float = 0.99,
-        train_freq: int | tuple[int, str] = 1,
+        train_freq: int | tuple[int, str] = 2,
         gradient_steps: int = 1,
         exploration_noise: float = 0.1,
         action_noise: ActionNoise | None = None,
