@@ -85,3 +85,14 @@ def test_bad_shapes_are_refused() -> None:
         graph.is_connected(np.zeros((3, 4), dtype=bool))
     with pytest.raises(ValueError, match="positions"):
         graph.adjacency(np.zeros((4, 2)), 1.0)
+
+
+def test_bit_set_searches_match_the_batched_functions() -> None:
+    rng = np.random.default_rng(0)
+    for n in (2, 3, 8, 11, 17):
+        for density in (0.05, 0.2, 0.5):
+            upper = np.triu(rng.random((n, n)) < density, 1)
+            adj = upper | upper.T
+            rows = graph.bit_rows(adj | np.eye(n, dtype=bool))
+            assert graph.n_components_bits(rows) == int(graph.n_components(adj))
+            assert graph.biconnected_bits(rows) == bool(graph.is_biconnected(adj))

@@ -280,3 +280,67 @@ def test_bad_actions_are_refused() -> None:
         cont.step(np.zeros((1, 3, 3), dtype=np.int64))
     with pytest.raises(ValueError, match="num_clusters"):
         ClusterSim(ClusterConfig(), 0)
+
+
+def _same(x, y) -> bool:
+    x, y = np.asarray(x), np.asarray(y)
+    return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+
+
+@pytest.mark.parametrize("mode", ["discrete", "polar", "cartesian"])
+@pytest.mark.parametrize("boundary", ["rebound", "fail"])
+@pytest.mark.parametrize("connectivity", ["connected", "biconnected"])
+@pytest.mark.parametrize("dropout", [0.0, 0.3])
+def test_single_cluster_path_equals_batched_path(mode: str, boundary: str, connectivity: str, dropout: float) -> None:
+    # A simulator of one cluster steps through its lean path; its twin through the batched one.
+    kwargs = {
+        "n_uavs": 5,
+        "cube_size": 60.0,
+        "action_mode": mode,
+        "boundary": boundary,
+        "connectivity": connectivity,
+        "link_dropout": dropout,
+        "max_steps": 30,
+        "r_c": 0.0 if dropout else -10.0,
+    }
+    lean, batched = _sim(1, **kwargs), _sim(1, **kwargs)
+    rng = np.random.default_rng(0)
+    for episode in range(4):
+        assert _same(lean.reset(seed=episode), batched.reset(seed=episode))
+        for _ in range(30):
+            if mode == "discrete":
+                actions = rng.integers(0, 6, (1, 5))
+            else:
+                actions = rng.uniform(-1, 1, (1, 5, 3))
+                actions[rng.random((1, 5, 3)) < 0.2] = -1.0
+            metrics = bool(rng.random() < 0.2)
+            r_lean, r_batched = lean.step(actions, compute_metrics=metrics), batched._step_batched(actions, metrics)
+            batched._needs_reset = r_batched.terminated | r_batched.truncated
+            for field in r_batched._fields:
+                assert _same(getattr(r_lean, field), getattr(r_batched, field)), field
+            for view in ("positions", "velocities", "steps"):
+                assert _same(getattr(lean, view), getattr(batched, view)), view
+            assert _same(lean.world_positions(), batched.world_positions())
+            assert _same(lean.world_velocity_commands(), batched.world_velocity_commands())
+            if r_batched.terminated[0] or r_batched.truncated[0]:
+                break
+
+
+def test_step_single_equals_step() -> None:
+    one, batch = _sim(1, n_uavs=6), _sim(1, n_uavs=6)
+    one.reset(seed=4)
+    batch.reset(seed=4)
+    for action in np.random.default_rng(1).integers(0, 6, (40, 6)):
+        step, result = one.step_single(action), batch.step(action[None])
+        for field in result._fields:
+            assert _same(getattr(step, field), getattr(result, field)[0]), field
+        if step.terminated or step.truncated:
+            break
+    fresh = _sim(1, n_uavs=6)
+    fresh.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(n_uavs,\) = \(6,\)"):
+        fresh.step_single(np.zeros(5, dtype=np.int64))
+    with pytest.raises(ValueError, match=r"\[0, 6\)"):
+        fresh.step_single(np.full(6, 6))
+    with pytest.raises(ValueError, match="num_clusters=2"):
+        _sim(2).step_single(np.zeros(8, dtype=np.int64))

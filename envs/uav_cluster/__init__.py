@@ -60,12 +60,13 @@ from uav_cluster.config import ClusterConfig, RadioModel, make_config
 from uav_cluster.controllers import FlyToNavigator, RandomController
 from uav_cluster.evaluation import ClusterEvaluation, evaluate_cluster
 from uav_cluster.gym_env import UAVClusterEnv
-from uav_cluster.sim import ClusterSim, StepResult
+from uav_cluster.sim import ClusterSim, ClusterStep, StepResult
 
 __all__ = [
     "ClusterConfig",
     "ClusterEvaluation",
     "ClusterSim",
+    "ClusterStep",
     "FlyToNavigator",
     "RadioModel",
     "RandomController",

@@ -5,11 +5,15 @@ Every public function is batched over leading dimensions: an adjacency matrix of
 Internally the batch is moved to the last axis, ``(n, n, M)``, so that every numpy operation
 runs its inner loop over the M graphs; the simulator keeps that layout and calls the ``*_bl``
 ("batch-last") functions directly.
+
+For a single graph, where the per-call overhead of numpy dominates, the ``*_bits`` functions work
+on its rows as Python ints (:func:`bit_rows`): a breadth-first search over bit sets.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from functools import cache
 
 import numpy as np
@@ -177,6 +181,62 @@ def algebraic_connectivity_bl(adj_bl: np.ndarray) -> np.ndarray:
     laplacian = -a
     laplacian[:, np.arange(n), np.arange(n)] = a.sum(axis=-1)
     return np.linalg.eigvalsh(laplacian)[:, 1]
+
+
+def bit_rows(matrix: np.ndarray) -> list[int]:
+    """Rows of one boolean matrix (n, m) as Python ints: bit j of row i is entry (i, j)."""
+    n, m = matrix.shape
+    width = -(-m // 8)  # bytes per row
+    # Rows of whole bytes pack as one flat stream, which is faster than packing along axis 1.
+    data = np.packbits(matrix, axis=None if m % 8 == 0 else 1, bitorder="little").tobytes()
+    if width == 1:
+        return list(data)
+    return [int.from_bytes(data[i * width : (i + 1) * width], "little") for i in range(n)]
+
+
+def _reached_bits(rows: Sequence[int], start: int, allowed: int) -> int:
+    """Nodes reachable from the node set ``start`` through nodes of ``allowed`` (bit sets of :func:`bit_rows`)."""
+    reached = todo = start
+    while todo:
+        node = todo & -todo
+        todo ^= node
+        grown = rows[node.bit_length() - 1] & allowed & ~reached
+        reached |= grown
+        todo |= grown
+    return reached
+
+
+def n_components_bits(rows: Sequence[int]) -> int:
+    """Number of connected components of one graph given by its :func:`bit_rows` (self-loops allowed)."""
+    remaining = (1 << len(rows)) - 1
+    count = 0
+    while remaining:
+        # The component of the lowest remaining node (the search of _reached_bits, inline).
+        reached = todo = remaining & -remaining
+        while todo:
+            node = todo & -todo
+            todo ^= node
+            grown = rows[node.bit_length() - 1] & ~reached
+            reached |= grown
+            todo |= grown
+        remaining &= ~reached
+        count += 1
+    return count
+
+
+def biconnected_bits(rows: Sequence[int]) -> bool:
+    """Whether one graph given by its :func:`bit_rows` is biconnected, as :func:`biconnected_bl` decides."""
+    n = len(rows)
+    if n < 2:
+        return False
+    everyone = (1 << n) - 1
+    if _reached_bits(rows, 1, everyone) != everyone:
+        return False
+    for v in range(n):
+        others = everyone & ~(1 << v)
+        if _reached_bits(rows, others & -others, others) != others:
+            return False
+    return True
 
 
 def _batched(fn, adjacency: np.ndarray) -> np.ndarray:

@@ -101,13 +101,27 @@ class UAVClusterEnv(gym.Env):
             raise ValueError(
                 f"action must have shape {self.action_space.shape} ({self.config.action_mode} mode), got {action.shape}"
             )
-        result = self.sim.step(action[None])
-        info = step_info(result, 0, self.sim.world_positions()[0], self.sim.world_velocity_commands()[0])
-        reward = float(result.global_reward[0] + result.local_rewards[0].sum())
-        self._track.append(self.sim.positions[0])
+        sim = self.sim
+        result = sim.step_single(action)
+        info: dict[str, Any] = {
+            "local_rewards": result.local_rewards,
+            "global_reward": result.global_reward,
+            "is_success": result.success,
+            "connected": result.connected,
+            "n_components": result.n_components,
+            "exceeded": result.exceeded,
+            "boundary_failure": result.boundary_failure,
+            "world_positions": sim.world_positions()[0],
+            "world_velocity_commands": sim.world_velocity_commands()[0],
+        }
+        if result.metrics_computed:
+            info["algebraic_connectivity"] = result.algebraic_connectivity
+            info["biconnected"] = result.biconnected
+        reward = float(result.global_reward + np.add.reduce(result.local_rewards))
+        self._track.append(sim.positions[0])
         if self.render_mode == "human":
             self.render()
-        return result.observations[0], reward, bool(result.terminated[0]), bool(result.truncated[0]), info
+        return result.observations, reward, result.terminated, result.truncated, info
 
     @property
     def track(self) -> np.ndarray:

@@ -7,11 +7,14 @@ rotate and a UAV's relative velocity v'_i (eq. 6, the action) integrates directl
 :mod:`uav_cluster.frames`.
 
 Arrays at the interface are batch-first, ``(B, n, 3)``; internally the batch is the last axis,
-``(3, n, B)``, so numpy's inner loops run over clusters.
+``(3, n, B)``, so numpy's inner loops run over clusters. A simulator of one cluster (B = 1) steps
+through a lean path with far fewer numpy calls (:meth:`ClusterSim.step_single`); it computes the
+same numbers with the same floating-point operations as the batched path.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -43,9 +46,9 @@ def relative_velocities(actions: np.ndarray, config: ClusterConfig) -> np.ndarra
     mode = config.action_mode
     if mode == "discrete":
         if a.dtype.kind not in "iu":
-            raise ValueError(f"discrete actions must be integers, got dtype {a.dtype}")
+            raise _discrete_dtype_error(a)
         if a.size and (a.min() < 0 or a.max() >= N_DISCRETE_ACTIONS):
-            raise ValueError(f"discrete actions must be in [0, {N_DISCRETE_ACTIONS}), got values in [{a.min()}, {a.max()}]")
+            raise _discrete_range_error(a)
         return DISCRETE_DIRECTIONS[a] * config.v_max
     if a.ndim < 1 or a.shape[-1] != 3:
         raise ValueError(f"{mode} actions must have a last axis of size 3, got shape {a.shape}")
@@ -61,6 +64,16 @@ def relative_velocities(actions: np.ndarray, config: ClusterConfig) -> np.ndarra
         return polar_direction(a[..., 1] * (np.pi / 2.0), (a[..., 2] + 1.0) * np.pi) * speed[..., None]
     norm = np.sqrt(np.einsum("...c,...c->...", a, a))[..., None]
     return a * (config.v_max / np.maximum(norm, 1.0))
+
+
+def _discrete_dtype_error(actions: np.ndarray) -> ValueError:
+    return ValueError(f"discrete actions must be integers, got dtype {actions.dtype}")
+
+
+def _discrete_range_error(actions: np.ndarray) -> ValueError:
+    return ValueError(
+        f"discrete actions must be in [0, {N_DISCRETE_ACTIONS}), got values in [{actions.min()}, {actions.max()}]"
+    )
 
 
 def ned_velocity_commands(actions: np.ndarray, config: ClusterConfig) -> np.ndarray:
@@ -92,6 +105,26 @@ class StepResult(NamedTuple):
     metrics_computed: np.ndarray  # (B,) bool: where the two costly metrics below are filled in
     algebraic_connectivity: np.ndarray  # (B,) float64, NaN where not computed
     biconnected: np.ndarray  # (B,) bool, False where not computed
+
+
+class ClusterStep(NamedTuple):
+    """What one step of a single cluster returns (:meth:`ClusterSim.step_single`): the fields of
+    :class:`StepResult` without the batch axis, flags and counts as Python scalars."""
+
+    observations: np.ndarray  # (n, 3) float32
+    local_rewards: np.ndarray  # (n,) float64, eq. (20)
+    global_reward: float  # eq. (19)
+    terminated: bool
+    truncated: bool
+    success: bool
+    connected: bool
+    n_components: int
+    exceeded: np.ndarray  # (n,) bool
+    boundary_failure: bool
+    steps: int
+    metrics_computed: bool
+    algebraic_connectivity: float  # NaN where not computed
+    biconnected: bool  # False where not computed
 
 
 class ClusterSim:
@@ -127,6 +160,58 @@ class ClusterSim:
         self._velocities = np.zeros((3, n, b))  # last commanded relative velocities, cluster frame
         self._nav_position = np.asarray(config.navigator_position)
         self._nav_velocity = np.asarray(config.navigator_velocity)
+        self._init_single_path()
+
+    def _init_single_path(self) -> None:
+        """Constants and scratch arrays of :meth:`_step_one`, each value computed as the batched path computes it."""
+        cfg, n = self.config, self.n_uavs
+        # Navigator positions of every step of an episode, as navigator_positions computes them.
+        self._navigator_track: np.ndarray | None = None
+        if cfg.max_steps <= 100_000:
+            t = np.arange(cfg.max_steps + 1) * cfg.dt
+            self._navigator_track = self._nav_position + t[:, None] * self._nav_velocity
+        self._world_velocity_rows: np.ndarray | None = None  # world_velocity_commands of the last step, once
+        if self.num_clusters != 1:
+            return
+        self._single_shape = self.action_shape[1:]
+        self._discrete = cfg.action_mode == "discrete"
+        self._move_velocities = DISCRETE_DIRECTIONS * cfg.v_max  # (6, 3): v' of each discrete move
+        self._move_velocities_bl = np.ascontiguousarray(self._move_velocities.T)[:, :, None]  # (3, 6, 1)
+        self._move_steps = np.ascontiguousarray((self._move_velocities * cfg.dt).T)  # (3, 6): v' dt
+        # NED commands of the moves. A command's component is one product v_max M_kj (the other two
+        # are products with 0), plus v_o: the same in any summation order, except for the sign of a
+        # zero, which survives only where a component of v_o is -0.0.
+        self._move_world_velocities: np.ndarray | None = None
+        if not any(v == 0.0 and math.copysign(1.0, v) < 0.0 for v in cfg.navigator_velocity):
+            self._move_world_velocities = cluster_velocity_to_world(self._move_velocities, self._nav_velocity, self._matrix)
+        # The state is stepped in place; the scratch arrays and their views are made once.
+        self._single_pos = self._pos
+        pos = self._pos[:, :, 0]  # (3, n), C-contiguous
+        self._pos_columns, self._pos_rows = pos[:, :, None], pos[:, None, :]
+        self._pos_batch_first = self._pos.transpose(2, 1, 0)  # (1, n, 3)
+        self._scratch_squares = np.empty((3, n))
+        self._scratch_norms = np.empty(n)
+        self._scratch_diff = np.empty((3, n, n))
+        self._scratch_sq = np.empty((n, n))
+        self._scratch_reach = np.empty((n, n), dtype=bool)
+        self._identity = np.eye(n, dtype=bool)
+        # Scalar operands as 0-d arrays (numpy converts a Python float on every call); same values.
+        self._c_h = np.array(self._h)
+        self._c_neg_h = np.array(-self._h)
+        self._c_two_h = np.array(2.0 * self._h)
+        self._c_range_sq = np.array(self._range * self._range)
+        self._c_zero = np.array(0.0)
+        self._c_minus_one = np.array(-1.0)
+        self._c_l_max = np.array(cfg.l_max)
+        self._c_neg_max_step = np.array(-(cfg.v_max * cfg.dt))
+        self._c_r_c = np.array(cfg.r_c)
+        self._c_no_penalty = np.array(cfg.r_c * 0.0)
+        self._retreat_coefficients = np.array([1.0 / cfg.sigma2, 1.0 / cfg.sigma1])  # eq. (18), indexed by delta >= 0
+        self._paper_signs = np.array([1.0, -1.0])
+        # Adding r_c * 0 (no UAV left S) to a reward changes no bit of it unless r_c * 0 is +0.0.
+        self._penalty_free = math.copysign(1.0, cfg.r_c * 0.0) < 0.0
+        self._r2 = float(cfg.r2)
+        self._running_flag = np.zeros(1, dtype=bool)
 
     # ------------------------------------------------------------------ reset
 
@@ -203,6 +288,7 @@ class ClusterSim:
         self._steps[idx] = 0
         self._needs_reset[idx] = False
         self._velocities[:, :, idx] = 0.0
+        self._world_velocity_rows = None
         return self.observations()
 
     def _indices(self, indices: Sequence[int] | np.ndarray | None) -> np.ndarray:
@@ -247,10 +333,175 @@ class ClusterSim:
             raise RuntimeError(
                 f"clusters {np.flatnonzero(self._needs_reset).tolist()} have no running episode: call reset(indices=...) first"
             )
+        if self.num_clusters > 1:
+            return self._step_batched(actions, compute_metrics)
+        a = np.asarray(actions)
+        if a.shape != self.action_shape:
+            self._decode_bl(a)  # raises the shape error
+        one = self._step_one(a[0], compute_metrics)
+        done = np.array([one.terminated or one.truncated])
+        self._needs_reset = done
+        return StepResult(
+            observations=one.observations[None],
+            local_rewards=one.local_rewards[None],
+            global_reward=np.array([one.global_reward]),
+            terminated=np.array([one.terminated]),
+            truncated=np.array([one.truncated]),
+            success=np.array([one.success]),
+            connected=np.array([one.connected]),
+            n_components=np.array([one.n_components], dtype=np.int64),
+            exceeded=one.exceeded[None],
+            boundary_failure=np.array([one.boundary_failure]),
+            steps=np.array([one.steps], dtype=np.int64),
+            metrics_computed=np.ones(1, dtype=bool) if compute_metrics else done,
+            algebraic_connectivity=np.array([one.algebraic_connectivity]),
+            biconnected=np.array([one.biconnected]),
+        )
+
+    def step_single(self, action: np.ndarray, compute_metrics: bool = False) -> ClusterStep:
+        """
+        Move every UAV of the only cluster once: :meth:`step` of a simulator with num_clusters == 1,
+        without the batch axis. Every number equals that of ``step(action[None])``.
+
+        :param action: ``"discrete"``: ints in [0, 6), shape (n,); otherwise floats in [-1, 1], shape (n, 3)
+        :param compute_metrics: compute algebraic connectivity and biconnectivity even if the
+            episode goes on
+        """
+        if self.num_clusters != 1:
+            raise ValueError(f"step_single steps a simulator of one cluster, this one has num_clusters={self.num_clusters}")
+        if self._needs_reset[0]:
+            raise RuntimeError("clusters [0] have no running episode: call reset(indices=...) first")
+        a = np.asarray(action)
+        if a.shape != self._single_shape:
+            names = "(n_uavs,)" if self.config.action_mode == "discrete" else "(n_uavs, 3)"
+            raise ValueError(f"{self.config.action_mode} action must have shape {names} = {self._single_shape}, got {a.shape}")
+        one = self._step_one(a, compute_metrics)
+        # An array of the simulator's own: the one step() leaves here is also a StepResult's metrics_computed.
+        flag = self._running_flag
+        flag[0] = one.terminated or one.truncated
+        self._needs_reset = flag
+        return one
+
+    def _step_one(self, action: np.ndarray, compute_metrics: bool) -> ClusterStep:
+        """
+        The step of the only cluster: the floating-point operations of :meth:`_step_batched` on
+        (3, n) arrays, in place where possible, the graph searched as bit sets, Python scalars for
+        arrays of size 1.
+
+        :param action: the joint action, shape already checked
+        """
+        cfg = self.config
+        n = self.n_uavs
+        if self._pos is not self._single_pos:  # _step_batched replaced the state
+            self._single_pos[...] = self._pos
+            self._pos = self._single_pos
+        pos = self._pos_columns[:, :, 0]
+        if self._discrete:
+            if action.dtype.kind not in "iu":
+                raise _discrete_dtype_error(action)
+            codes = action.tolist()
+            if min(codes) < 0 or max(codes) >= N_DISCRETE_ACTIONS:
+                raise _discrete_range_error(action)
+            velocities = self._move_velocities_bl.take(action, axis=1)  # (3, n, 1)
+            pos += self._move_steps.take(action, axis=1)
+            if self._move_world_velocities is not None:
+                self._world_velocity_rows = self._move_world_velocities.take(action, axis=0)
+        else:
+            rows = relative_velocities(action, cfg)  # (n, 3)
+            velocities = rows.T[:, :, None]
+            pos += rows.T * cfg.dt
+            self._world_velocity_rows = None
+        outside: np.ndarray = np.abs(pos) > self._c_h
+        left = bool(np.count_nonzero(outside))
+        boundary_failure = False
+        if not left:
+            exceeded: np.ndarray = np.zeros(n, dtype=bool)
+        else:
+            exceeded = np.asarray(outside.any(axis=0))  # eq. (20): s'_i not in S
+            if cfg.boundary == "rebound":
+                # Reflect off the walls in place: 2 h - p above, -2 h - p below, as the batched path.
+                np.subtract(np.copysign(self._c_two_h, pos), pos, out=pos, where=outside)
+            else:
+                np.clip(pos, self._c_neg_h, self._c_h, out=pos)
+                boundary_failure = True
+
+        # Squared distances summed as graph.squared_distances_bl sums them; the zero diagonal gives I + A.
+        diff = np.subtract(self._pos_columns, self._pos_rows, out=self._scratch_diff)  # (3, n, n)
+        np.multiply(diff, diff, out=diff)
+        sq = np.add(diff[0], diff[1], out=self._scratch_sq)
+        sq += diff[2]
+        reach = np.less_equal(sq, self._c_range_sq, out=self._scratch_reach)
+        if cfg.link_dropout > 0.0:
+            reach &= self._link_mask_bl()[:, :, 0] | self._identity
+        rows_bits = graph.bit_rows(reach)
+        n_components = graph.n_components_bits(rows_bits)
+        connected = n_components == 1
+        biconnected_target = cfg.connectivity == "biconnected"
+        target_met = graph.biconnected_bits(rows_bits) if biconnected_target else connected
+        success = target_met and not boundary_failure
+
+        # Rewards: eq. (18) shaping as rewards.shaping_reward, rewritten as magnitude * factor with the
+        # same products: factor = -delta / max_step (approach) or -1 (retreat), times (d > l_max).
+        squares = np.multiply(pos, pos, out=self._scratch_squares)
+        norms = np.add(squares[0], squares[1], out=self._scratch_norms)
+        norms += squares[2]
+        dist = np.sqrt(norms)  # (n,)
+        delta = dist - self._dist[:, 0]
+        retreat = delta >= self._c_zero
+        magnitude = np.exp(dist * self._retreat_coefficients.take(retreat))
+        if cfg.shaping == "paper":
+            factor = self._paper_signs.take(retreat)
+        else:
+            factor = delta / self._c_neg_max_step
+            np.copyto(factor, self._c_minus_one, where=retreat)
+        factor *= dist > self._c_l_max
+        local = magnitude * factor
+        if left:
+            local += self._c_r_c * exceeded  # rewards.local_reward
+        elif not self._penalty_free:
+            local += self._c_no_penalty
+        global_reward = self._r2 if success else 0.0
+
+        steps = self._steps.item() + 1
+        self._steps[0] = steps
+        self._dist = dist[:, None]
+        self._velocities = velocities
+        terminated = success or boundary_failure
+        truncated = steps >= cfg.max_steps and not terminated
+
+        metrics = compute_metrics or terminated or truncated
+        algebraic = math.nan
+        biconnected = False
+        if metrics:
+            adj = reach & ~self._identity
+            algebraic = float(graph.algebraic_connectivity_bl(adj[:, :, None])[0])
+            biconnected = target_met if biconnected_target else graph.biconnected_bits(rows_bits)
+
+        obs = pos / self._c_h if cfg.observation_units == "normalized" else pos
+        return ClusterStep(
+            obs.astype(np.float32).T,
+            local,
+            global_reward,
+            terminated,
+            truncated,
+            success,
+            connected,
+            n_components,
+            exceeded,
+            boundary_failure,
+            steps,
+            metrics,
+            algebraic,
+            biconnected,
+        )
+
+    def _step_batched(self, actions: np.ndarray, compute_metrics: bool) -> StepResult:
+        """:meth:`step` of any number of clusters, batch-last."""
         cfg = self.config
         h = self._h
         b = self.num_clusters
         velocities = self._decode_bl(actions)  # (3, n, B)
+        self._world_velocity_rows = None
         pos = self._pos + velocities * cfg.dt  # (3, n, B)
         boundary_failure: np.ndarray = np.zeros(b, dtype=bool)
         exceeded: np.ndarray
@@ -370,13 +621,23 @@ class ClusterSim:
 
     def navigator_positions(self) -> np.ndarray:
         """World (NED) position of each cluster's virtual navigator now, (B, 3)."""
+        if self._navigator_track is not None:
+            return self._navigator_track[self._steps]
         t = self._steps * self.config.dt
         return self._nav_position + t[:, None] * self._nav_velocity
 
     def world_positions(self) -> np.ndarray:
         """World (NED) positions of the UAVs, (B, n, 3)."""
+        if self.num_clusters == 1 and self._navigator_track is not None and self._pos is self._single_pos:
+            # cluster_to_world of the only cluster, with the navigator's position looked up
+            return self._pos_batch_first @ self._matrix + self._navigator_track[self._steps.item()]
         return cluster_to_world(self._pos.transpose(2, 1, 0), self.navigator_positions()[:, None, :], self._matrix)
 
     def world_velocity_commands(self) -> np.ndarray:
         """World (NED) velocity each UAV was commanded to fly in the last step, (B, n, 3)."""
+        rows = self._world_velocity_rows
+        if rows is not None:
+            # Looked up by step_single; handed out once, so that every call returns a new array.
+            self._world_velocity_rows = None
+            return rows[None]
         return cluster_velocity_to_world(self._velocities.transpose(2, 1, 0), self._nav_velocity, self._matrix)
