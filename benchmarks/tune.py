@@ -65,6 +65,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     },
     "clr3e-4,buf1M": {"critic_learning_rate": 3e-4, "buffer_size": 1_000_000},
     "buf1M,tf2": {"buffer_size": 1_000_000, "train_freq": 2},
+    "buf1M,tf2,g0.95": {"buffer_size": 1_000_000, "train_freq": 2, "one_minus_gamma": 0.05},
 }
 
 

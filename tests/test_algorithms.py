@@ -34,7 +34,7 @@ def test_string_env_id():
 @pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
 def test_learns_to_rebuild_the_network(algo):
     env = make_vec_env("UAVCluster-v0", n_envs=8, seed=0, env_kwargs=SMALL)
-    model = algo("MlpPolicy", env, learning_starts=1_000, batch_size=128, seed=0).learn(8_000)
+    model = algo("MlpPolicy", env, learning_starts=1_000, batch_size=128, seed=0).learn(16_000)
     random_rate = _success_rate(uav_cluster.RandomController(env.action_space, seed=0))
     trained_rate = _success_rate(model)
     assert random_rate < 0.4

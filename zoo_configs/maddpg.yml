@@ -14,7 +14,7 @@ UAVCluster-v0:
   learning_starts: 1000
   batch_size: 256
   tau: 0.005
-  gamma: 0.99
+  gamma: 0.95
   train_freq: 2
   gradient_steps: 1
   exploration_noise: 0.1  # epsilon-greedy (discrete moves); never rl-zoo3's noise_type for these algorithms

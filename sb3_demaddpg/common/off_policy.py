@@ -89,7 +89,11 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     :param batch_size: Minibatch size of each gradient update; one minibatch serves every network
     :param tau: Soft (Polyak) update coefficient of all target networks, every update. The paper's 0.1 is for far
         fewer updates; with one update per vectorised step 0.005 (TD3's value) keeps the targets steady
-    :param gamma: Discount factor
+    :param gamma: Discount factor. 0.95 (the paper: 0.99): once the UAVs are inside l_max the local reward is 0 and
+        only the global critic ranks their moves, by how much sooner they bring the connection; each step of delay
+        costs 5% of its value at 0.95 and 1% at 0.99, a gap the critic's errors swamp, and clusters then hover
+        unconnected just inside l_max. (Approach-and-retreat farming of eq. 18 pays only below
+        ``ClusterConfig.farming_break_even_gamma``, 0.74 at the defaults.)
     :param train_freq: Update the model every ``train_freq`` steps (or ``(n, "episode")`` with one env); 2 learns as
         fast per env step as 1 on the UAV task at half the cost
     :param gradient_steps: Gradient steps per update round (-1: as many as vectorised steps collected)
@@ -135,7 +139,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         learning_starts: int = 1_000,
         batch_size: int = 256,
         tau: float = 0.005,
-        gamma: float = 0.99,
+        gamma: float = 0.95,
         train_freq: int | tuple[int, str] = 2,
         gradient_steps: int = 1,
         exploration_noise: float = 0.1,
