@@ -4,7 +4,8 @@ One Optuna study per algorithm (a journal file, so it resumes) gets the same can
 ``python -m sb3_demaddpg.zoo train --optimize`` workers then run them: rl-zoo3's own tuning loop, with this
 package's samplers, the test-env evaluation and the objective of the zoo (success rate, ties broken by fewer steps to
 connect, at the last evaluation). Every trial is seeded with ``--seed``, so candidates and algorithms differ by their
-hyperparameters only. A candidate names the sampler parameters it changes; the others take the shared defaults.
+hyperparameters only. A candidate names the sampler parameters it changes from ``SWEEP_BASE`` (the shared defaults
+before the sweep; its winner is the shared defaults now).
 
 Usage::
 
@@ -31,8 +32,9 @@ import optuna
 from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 
-# The sampler's parameters (sb3_demaddpg.zoo._sample_shared) at the shared defaults of MultiAgentOffPolicyAlgorithm
-DEFAULT_PARAMS: dict[str, Any] = {
+# The sweep's base: the sampler's parameters (sb3_demaddpg.zoo._sample_shared) at the shared defaults of
+# MultiAgentOffPolicyAlgorithm before the sweep. Its winner, "buf1M,tf2,g0.95", became the shared defaults.
+SWEEP_BASE: dict[str, Any] = {
     "learning_rate": 3e-4,
     "critic_learning_rate": 1e-3,
     "batch_size_pow": 8,
@@ -49,7 +51,7 @@ DEFAULT_PARAMS: dict[str, Any] = {
 }
 ALGO_PARAMS: dict[str, dict[str, Any]] = {"demaddpg": {"local_weight": 1.0}, "maddpg": {}}
 
-# The sweep: what each candidate changes from the defaults. The suspects of the collapse study: the critics chasing
+# The sweep: what each candidate changes from the base. The suspects of the collapse study: the critics chasing
 # their own targets (critic learning rate), the replay buffer forgetting the early, diverse experience once full
 # (buffer size), and, once the UAVs are inside l_max where the local reward is 0, action gaps of the global critic
 # too small for its errors (gamma: the value of connecting one step sooner grows as gamma falls). Half the update
@@ -80,7 +82,7 @@ def candidate_params(algo: str, name: str) -> dict[str, Any]:
         raise ValueError(f"algo must be one of {sorted(ALGO_PARAMS)}, got {algo!r}")
     if name not in CANDIDATES:
         raise ValueError(f"candidate must be one of {sorted(CANDIDATES)}, got {name!r}")
-    return {**DEFAULT_PARAMS, **ALGO_PARAMS[algo], **CANDIDATES[name]}
+    return {**SWEEP_BASE, **ALGO_PARAMS[algo], **CANDIDATES[name]}
 
 
 def storage_of(out: Path, algo: str) -> optuna.storages.JournalStorage:
@@ -138,12 +140,12 @@ def table(out: Path, algo: str, hold_from: int) -> str:
     """Markdown table of the finished trials of ``algo``'s study."""
     study = optuna.load_study(study_name=f"{algo}-sweep", storage=storage_of(out, algo))
     rows = [
-        f"| candidate | changes | success | steps to connect | lowest success from {hold_from:,} steps | wall (s) |",
+        f"| candidate | changes from the base | success | steps to connect | lowest success from {hold_from:,} | wall (s) |",
         "|---|---|---:|---:|---:|---:|",
     ]
     for trial in study.get_trials(states=[TrialState.COMPLETE]):
         name = trial.user_attrs.get("candidate", f"trial {trial.number}")
-        changes = ", ".join(f"{k}={v}" for k, v in CANDIDATES.get(name, {}).items()) or "(defaults)"
+        changes = ", ".join(f"{k}={v}" for k, v in CANDIDATES.get(name, {}).items()) or "(the base)"
         steps = trial.user_attrs.get("mean_steps_to_connect")
         assert trial.datetime_start is not None and trial.datetime_complete is not None
         wall = (trial.datetime_complete - trial.datetime_start).total_seconds()

@@ -306,7 +306,7 @@ def test_tune_benchmark_runs_the_same_candidates_for_both_algorithms(tmp_path: P
     argv = ["--budget", "128", "--eval-interval", "64", "--eval-episodes", "4", "--candidates", "defaults", second]
     argv += ["--out", str(tmp_path), "--zoo-args", "-params n_envs:4 learning_starts:16 --env-kwargs n_uavs:3 max_steps:10"]
     text = tune.main(argv)
-    assert text.count("| defaults | (defaults) |") == 2 and text.count(f"| {second} | {changes} |") == 2
+    assert text.count("| defaults | (the base) |") == 2 and text.count(f"| {second} | {changes} |") == 2
     for algo in ("demaddpg", "maddpg"):
         study = optuna.load_study(study_name=f"{algo}-sweep", storage=tune.storage_of(tmp_path, algo))
         trials = {t.user_attrs["candidate"]: t.params for t in study.get_trials(states=[optuna.trial.TrialState.COMPLETE])}
