@@ -1,13 +1,13 @@
 """The main job, ``make demo``: train DE-MADDPG on the UAV cluster and compare it with the scripted controllers.
 
 1. Evaluates ``FlyToNavigator`` (n = 8, 10, 12) and the random controller (n = 8) on the test env.
-2. Trains DEMADDPG with the default hyperparameters on 16 clusters of 8 UAVs for 100,000 env steps (where the
-   defaults' success rate peaks, see the README's Learning section), with a progress bar and TensorBoard logs.
+2. Trains DEMADDPG with the default hyperparameters on 16 clusters of 8 UAVs for 200,000 env steps (the README's
+   first example), with a progress bar and TensorBoard logs.
 3. Evaluates the trained policy on 100 test episodes, and prints its success rate and steps to connect
    beside the controllers'.
 4. Saves the model, agent 0's exported actor (TorchScript) and track plots under the output folder.
 
-Usage: ``python -m sb3_demaddpg.demo [--timesteps 100000] [--seed 0] [--out runs/demo]``
+Usage: ``python -m sb3_demaddpg.demo [--timesteps 200000] [--seed 0] [--out runs/demo]``
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ def _row(name: str, n: int, result: ClusterEvaluation) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--timesteps", type=int, default=100_000, help="training env steps (one step moves every UAV once)")
+    parser.add_argument("--timesteps", type=int, default=200_000, help="training env steps (one step moves every UAV once)")
     parser.add_argument("--n-envs", type=int, default=16, help="clusters trained in parallel")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--episodes", type=int, default=100, help="test episodes of each evaluation")
