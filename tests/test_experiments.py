@@ -103,7 +103,7 @@ def test_resume_with_a_larger_budget_reloads_model_and_buffer(tmp_path):
     full.load_replay_buffer(run_dir / "replay_buffer.pkl")
     assert full.num_timesteps == 320
     # the second session went on from the first one's updates and transitions, not from a fresh model and buffer
-    assert full._n_updates > half_updates + 30
+    assert full._n_updates > half_updates + 15  # about 19 updates in the second session (train_freq=2)
     assert full.replay_buffer.size() > half_size + 30
     assert json.loads((run_dir / "state.json").read_text())["sessions"] == 2
 
