@@ -313,3 +313,13 @@ def test_expected_gradient_global_term_alone_reaches_every_actor():
 def test_expected_gradient_is_refused_by_name():
     with pytest.raises(ValueError, match="discrete_gradient"):
         DEMADDPG("MlpPolicy", make_gather_vec_env(1), discrete_gradient="reinforce", **FAST)
+
+
+def test_one_joint_action_for_every_critic_equals_the_expanded_input():
+    from sb3_demaddpg.common.policies import CentralCritics
+
+    critics = CentralCritics(4, 4, 2, 3, [16, 16], th.nn.ReLU)
+    obs, actions = th.randn(1, 10, 4, 2), th.randn(1, 10, 4, 3)
+    expanded = critics(obs, actions.expand(4, -1, -1, -1))
+    th.testing.assert_close(critics(obs, actions), expanded)
+    assert expanded.shape == (4, 10)

@@ -101,10 +101,17 @@ class CentralCritics(nn.Module):
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """
         :param obs: Joint observation, (k, batch, n_agents, obs_dim); k = number of critic evaluations (1 or n_agents)
-        :param actions: Joint actions, (k, batch, n_agents, action_dim), one joint action per evaluation
-        :return: (k, batch), evaluation j by critic j (or by the one shared critic)
+        :param actions: Joint actions, (k, batch, n_agents, action_dim), one joint action per evaluation; with
+            k = 1 and several critics without agent ids, every critic evaluates the same joint action
+        :return: (k, batch), evaluation j by critic j (or by the one shared critic); (n_nets, batch) for one joint
+            action evaluated by every critic
         """
         k, batch = actions.shape[0], actions.shape[1]
+        if k == 1 and obs.shape[0] == 1 and self.n_nets > 1 and not self.agent_id:
+            # One joint input for every critic: the first layer as one broadcast matmul, the input not copied per critic
+            first: BatchedLinear = self.q_net.net[0]  # type: ignore[assignment]
+            x = th.cat([obs.reshape(batch, -1), actions.reshape(batch, -1)], dim=-1)  # (batch, joint_dim)
+            return self.q_net.forward_hidden(th.matmul(x, first.weight) + first.bias).squeeze(-1)
         x = th.cat([obs.reshape(obs.shape[0], batch, -1).expand(k, -1, -1), actions.reshape(k, batch, -1)], dim=-1)
         if self.agent_id:
             ids = th.eye(self.n_agents, dtype=x.dtype, device=x.device)[:, None, :].expand(k, batch, -1)

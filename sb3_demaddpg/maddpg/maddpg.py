@@ -88,11 +88,11 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
                 # a'_j = pi'_j(o'_j); one-hot argmax of the target logits for discrete actions
                 next_actions = self.actor_target(data.next_observations)  # (batch, n, act_dim)
                 # eq. (14): y_i = r_i + gamma * Q'_i(s', a'_1..a'_n), masked at termination
-                next_q = self.critic_target(data.next_observations[None], next_actions[None].expand(n, -1, -1, -1)).T
+                next_q = self.critic_target(data.next_observations[None], self._for_every_critic(next_actions)).T
                 target_q = rewards + (1.0 - data.dones) * self.gamma * next_q  # (batch, n)
 
             # eq. (14): L(theta_i) = E[(Q_i(s, a_1..a_n) - y_i)^2], all agents' critics at once
-            current_q = self.critic(obs[None], actions[None].expand(n, -1, -1, -1)).T  # (batch, n)
+            current_q = self.critic(obs[None], self._for_every_critic(actions)).T  # (batch, n)
             critic_loss = self._agent_reduce((current_q - target_q).pow(2).mean(dim=0))
             self._optimize(critic_loss, self.critic, self.critic.n_nets)
 
@@ -114,6 +114,13 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
+
+    def _for_every_critic(self, actions: th.Tensor) -> th.Tensor:
+        """
+        One joint action for all agents' critics: (1, batch, n, act_dim) for per-agent critics, which evaluate it
+        with one broadcast first layer, or (n, batch, n, act_dim) for a shared critic, one evaluation per agent.
+        """
+        return actions[None] if self.critic.n_nets > 1 else actions[None].expand(self.n_agents, -1, -1, -1)
 
     def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """Eq. (13) in expectation over agent i's categories (``discrete_gradient="expected"``): sum_k p_ik Q_i(..e_k..)."""
