@@ -40,7 +40,7 @@ def _category_values(model: DEMADDPG | MADDPG, obs: th.Tensor, greedy: th.Tensor
     """(batch, n, k): the critics' value of each agent's move, the others' greedy moves kept."""
     if isinstance(model, DEMADDPG):
         return model.local_critic.forward_categories(obs, model.n_actions)
-    return model._own_category_values(model.critic, obs, greedy)
+    return model.critic.forward_own_categories(obs, greedy)
 
 
 def _start_values(model: DEMADDPG | MADDPG, obs: th.Tensor, greedy: th.Tensor) -> float:

@@ -18,7 +18,7 @@ from torch import nn
 
 from sb3_demaddpg.common.buffers import MultiAgentReplayBuffer
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
-from sb3_demaddpg.common.policies import CentralCritics, MultiAgentActor, MultiAgentPolicy, check_joint_spaces
+from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, check_joint_spaces
 
 if sys.version_info >= (3, 11):
     from typing import NotRequired
@@ -407,17 +407,6 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     def _expected_gradient(self) -> bool:
         """Whether the actor's update is the exact expectation over its discrete actions."""
         return self.discrete and self.discrete_gradient == "expected"
-
-    def _own_category_values(self, critic: CentralCritics, obs: th.Tensor, others: th.Tensor) -> th.Tensor:
-        """
-        Centralised critic j's value of agent j taking each category, the other agents' actions kept.
-
-        :param critic: Critics with ``forward_own_categories`` (per-agent, shared or one global critic)
-        :param obs: (batch, n_agents, obs_dim)
-        :param others: The other agents' actions, (batch, n_agents, k)
-        :return: (batch, n_agents, k): entry (b, j, c) = Q_j(s, a_1..e_c..a_n) with e_c in agent j's place
-        """
-        return critic.forward_own_categories(obs, others)
 
     def _expected_objective(self, raw: th.Tensor, values: th.Tensor) -> th.Tensor:
         """

@@ -118,6 +118,29 @@ class CentralCritics(nn.Module):
             x = th.cat([x, ids], dim=-1)
         return self.q_net(x).squeeze(-1)
 
+    def _first_layer_split(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        The first layer on the replayed joint input, and each agent's block of its action rows.
+
+        :param obs: Joint observation, (batch, n_agents, obs_dim)
+        :param actions: Replayed joint actions, (batch, n_agents, action_dim)
+        :return: ``[s, a] W + b`` (+ agent j's id row for a shared critic), (n_nets or n_agents, batch, hidden),
+            without gradient; and ``W_{a_j}``, the rows critic j multiplies agent j's action with, (n_agents,
+            action_dim, hidden)
+        """
+        batch, n, act_dim = actions.shape
+        first: BatchedLinear = self.q_net.net[0]  # type: ignore[assignment]
+        joint_dim = n * (obs.shape[-1] + act_dim)
+        with th.no_grad():
+            x = th.cat([obs.reshape(batch, -1), actions.reshape(batch, -1)], dim=-1)  # (batch, joint_dim)
+            base = th.matmul(x, first.weight[:, :joint_dim]) + first.bias  # (n_nets, batch, hidden)
+            if self.agent_id:  # + the id column of agent j, (n, 1, hidden)
+                base = base + first.weight[0, joint_dim:].unsqueeze(1)
+        # (n_nets, n_agents, act_dim, hidden): the rows of the first layer that multiply agent i's action
+        w_act = first.weight[:, joint_dim - n * act_dim : joint_dim].reshape(self.n_nets, n, act_dim, -1)
+        w_own = w_act[0] if self.n_nets == 1 else w_act.diagonal(dim1=0, dim2=1).permute(2, 0, 1)
+        return base, w_own
+
     def forward_own_action_replaced(self, obs: th.Tensor, actions: th.Tensor, policy_actions: th.Tensor) -> th.Tensor:
         """
         Critic j on the joint action with agent j's own action from its policy, for every agent j at once.
@@ -132,17 +155,7 @@ class CentralCritics(nn.Module):
         :param policy_actions: pi_j(o_j), (batch, n_agents, action_dim)
         :return: (n_agents, batch): Q_j(s, a_1..pi_j(o_j)..a_n), by critic j (or by the one shared critic)
         """
-        batch, n, act_dim = actions.shape
-        first: BatchedLinear = self.q_net.net[0]  # type: ignore[assignment]
-        joint_dim = n * (obs.shape[-1] + act_dim)
-        with th.no_grad():
-            x = th.cat([obs.reshape(batch, -1), actions.reshape(batch, -1)], dim=-1)  # (batch, joint_dim)
-            base = th.matmul(x, first.weight[:, :joint_dim]) + first.bias  # (n_nets, batch, hidden)
-            if self.agent_id:  # + the id column of agent j, (n, 1, hidden)
-                base = base + first.weight[0, joint_dim:].unsqueeze(1)
-        # (n_nets, n_agents, act_dim, hidden): the rows of the first layer that multiply agent i's action
-        w_act = first.weight[:, joint_dim - n * act_dim : joint_dim].reshape(self.n_nets, n, act_dim, -1)
-        w_own = w_act[0] if self.n_nets == 1 else w_act.diagonal(dim1=0, dim2=1).permute(2, 0, 1)  # (n, act_dim, hidden)
+        base, w_own = self._first_layer_split(obs, actions)
         delta = th.bmm((policy_actions - actions).transpose(0, 1), w_own)  # (n, batch, hidden)
         return self.q_net.forward_hidden(base + delta).squeeze(-1)
 
@@ -160,16 +173,8 @@ class CentralCritics(nn.Module):
         :return: (batch, n_agents, k): entry (b, j, c) = Q_j(s, a_1..e_c..a_n)
         """
         batch, n, k = actions.shape
-        first: BatchedLinear = self.q_net.net[0]  # type: ignore[assignment]
-        joint_dim = n * (obs.shape[-1] + k)
-        x = th.cat([obs.reshape(batch, -1), actions.reshape(batch, -1)], dim=-1)  # (batch, joint_dim)
-        base = th.matmul(x, first.weight[:, :joint_dim]) + first.bias  # (n_nets, batch, hidden)
-        if self.agent_id:
-            base = base + first.weight[0, joint_dim:].unsqueeze(1)
-        w_act = first.weight[:, joint_dim - n * k : joint_dim].reshape(self.n_nets, n, k, -1)
-        w_own = w_act[0] if self.n_nets == 1 else w_act.diagonal(dim1=0, dim2=1).permute(2, 0, 1)  # (n, k, hidden)
-        # (n, batch, hidden): a_j W_{a_j}, taken out again
-        replayed = th.bmm(actions.transpose(0, 1), w_own)
+        base, w_own = self._first_layer_split(obs, actions)  # w_own: (n, k, hidden)
+        replayed = th.bmm(actions.transpose(0, 1), w_own)  # (n, batch, hidden): a_j W_{a_j}, taken out again
         h = (base - replayed).unsqueeze(2) + w_own.unsqueeze(1)  # (n, batch, k, hidden)
         values = self.q_net.forward_hidden(h.reshape(n, batch * k, -1))  # (n, batch * k, 1)
         return values.reshape(n, batch, k).transpose(0, 1)

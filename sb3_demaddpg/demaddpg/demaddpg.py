@@ -183,7 +183,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         raw = self.actor.raw(obs)  # (batch, n, k)
         with th.no_grad():
             others = actions if self.joint_actions == "replay" else self.actor(obs)  # replayed or greedy one-hot
-            q_global = self._own_category_values(self.global_critic, obs, others)  # (batch, n, k)
+            q_global = self.global_critic.forward_own_categories(obs, others)  # (batch, n, k)
             q_local = self.local_critic.forward_categories(obs, self.n_actions)  # (batch, n, k), first critic as TD3
             values = q_global + self.local_weight * q_local
         return self._agent_reduce(self._logit_regulariser(raw) - self._expected_objective(raw, values))

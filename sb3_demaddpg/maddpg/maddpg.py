@@ -126,7 +126,7 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         """Eq. (13) in expectation over agent i's categories (``discrete_gradient="expected"``): sum_k p_ik Q_i(..e_k..)."""
         raw = self.actor.raw(obs)  # (batch, n, k)
         with th.no_grad():
-            values = self._own_category_values(self.critic, obs, actions)  # (batch, n, k)
+            values = self.critic.forward_own_categories(obs, actions)  # (batch, n, k)
         return self._agent_reduce(self._logit_regulariser(raw) - self._expected_objective(raw, values))
 
     def learn(
