@@ -21,7 +21,7 @@ from gymnasium import spaces
 
 from uav_cluster.config import N_DISCRETE_ACTIONS, ClusterConfig, make_config
 from uav_cluster.render import Viewer
-from uav_cluster.sim import ClusterSim, StepResult
+from uav_cluster.sim import ClusterSim, ClusterStep, StepResult
 
 
 def observation_space(config: ClusterConfig) -> spaces.Box:
@@ -37,23 +37,28 @@ def action_space(config: ClusterConfig) -> spaces.MultiDiscrete | spaces.Box:
     return spaces.Box(-1.0, 1.0, shape=(config.n_uavs, 3), dtype=np.float32)
 
 
-def step_info(result: StepResult, index: int, world_positions: np.ndarray, world_velocities: np.ndarray) -> dict[str, Any]:
-    """The info dict of cluster ``index`` of a batched step."""
+def cluster_step_info(step: ClusterStep, world_positions: np.ndarray, world_velocities: np.ndarray) -> dict[str, Any]:
+    """The info dict of one cluster's step."""
     info: dict[str, Any] = {
-        "local_rewards": result.local_rewards[index],
-        "global_reward": float(result.global_reward[index]),
-        "is_success": bool(result.success[index]),
-        "connected": bool(result.connected[index]),
-        "n_components": int(result.n_components[index]),
-        "exceeded": result.exceeded[index],
-        "boundary_failure": bool(result.boundary_failure[index]),
+        "local_rewards": step.local_rewards,
+        "global_reward": float(step.global_reward),
+        "is_success": bool(step.success),
+        "connected": bool(step.connected),
+        "n_components": int(step.n_components),
+        "exceeded": step.exceeded,
+        "boundary_failure": bool(step.boundary_failure),
         "world_positions": world_positions,
         "world_velocity_commands": world_velocities,
     }
-    if result.metrics_computed[index]:
-        info["algebraic_connectivity"] = float(result.algebraic_connectivity[index])
-        info["biconnected"] = bool(result.biconnected[index])
+    if step.metrics_computed:
+        info["algebraic_connectivity"] = float(step.algebraic_connectivity)
+        info["biconnected"] = bool(step.biconnected)
     return info
+
+
+def step_info(result: StepResult, index: int, world_positions: np.ndarray, world_velocities: np.ndarray) -> dict[str, Any]:
+    """The info dict of cluster ``index`` of a batched step."""
+    return cluster_step_info(ClusterStep._make(field[index] for field in result), world_positions, world_velocities)
 
 
 class UAVClusterEnv(gym.Env):
@@ -103,20 +108,7 @@ class UAVClusterEnv(gym.Env):
             )
         sim = self.sim
         result = sim.step_single(action)
-        info: dict[str, Any] = {
-            "local_rewards": result.local_rewards,
-            "global_reward": result.global_reward,
-            "is_success": result.success,
-            "connected": result.connected,
-            "n_components": result.n_components,
-            "exceeded": result.exceeded,
-            "boundary_failure": result.boundary_failure,
-            "world_positions": sim.world_positions()[0],
-            "world_velocity_commands": sim.world_velocity_commands()[0],
-        }
-        if result.metrics_computed:
-            info["algebraic_connectivity"] = result.algebraic_connectivity
-            info["biconnected"] = result.biconnected
+        info = cluster_step_info(result, sim.world_positions()[0], sim.world_velocity_commands()[0])
         reward = float(result.global_reward + np.add.reduce(result.local_rewards))
         self._track.append(sim.positions[0])
         if self.render_mode == "human":
