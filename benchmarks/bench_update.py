@@ -17,7 +17,12 @@ The env is the UAV joint view, ``make_cluster_vec_env(1, n_uavs=n)``: observatio
 the replay buffer is pre-filled with random transitions (one-hot actions). Each cell is the median over
 ``--repeats`` interleaved repeats (batched, loop, batched, loop, ...) of the mean of ``--updates`` updates.
 
-Usage: ``python benchmarks/bench_update.py [--quick] [--threads 1] [--batched-only]``
+``--profile`` splits the batched update (``train``) into its phases instead: sampling the minibatch, the backward
+passes, gradient clipping, the optimiser steps, the Polyak update, and the rest (the forward passes of every
+network, the targets and losses, the logs), by timing the calls that make them (on a CPU every call is
+synchronous).
+
+Usage: ``python benchmarks/bench_update.py [--quick] [--threads 1] [--batched-only] [--profile]``
 """
 
 from __future__ import annotations
@@ -27,7 +32,8 @@ import copy
 import itertools
 import platform
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -35,6 +41,7 @@ import torch as th
 from stable_baselines3.common.logger import configure
 
 from sb3_demaddpg import DEMADDPG, MADDPG, make_cluster_vec_env
+from sb3_demaddpg.common import off_policy
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.layers import BatchedLinear, BatchedMLP
 from sb3_demaddpg.common.off_policy import MultiAgentOffPolicyAlgorithm
@@ -214,6 +221,66 @@ def time_updates(update: Callable[[Algo, int], None], model: Algo, batch_size: i
     return (time.perf_counter() - start) / n_updates * 1e3
 
 
+#: The phases of ``--profile``, in the order of its table
+PHASES = ("sample", "backward", "clip", "optimiser", "polyak")
+
+
+@contextmanager
+def phase_timers(model: Algo) -> Iterator[dict[str, float]]:
+    """
+    Seconds spent in each of :data:`PHASES` while the context is open, by wrapping the calls that make them:
+    ``replay_buffer.sample``, ``Tensor.backward``, ``clip_grad_norm_per_net``, every optimiser's ``step`` and
+    ``_polyak``. Everything is restored on exit.
+    """
+    spent = dict.fromkeys(PHASES, 0.0)
+
+    def timed(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            start = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[name] += time.perf_counter() - start
+
+        return wrapper
+
+    optimizers = [m.optimizer for m in model.policy.modules() if isinstance(getattr(m, "optimizer", None), th.optim.Optimizer)]
+    backward, clip = th.Tensor.backward, off_policy.clip_grad_norm_per_net
+    model.replay_buffer.sample = timed("sample", model.replay_buffer.sample)  # type: ignore[method-assign]
+    model._polyak = timed("polyak", model._polyak)  # type: ignore[method-assign]
+    for optimizer in optimizers:
+        optimizer.step = timed("optimiser", optimizer.step)  # type: ignore[method-assign]
+    th.Tensor.backward = timed("backward", backward)  # type: ignore[method-assign]
+    off_policy.clip_grad_norm_per_net = timed("clip", clip)  # type: ignore[assignment]
+    try:
+        yield spent
+    finally:
+        th.Tensor.backward = backward  # type: ignore[method-assign]
+        off_policy.clip_grad_norm_per_net = clip
+        for obj in (model.replay_buffer, model, *optimizers):
+            for attr in ("sample", "_polyak", "step"):
+                obj.__dict__.pop(attr, None)
+
+
+def profile_updates(args: argparse.Namespace) -> None:
+    """The ``--profile`` table: ms per phase of the batched update, mean over ``repeats * updates`` updates."""
+    print(f"\n## ms per phase of one update (train(1, B)), mean of {args.repeats * args.updates} updates\n")
+    print("| algorithm | n | batch | " + " | ".join(PHASES) + " | forward and rest | total |")
+    print("|---|---|---|" + "---|" * (len(PHASES) + 2))
+    for algo in (MADDPG, DEMADDPG):
+        for n in args.n_agents:
+            model = make_model(algo, n, **({} if args.defaults else PAPER_UPDATE[algo.__name__]))
+            for batch_size in args.batch_sizes:
+                time_updates(batched_update, model, batch_size, 2)  # warm-up
+                n_updates = args.repeats * args.updates
+                with phase_timers(model) as spent:
+                    total = time_updates(batched_update, model, batch_size, n_updates)
+                ms = {name: seconds / n_updates * 1e3 for name, seconds in spent.items()}
+                rest = total - sum(ms.values())
+                cells = " | ".join(f"{ms[name]:.2f}" for name in PHASES)
+                print(f"| {algo.__name__} | {n} | {batch_size} | {cells} | {rest:.2f} | {total:.2f} |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n-agents", type=int, nargs="+", default=[4, 8, 16, 32])
@@ -224,6 +291,7 @@ def main() -> None:
     parser.add_argument("--batched-only", action="store_true", help="time train() alone (e.g. another version's)")
     parser.add_argument("--quick", action="store_true", help="n in {4, 8}, batch 256, 5 repeats of 3 updates")
     parser.add_argument("--defaults", action="store_true", help="time the batched update at the defaults (no loop)")
+    parser.add_argument("--profile", action="store_true", help="split the batched update into its phases (no loop)")
     args = parser.parse_args()
     if args.quick:
         args.n_agents, args.batch_sizes, args.repeats, args.updates = [4, 8], [256], 5, 3
@@ -232,6 +300,9 @@ def main() -> None:
     cpu = platform.processor() or platform.machine()
     print(f"torch {th.__version__}, {args.threads} thread(s), {cpu}, python {platform.python_version()}")
     print("update: the defaults" if args.defaults else f"update: {PAPER_UPDATE}")
+    if args.profile:
+        profile_updates(args)
+        return
     if not args.batched_only:
         for algo in (MADDPG, DEMADDPG):
             check_same_update(algo)
