@@ -247,6 +247,7 @@ def test_paper_pipeline(tmp_path):
         "fig06_rewards.csv": ["algo", "label", "n_uavs", "connectivity", "seed", "episode", "steps", "team_return",
                               "moving_average"],
         "fig07_tracks.csv": ["algo", "label", "n_uavs", "seed", "steps", "episodes", "test_seed", "success", "length"],
+        "fig07_track_points.csv": ["steps", "t", "uav", "x", "y", "z"],
         "fig09_rewards.csv": ["algo", "label", "n_uavs", "connectivity", "steps", "n_seeds", "moving_average_mean",
                               "moving_average_std", "episodes_mean"],
         "grid_log.csv": list(paper.GRID_LOG_COLUMNS),
@@ -272,3 +273,16 @@ def test_paper_pipeline(tmp_path):
     paper.main([*argv, "--report-only"])
     assert "Our notes." in md.read_text() and paper._NOTES_PLACEHOLDER not in md.read_text()
     assert len(pd.read_csv(out / "grid_log.csv")) == 1  # --report-only runs nothing
+
+    # A clone keeps the CSVs, not the models: Fig. 7 is drawn again from its tracks
+    tracks, points = pd.read_csv(out / "fig07_tracks.csv"), pd.read_csv(out / "fig07_track_points.csv")
+    assert len(points) == 3 * (tracks["length"].to_numpy() + 1).sum()  # n = 3 UAVs at every step of every panel
+    for path in out.glob("runs/**/snapshots/*.zip"):
+        path.unlink()
+    paper.main([*argv, "--report-only"])
+    pd.testing.assert_frame_equal(pd.read_csv(out / "fig07_tracks.csv"), tracks)
+    pd.testing.assert_frame_equal(pd.read_csv(out / "fig07_track_points.csv"), points)
+    assert (out / "fig07_tracks.png").stat().st_size > 10_000
+    (out / "fig07_track_points.csv").unlink()
+    paper.main([*argv, "--report-only"])  # nothing to draw from: a "no data" panel
+    assert len(pd.read_csv(out / "fig07_tracks.csv")) == 0

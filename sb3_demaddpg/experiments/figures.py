@@ -295,7 +295,8 @@ def episodes_axis(ax: Axes, steps: Sequence[float], episodes: Sequence[float], l
 
 
 def _no_data(ax: Axes, what: str) -> None:
-    ax.text(0.5, 0.5, f"no data: {what}", transform=ax.transAxes, ha="center", va="center")
+    text = getattr(ax, "text2D", ax.text)  # a 3D axes' text() takes (x, y, z, s)
+    text(0.5, 0.5, f"no data: {what}", transform=ax.transAxes, ha="center", va="center")
 
 
 def plot_rewards(rewards: pd.DataFrame, path: str | Path, title: str, window: int = 50) -> Path:

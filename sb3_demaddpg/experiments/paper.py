@@ -28,7 +28,8 @@ Written to ``--out`` (the runs themselves under ``<out>/runs/``):
   t-interval over seeds (``figures.SUMMARY_COLUMNS``);
 - ``fig06_rewards.csv`` / ``.png``: one run's team return per training episode, with its 50-episode moving average;
 - ``fig07_tracks.csv`` / ``.png``: the tracks of the first test episode after increasing amounts of training
-  (the model snapshots at :data:`SNAPSHOT_FRACTIONS` of the budget);
+  (the model snapshots at :data:`SNAPSHOT_FRACTIONS` of the budget), the positions in ``fig07_track_points.csv``
+  (the figure is drawn again from them where the snapshots are gone);
 - ``fig08_steps_to_connect.png``: mean steps of the successful test episodes against training;
 - ``fig09_rewards.csv`` / ``.png``: the 50-episode moving average of the training team return, mean and std over
   seeds;
@@ -254,9 +255,29 @@ def _write_csv(frame: pd.DataFrame, path: Path) -> Path:
     return path
 
 
-def _fig7(out: Path, spec: RunSpec, run_dir: Path, evaluations: pd.DataFrame) -> list[dict[str, Any]]:
+#: Fig. 7's two CSVs: one row per panel (snapshot), and the panels' tracks, one row per UAV and time step
+FIG7_COLUMNS = ("algo", "label", "n_uavs", "seed", "steps", "episodes", "test_seed", "success", "length")
+FIG7_POINT_COLUMNS = ("steps", "t", "uav", "x", "y", "z")
+
+
+def _fig7_panel_title(steps: int, episodes: int, success: bool, length: int) -> str:
+    outcome = f"connected in {length} steps" if success else "not connected"
+    return f"{steps:,} steps ({episodes:,} episodes)\n{outcome}"
+
+
+def _fig7(out: Path, spec: RunSpec, run_dir: Path, evaluations: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """
+    Fig. 7 from the run's model snapshots: the first test episode of each, plotted, its outcome and its track.
+
+    Without snapshots (a clone keeps the CSVs, not the models) the figure is drawn again from the tracks of an
+    earlier report of the same run in ``fig07_tracks.csv`` / ``fig07_track_points.csv``.
+
+    :return: the panels (:data:`FIG7_COLUMNS`) and their tracks (:data:`FIG7_POINT_COLUMNS`, metres)
+    """
+    import pandas as pd
+
     adapter = spec.adapter
-    rows, panels = [], []
+    rows, points, panels = [], [], []
     snapshots = sorted((run_dir / "snapshots").glob("model_*.zip"), key=lambda p: int(p.stem.split("_")[-1]))
     run_evals = evaluations[
         (evaluations["algo"] == spec.algo) & (evaluations["label"] == spec.label) & (evaluations["seed"] == spec.seed)
@@ -268,8 +289,8 @@ def _fig7(out: Path, spec: RunSpec, run_dir: Path, evaluations: pd.DataFrame) ->
         track, info = rollout_track(adapter.predictor(model, spec.n_uavs), EVAL_SEED, **spec.env_kwargs)
         at = run_evals[run_evals["steps"] == steps]
         episodes = int(at["episodes"].iloc[0]) if len(at) else -1
-        outcome = f"connected in {len(track) - 1} steps" if info["is_success"] else "not connected"
-        panels.append((f"{steps:,} steps ({episodes:,} episodes)\n{outcome}", track))
+        success, length = bool(info["is_success"]), len(track) - 1
+        panels.append((_fig7_panel_title(steps, episodes, success, length), track))
         rows.append(
             {
                 "algo": spec.algo,
@@ -279,13 +300,46 @@ def _fig7(out: Path, spec: RunSpec, run_dir: Path, evaluations: pd.DataFrame) ->
                 "steps": steps,
                 "episodes": episodes,
                 "test_seed": EVAL_SEED,
-                "success": int(bool(info["is_success"])),
-                "length": len(track) - 1,
+                "success": int(success),
+                "length": length,
             }
         )
+        t, uav = np.meshgrid(np.arange(track.shape[0]), np.arange(track.shape[1]), indexing="ij")
+        points.append(
+            pd.DataFrame({"steps": steps, "t": t.ravel(), "uav": uav.ravel(), **dict(zip("xyz", track.reshape(-1, 3).T))})
+        )
+    frame = pd.DataFrame(rows, columns=list(FIG7_COLUMNS))
+    point_frame = pd.concat(points, ignore_index=True) if points else pd.DataFrame(columns=list(FIG7_POINT_COLUMNS))
+    if not snapshots:
+        frame, point_frame, panels = _fig7_from_csv(out, spec)
     config: ClusterConfig = make_config(**spec.test_env_kwargs)
     figures.plot_track_panels(panels, config, out / "fig07_tracks.png")
-    return rows
+    return frame, point_frame
+
+
+def _fig7_from_csv(out: Path, spec: RunSpec) -> tuple[pd.DataFrame, pd.DataFrame, list[tuple[str, np.ndarray]]]:
+    """An earlier report's Fig. 7 of ``spec``'s run, if ``out`` has one: panels, tracks and the plot's panels."""
+    import pandas as pd
+
+    empty: tuple[pd.DataFrame, pd.DataFrame, list[tuple[str, np.ndarray]]] = (
+        pd.DataFrame(columns=list(FIG7_COLUMNS)),
+        pd.DataFrame(columns=list(FIG7_POINT_COLUMNS)),
+        [],
+    )
+    if not ((out / "fig07_tracks.csv").is_file() and (out / "fig07_track_points.csv").is_file()):
+        return empty
+    frame, point_frame = pd.read_csv(out / "fig07_tracks.csv"), pd.read_csv(out / "fig07_track_points.csv")
+    if list(frame.columns) != list(FIG7_COLUMNS) or list(point_frame.columns) != list(FIG7_POINT_COLUMNS):
+        return empty
+    same_run = (frame[["algo", "label", "n_uavs", "seed"]] == [spec.algo, spec.label, spec.n_uavs, spec.seed]).all(axis=1)
+    frame = frame[same_run]
+    point_frame = point_frame[point_frame["steps"].isin(frame["steps"])]
+    panels = []
+    for row in frame.itertuples():
+        track = point_frame[point_frame["steps"] == row.steps].sort_values(["t", "uav"])
+        positions = track[["x", "y", "z"]].to_numpy().reshape(int(track["t"].max()) + 1, spec.n_uavs, 3)
+        panels.append((_fig7_panel_title(int(row.steps), int(row.episodes), bool(row.success), int(row.length)), positions))
+    return frame.reset_index(drop=True), point_frame.reset_index(drop=True), panels
 
 
 def write_report(out_dir: str | Path, grid: PaperGrid) -> dict[str, Path]:
@@ -347,16 +401,15 @@ def write_report(out_dir: str | Path, grid: PaperGrid) -> dict[str, Path]:
     written["fig06_rewards.png"] = figures.plot_rewards(fig6, out / "fig06_rewards.png", fig6_title)
 
     # Fig. 7: tracks from the snapshots of that run
-    fig7_rows: list[dict[str, Any]] = []
+    fig7 = pd.DataFrame(columns=list(FIG7_COLUMNS)), pd.DataFrame(columns=list(FIG7_POINT_COLUMNS))
     if first is not None:
         spec = next(s for s in specs if (s.algo, s.label, s.n_uavs, s.seed) == (first.algo, first.label, n0, grid.seeds[0]))
-        run_dir = spec.run_dir(runs)
-        fig7_rows = _fig7(out, spec, run_dir, evaluations)
+        fig7 = _fig7(out, spec, spec.run_dir(runs), evaluations)
     else:
         figures.plot_track_panels([], make_config(n_uavs=n0), out / "fig07_tracks.png")
     written["fig07_tracks.png"] = out / "fig07_tracks.png"
-    columns = ["algo", "label", "n_uavs", "seed", "steps", "episodes", "test_seed", "success", "length"]
-    written["fig07_tracks.csv"] = _write_csv(pd.DataFrame(fig7_rows, columns=columns), out / "fig07_tracks.csv")
+    written["fig07_tracks.csv"] = _write_csv(fig7[0], out / "fig07_tracks.csv")
+    written["fig07_track_points.csv"] = _write_csv(fig7[1], out / "fig07_track_points.csv")
 
     # Figs. 8, 10, 11: every method at variant_n (main solid, Table 2 dashed, scripted dotted)
     at_n = [Method(v.algo, v.label, n0) for v in variants if v.role in ("main", "paper")]
