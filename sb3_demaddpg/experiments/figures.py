@@ -283,6 +283,10 @@ def episodes_axis(ax: Axes, steps: Sequence[float], episodes: Sequence[float], l
         ax.text(0.99, 0.99, "no finished training episodes", transform=ax.transAxes, ha="right", va="top", fontsize=8)
         return
     e = e + np.arange(len(e)) * 1e-9 * e[-1]  # strictly increasing, so that the map can be inverted
+    # Beyond the data (the axes' margins) the map goes on at the mean rate, so no tick piles up at an end
+    rate, span = (e[-1] - e[0]) / (s[-1] - s[0]), 1e3 * (s[-1] - s[0])
+    s = np.concatenate([[s[0] - span], s, [s[-1] + span]])
+    e = np.concatenate([[e[0] - rate * span], e, [e[-1] + rate * span]])
 
     def forward(x: Any) -> Any:
         return np.interp(x, s, e)
@@ -376,6 +380,7 @@ def plot_metric(
             continue
         kwargs = {
             "label": (name or (lambda m: method_name(m.algo, m.label, m.connectivity)))(method),
+            "color": f"C{drawn % 10}",  # axhline does not advance the colour cycle
             **(style(method) if style else {}),
         }
         mean, std = rows[f"{metric}_mean"].to_numpy(float), rows[f"{metric}_std"].to_numpy(float)
