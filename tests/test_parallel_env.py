@@ -270,3 +270,46 @@ def test_bad_actions_raise() -> None:
         box.step({"uav_0": np.array([0.0, np.nan, 0.0]), "uav_1": np.zeros(3)})
     with pytest.raises(ValueError, match="floats"):
         box.step({"uav_0": np.zeros(3, dtype=np.int64), "uav_1": np.zeros(3, dtype=np.int64)})
+
+
+def test_copies_and_supersuit_step_as_the_original() -> None:
+    # SuperSuit's concat_vec_envs copies the env it is given; a copy must step as the original
+    import copy
+    import pickle
+
+    from sb3_demaddpg.experiments.algorithms import make_shared_ppo_env
+
+    rng = np.random.default_rng(0)
+    original = parallel_env(n_uavs=5, max_steps=25)
+    original.reset(seed=3)
+    copies = [pickle.loads(pickle.dumps(original)), copy.deepcopy(original)]
+    for _ in range(10):
+        actions = {agent: int(rng.integers(6)) for agent in original.agents}
+        expected = original.step(actions)
+        for twin in copies:
+            for got, want in zip(twin.step(actions), expected):  # obs, rewards, terminations, truncations, infos
+                for agent in want:
+                    if isinstance(want[agent], dict):
+                        assert got[agent].keys() == want[agent].keys()
+                        for key in want[agent]:
+                            np.testing.assert_array_equal(got[agent][key], want[agent][key], err_msg=key)
+                    else:
+                        np.testing.assert_array_equal(got[agent], want[agent])
+    assert expected[4]["uav_0"]["n_components"] > 1
+
+    # Every entry of the SuperSuit VecEnv of 2 clusters (cluster c from seed 7 + c) steps as a fresh parallel env
+    vec = make_shared_ppo_env(2, seed=7, n_uavs=5, max_steps=25)
+    singles = [parallel_env(n_uavs=5, max_steps=25) for _ in range(2)]
+    obs = vec.reset()
+    for c, single in enumerate(singles):
+        single_obs, _ = single.reset(seed=7 + c)
+        np.testing.assert_array_equal(obs[5 * c : 5 * c + 5], np.stack([single_obs[a] for a in single.agents]))
+    for _ in range(10):
+        joint = rng.integers(0, 6, 10)
+        obs, rewards, dones, infos = vec.step(joint)
+        for c, single in enumerate(singles):
+            single_obs, single_rewards, *_, single_infos = single.step({f"uav_{i}": int(joint[5 * c + i]) for i in range(5)})
+            np.testing.assert_array_equal(obs[5 * c : 5 * c + 5], np.stack([single_obs[f"uav_{i}"] for i in range(5)]))
+            np.testing.assert_allclose(rewards[5 * c : 5 * c + 5], [single_rewards[f"uav_{i}"] for i in range(5)], rtol=1e-6)
+            assert infos[5 * c]["n_components"] == single_infos["uav_0"]["n_components"]
+        assert not dones.any()

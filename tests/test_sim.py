@@ -1,6 +1,8 @@
 """ClusterSim: dynamics, boundary rules, termination, seeding, validation."""
 
+import copy
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -344,3 +346,25 @@ def test_step_single_equals_step() -> None:
         fresh.step_single(np.full(6, 6))
     with pytest.raises(ValueError, match="num_clusters=2"):
         _sim(2).step_single(np.zeros(8, dtype=np.int64))
+
+
+@pytest.mark.parametrize("copier", [lambda x: pickle.loads(pickle.dumps(x)), copy.deepcopy], ids=["pickle", "deepcopy"])
+@pytest.mark.parametrize("b", [1, 3])
+def test_copies_step_as_the_original(copier, b: int) -> None:
+    # SuperSuit's concat_vec_envs and SubprocVecEnv copy envs: a copy made mid-episode goes on as the original does
+    sim = _sim(b, max_steps=30)
+    sim.reset(seed=4)
+    rng = np.random.default_rng(0)
+    sim.step(rng.integers(0, 6, (b, 8)))
+    twin = copier(sim)
+    for _ in range(40):
+        action = rng.integers(0, 6, (b, 8))
+        a, c = sim.step(action), twin.step(action)
+        for field in a._fields:
+            np.testing.assert_array_equal(getattr(a, field), getattr(c, field), err_msg=field)
+        np.testing.assert_array_equal(sim.world_positions(), twin.world_positions())
+        finished = a.terminated | a.truncated
+        if finished.any():
+            sim.reset(indices=np.flatnonzero(finished))  # each copy draws from its own copy of the generators
+            twin.reset(indices=np.flatnonzero(finished))
+    assert sim.positions is not twin.positions and not np.shares_memory(sim._pos, twin._pos)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -162,6 +162,25 @@ class ClusterSim:
         self._nav_velocity = np.asarray(config.navigator_velocity)
         self._init_single_path()
 
+    #: Views of ``_pos`` kept by the single-cluster path: a pickle would turn them into copies, so they are made anew
+    _POSITION_VIEWS = ("_pos_columns", "_pos_rows", "_pos_batch_first")
+
+    def _make_position_views(self) -> None:
+        pos = self._pos[:, :, 0]  # (3, n), C-contiguous
+        self._pos_columns, self._pos_rows = pos[:, :, None], pos[:, None, :]
+        self._pos_batch_first = self._pos.transpose(2, 1, 0)  # (1, n, 3)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        for name in self._POSITION_VIEWS:
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if "_single_pos" in state:
+            self._make_position_views()
+
     def _init_single_path(self) -> None:
         """Constants and scratch arrays of :meth:`_step_one`, each value computed as the batched path computes it."""
         cfg, n = self.config, self.n_uavs
@@ -186,9 +205,7 @@ class ClusterSim:
             self._move_world_velocities = cluster_velocity_to_world(self._move_velocities, self._nav_velocity, self._matrix)
         # The state is stepped in place; the scratch arrays and their views are made once.
         self._single_pos = self._pos
-        pos = self._pos[:, :, 0]  # (3, n), C-contiguous
-        self._pos_columns, self._pos_rows = pos[:, :, None], pos[:, None, :]
-        self._pos_batch_first = self._pos.transpose(2, 1, 0)  # (1, n, 3)
+        self._make_position_views()
         self._scratch_squares = np.empty((3, n))
         self._scratch_norms = np.empty(n)
         self._scratch_diff = np.empty((3, n, n))
