@@ -260,25 +260,40 @@ FIG7_COLUMNS = ("algo", "label", "n_uavs", "seed", "steps", "episodes", "test_se
 FIG7_POINT_COLUMNS = ("steps", "t", "uav", "x", "y", "z")
 
 
-def _fig7_panel_title(steps: int, episodes: int, success: bool, length: int) -> str:
-    outcome = f"connected in {length} steps" if success else "not connected"
-    return f"{steps:,} steps ({episodes:,} episodes)\n{outcome}"
+def _empty_fig7() -> tuple[pd.DataFrame, pd.DataFrame]:
+    import pandas as pd
+
+    return pd.DataFrame(columns=list(FIG7_COLUMNS)), pd.DataFrame(columns=list(FIG7_POINT_COLUMNS))
 
 
 def _fig7(out: Path, spec: RunSpec, run_dir: Path, evaluations: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     """
-    Fig. 7 from the run's model snapshots: the first test episode of each, plotted, its outcome and its track.
+    Fig. 7 from the run's model snapshots: the first test episode of each, its outcome and its track, plotted.
 
     Without snapshots (a clone keeps the CSVs, not the models) the figure is drawn again from the tracks of an
     earlier report of the same run in ``fig07_tracks.csv`` / ``fig07_track_points.csv``.
 
     :return: the panels (:data:`FIG7_COLUMNS`) and their tracks (:data:`FIG7_POINT_COLUMNS`, metres)
     """
+    snapshots = sorted((run_dir / "snapshots").glob("model_*.zip"), key=lambda p: int(p.stem.split("_")[-1]))
+    frame, point_frame = _fig7_from_snapshots(spec, snapshots, evaluations) if snapshots else _fig7_from_csv(out, spec)
+    panels = []
+    for row in frame.itertuples():
+        track = point_frame[point_frame["steps"] == row.steps].sort_values(["t", "uav"])
+        outcome = f"connected in {row.length} steps" if row.success else "not connected"
+        title = f"{int(row.steps):,} steps ({int(row.episodes):,} episodes)\n{outcome}"
+        panels.append((title, track[["x", "y", "z"]].to_numpy().reshape(int(row.length) + 1, spec.n_uavs, 3)))
+    config: ClusterConfig = make_config(**spec.test_env_kwargs)
+    figures.plot_track_panels(panels, config, out / "fig07_tracks.png")
+    return frame, point_frame
+
+
+def _fig7_from_snapshots(spec: RunSpec, snapshots: list[Path], evaluations: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The first test episode of every model snapshot of ``spec``'s run: panels and tracks."""
     import pandas as pd
 
     adapter = spec.adapter
-    rows, points, panels = [], [], []
-    snapshots = sorted((run_dir / "snapshots").glob("model_*.zip"), key=lambda p: int(p.stem.split("_")[-1]))
+    rows, points = [], []
     run_evals = evaluations[
         (evaluations["algo"] == spec.algo) & (evaluations["label"] == spec.label) & (evaluations["seed"] == spec.seed)
     ]
@@ -288,9 +303,6 @@ def _fig7(out: Path, spec: RunSpec, run_dir: Path, evaluations: pd.DataFrame) ->
         model = adapter.load_model(path, None, {**spec.hyperparams, "device": "cpu"})
         track, info = rollout_track(adapter.predictor(model, spec.n_uavs), EVAL_SEED, **spec.env_kwargs)
         at = run_evals[run_evals["steps"] == steps]
-        episodes = int(at["episodes"].iloc[0]) if len(at) else -1
-        success, length = bool(info["is_success"]), len(track) - 1
-        panels.append((_fig7_panel_title(steps, episodes, success, length), track))
         rows.append(
             {
                 "algo": spec.algo,
@@ -298,48 +310,31 @@ def _fig7(out: Path, spec: RunSpec, run_dir: Path, evaluations: pd.DataFrame) ->
                 "n_uavs": spec.n_uavs,
                 "seed": spec.seed,
                 "steps": steps,
-                "episodes": episodes,
+                "episodes": int(at["episodes"].iloc[0]) if len(at) else -1,
                 "test_seed": EVAL_SEED,
-                "success": int(success),
-                "length": length,
+                "success": int(bool(info["is_success"])),
+                "length": len(track) - 1,
             }
         )
         t, uav = np.meshgrid(np.arange(track.shape[0]), np.arange(track.shape[1]), indexing="ij")
         points.append(
             pd.DataFrame({"steps": steps, "t": t.ravel(), "uav": uav.ravel(), **dict(zip("xyz", track.reshape(-1, 3).T))})
         )
-    frame = pd.DataFrame(rows, columns=list(FIG7_COLUMNS))
-    point_frame = pd.concat(points, ignore_index=True) if points else pd.DataFrame(columns=list(FIG7_POINT_COLUMNS))
-    if not snapshots:
-        frame, point_frame, panels = _fig7_from_csv(out, spec)
-    config: ClusterConfig = make_config(**spec.test_env_kwargs)
-    figures.plot_track_panels(panels, config, out / "fig07_tracks.png")
-    return frame, point_frame
+    return pd.DataFrame(rows, columns=list(FIG7_COLUMNS)), pd.concat(points, ignore_index=True)
 
 
-def _fig7_from_csv(out: Path, spec: RunSpec) -> tuple[pd.DataFrame, pd.DataFrame, list[tuple[str, np.ndarray]]]:
-    """An earlier report's Fig. 7 of ``spec``'s run, if ``out`` has one: panels, tracks and the plot's panels."""
+def _fig7_from_csv(out: Path, spec: RunSpec) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """An earlier report's Fig. 7 of ``spec``'s run, if ``out`` has one (empty frames otherwise)."""
     import pandas as pd
 
-    empty: tuple[pd.DataFrame, pd.DataFrame, list[tuple[str, np.ndarray]]] = (
-        pd.DataFrame(columns=list(FIG7_COLUMNS)),
-        pd.DataFrame(columns=list(FIG7_POINT_COLUMNS)),
-        [],
-    )
     if not ((out / "fig07_tracks.csv").is_file() and (out / "fig07_track_points.csv").is_file()):
-        return empty
+        return _empty_fig7()
     frame, point_frame = pd.read_csv(out / "fig07_tracks.csv"), pd.read_csv(out / "fig07_track_points.csv")
     if list(frame.columns) != list(FIG7_COLUMNS) or list(point_frame.columns) != list(FIG7_POINT_COLUMNS):
-        return empty
+        return _empty_fig7()
     same_run = (frame[["algo", "label", "n_uavs", "seed"]] == [spec.algo, spec.label, spec.n_uavs, spec.seed]).all(axis=1)
-    frame = frame[same_run]
-    point_frame = point_frame[point_frame["steps"].isin(frame["steps"])]
-    panels = []
-    for row in frame.itertuples():
-        track = point_frame[point_frame["steps"] == row.steps].sort_values(["t", "uav"])
-        positions = track[["x", "y", "z"]].to_numpy().reshape(int(track["t"].max()) + 1, spec.n_uavs, 3)
-        panels.append((_fig7_panel_title(int(row.steps), int(row.episodes), bool(row.success), int(row.length)), positions))
-    return frame.reset_index(drop=True), point_frame.reset_index(drop=True), panels
+    frame = frame[same_run].reset_index(drop=True)
+    return frame, point_frame[point_frame["steps"].isin(frame["steps"])].reset_index(drop=True)
 
 
 def write_report(out_dir: str | Path, grid: PaperGrid) -> dict[str, Path]:
@@ -401,7 +396,7 @@ def write_report(out_dir: str | Path, grid: PaperGrid) -> dict[str, Path]:
     written["fig06_rewards.png"] = figures.plot_rewards(fig6, out / "fig06_rewards.png", fig6_title)
 
     # Fig. 7: tracks from the snapshots of that run
-    fig7 = pd.DataFrame(columns=list(FIG7_COLUMNS)), pd.DataFrame(columns=list(FIG7_POINT_COLUMNS))
+    fig7 = _empty_fig7()
     if first is not None:
         spec = next(s for s in specs if (s.algo, s.label, s.n_uavs, s.seed) == (first.algo, first.label, n0, grid.seeds[0]))
         fig7 = _fig7(out, spec, spec.run_dir(runs), evaluations)
