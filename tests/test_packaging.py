@@ -1,5 +1,11 @@
-"""The wheel holds every subpackage; a bare install (no extras) imports and steps the env."""
+"""The wheel holds every subpackage; a bare install (no extras) imports and steps the env.
 
+The bare install takes the lock's versions, so that a new release cannot turn this commit's suite red. With
+``SB3_DEMADDPG_UNLOCKED=1`` (``make check-unlocked``) it takes the newest releases setup.cfg's ranges allow, as a
+user's ``pip install .`` does.
+"""
+
+import os
 import subprocess
 import sys
 import venv
@@ -9,6 +15,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+LOCK = ROOT / "requirements-lock.txt"
+UNLOCKED = os.environ.get("SB3_DEMADDPG_UNLOCKED") == "1"
 
 
 def _source_packages() -> set[str]:
@@ -42,8 +50,10 @@ def test_bare_install_imports_and_steps(wheel: Path, tmp_path: Path) -> None:
     target = tmp_path / "venv"
     venv.create(target, with_pip=True)
     python = target / "bin" / "python"
-    subprocess.run([str(python), "-m", "pip", "install", "-q", "torch==2.13.0"], check=True)
-    subprocess.run([str(python), "-m", "pip", "install", "-q", str(wheel)], check=True)
+    env = {k: v for k, v in os.environ.items() if k != "PIP_CONSTRAINT"}
+    locked = [] if UNLOCKED else ["--constraint", str(LOCK)]
+    subprocess.run([str(python), "-m", "pip", "install", "-q", *locked, "torch==2.13.0"], check=True, env=env)
+    subprocess.run([str(python), "-m", "pip", "install", "-q", *locked, str(wheel)], check=True, env=env)
     script = (
         "import gymnasium as gym, numpy as np, tqdm, rich, tensorboard\n"
         "import sb3_demaddpg\n"

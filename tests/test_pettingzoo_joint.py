@@ -63,9 +63,9 @@ def test_default_decomposition_is_the_agents_rewards_and_their_mean():
 
 @pytest.mark.parametrize("continuous_actions", [False, True])
 def test_simple_spread_joint_view(continuous_actions):
-    from mpe2 import simple_spread_v3
+    from mpe2 import simple_spread_v4
 
-    env = PettingZooJointEnv(simple_spread_v3.parallel_env(N=3, max_cycles=10, continuous_actions=continuous_actions))
+    env = PettingZooJointEnv(simple_spread_v4.parallel_env(N=3, max_cycles=10, continuous_actions=continuous_actions))
     check_env(env, skip_render_check=True)
     if continuous_actions:
         assert env.action_space == spaces.Box(0.0, 1.0, (3, 5), np.float32)
@@ -86,10 +86,10 @@ def test_simple_spread_joint_view(continuous_actions):
 @pytest.mark.parametrize("continuous_actions", [False, True])
 @pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
 def test_algorithms_train_on_simple_spread_and_reload(algo, continuous_actions, tmp_path):
-    from mpe2 import simple_spread_v3
+    from mpe2 import simple_spread_v4
 
     def make() -> PettingZooJointEnv:
-        return PettingZooJointEnv(simple_spread_v3.parallel_env(N=3, max_cycles=25, continuous_actions=continuous_actions))
+        return PettingZooJointEnv(simple_spread_v4.parallel_env(N=3, max_cycles=25, continuous_actions=continuous_actions))
 
     env = make_vec_env(make, n_envs=2, seed=0)
     model = algo("MlpPolicy", env, learning_starts=100, batch_size=32, buffer_size=1_000, seed=0).learn(300)
