@@ -13,6 +13,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from uav_cluster.config import ClusterConfig, make_config
 from uav_cluster.gym_env import action_space, observation_space, step_info
+from uav_cluster.scenario import ObservationLayout
 from uav_cluster.sim import ClusterSim
 
 
@@ -58,6 +59,11 @@ class ClusterVecEnv(VecEnv):
         self._episode_starts = np.full(self.num_envs, time.time())
         self._t_start = time.time()
         self._tracks: list[np.ndarray] = []
+
+    @property
+    def observation_layout(self) -> ObservationLayout:
+        """How each agent's row of the observation is laid out (own part, neighbour slots, masks)."""
+        return self.sim.observation_layout
 
     # ------------------------------------------------------------------ VecEnv API
 

@@ -293,8 +293,8 @@ def _same(x, y) -> bool:
 @pytest.mark.parametrize("boundary", ["rebound", "fail"])
 @pytest.mark.parametrize("connectivity", ["connected", "biconnected"])
 @pytest.mark.parametrize("dropout", [0.0, 0.3])
-def test_single_cluster_path_equals_batched_path(mode: str, boundary: str, connectivity: str, dropout: float) -> None:
-    # A simulator of one cluster steps through its lean path; its twin through the batched one.
+def test_one_cluster_equals_its_twin_in_a_batch(mode: str, boundary: str, connectivity: str, dropout: float) -> None:
+    # The graph of one cluster is searched as bit sets, that of a batch of three with numpy: the same numbers.
     kwargs = {
         "n_uavs": 5,
         "cube_size": 60.0,
@@ -305,26 +305,25 @@ def test_single_cluster_path_equals_batched_path(mode: str, boundary: str, conne
         "max_steps": 30,
         "r_c": 0.0 if dropout else -10.0,
     }
-    lean, batched = _sim(1, **kwargs), _sim(1, **kwargs)
+    one, batch = _sim(1, **kwargs), _sim(3, **kwargs)
     rng = np.random.default_rng(0)
     for episode in range(4):
-        assert _same(lean.reset(seed=episode), batched.reset(seed=episode))
+        assert _same(one.reset(seed=episode), batch.reset(seed=[episode, 100 + episode, 200 + episode])[:1])
         for _ in range(30):
             if mode == "discrete":
-                actions = rng.integers(0, 6, (1, 5))
+                actions = rng.integers(0, 6, (3, 5))
             else:
-                actions = rng.uniform(-1, 1, (1, 5, 3))
-                actions[rng.random((1, 5, 3)) < 0.2] = -1.0
+                actions = rng.uniform(-1, 1, (3, 5, 3))
+                actions[rng.random((3, 5, 3)) < 0.2] = -1.0
             metrics = bool(rng.random() < 0.2)
-            r_lean, r_batched = lean.step(actions, compute_metrics=metrics), batched._step_batched(actions, metrics)
-            batched._needs_reset = r_batched.terminated | r_batched.truncated
-            for field in r_batched._fields:
-                assert _same(getattr(r_lean, field), getattr(r_batched, field)), field
-            for view in ("positions", "velocities", "steps"):
-                assert _same(getattr(lean, view), getattr(batched, view)), view
-            assert _same(lean.world_positions(), batched.world_positions())
-            assert _same(lean.world_velocity_commands(), batched.world_velocity_commands())
-            if r_batched.terminated[0] or r_batched.truncated[0]:
+            r_one, r_batch = one.step(actions[:1], compute_metrics=metrics), batch.step(actions, compute_metrics=metrics)
+            for field in r_one._fields:
+                assert _same(getattr(r_one, field), getattr(r_batch, field)[:1]), field
+            for view in ("positions", "velocities"):
+                assert _same(getattr(one, view), getattr(batch, view)[:1]), view
+            assert _same(one.world_positions(), batch.world_positions()[:1])
+            assert _same(one.world_velocity_commands(), batch.world_velocity_commands()[:1])
+            if (r_batch.terminated | r_batch.truncated).any():
                 break
 
 

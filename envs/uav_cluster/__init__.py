@@ -60,6 +60,7 @@ from uav_cluster.config import ClusterConfig, RadioModel, make_config
 from uav_cluster.controllers import FlyToNavigator, RandomController
 from uav_cluster.evaluation import ClusterEvaluation, evaluate_cluster
 from uav_cluster.gym_env import UAVClusterEnv
+from uav_cluster.scenario import ConnectOnce, Disturbance, LinkDropout, Observation, ObservationLayout, OwnPosition, Task
 from uav_cluster.sim import ClusterSim, ClusterStep, StepResult
 
 __all__ = [
@@ -67,10 +68,17 @@ __all__ = [
     "ClusterEvaluation",
     "ClusterSim",
     "ClusterStep",
+    "ConnectOnce",
+    "Disturbance",
     "FlyToNavigator",
+    "LinkDropout",
+    "Observation",
+    "ObservationLayout",
+    "OwnPosition",
     "RadioModel",
     "RandomController",
     "StepResult",
+    "Task",
     "UAVClusterEnv",
     "evaluate_cluster",
     "make_config",

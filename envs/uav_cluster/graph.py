@@ -7,7 +7,11 @@ runs its inner loop over the M graphs; the simulator keeps that layout and calls
 ("batch-last") functions directly.
 
 For a single graph, where the per-call overhead of numpy dominates, the ``*_bits`` functions work
-on its rows as Python ints (:func:`bit_rows`): a breadth-first search over bit sets.
+on its rows as Python ints (:func:`bit_rows`): a breadth-first search over bit sets. The batch-last
+functions take that route themselves for batches of at most ``_BITS_MAX_M`` graphs.
+
+An optional ``alive_bl`` mask ``(n, M)`` restricts a graph to its alive nodes: a node that is not
+alive has no link and need not be reached.
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ import numpy as np
 # overhead of numpy dominates).
 _BROADCAST_MAX_N = 16
 _BROADCAST_MIN_M = 8
+# Up to this many graphs, the bit-set searches of each graph beat the batched numpy operations.
+_BITS_MAX_M = 2
 
 
 def _to_batch_last(adjacency: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
@@ -76,7 +82,10 @@ def adjacency(positions: np.ndarray, link_range: float) -> np.ndarray:
 def squared_distances_bl(positions_bl: np.ndarray) -> np.ndarray:
     """Pairwise squared distances of batch-last positions (3, n, M), shape (n, n, M)."""
     diff = positions_bl[:, :, None, :] - positions_bl[:, None, :, :]  # (3, n, n, M)
-    return np.einsum("cijm,cijm->ijm", diff, diff)
+    diff *= diff
+    squares = diff[0] + diff[1]
+    squares += diff[2]
+    return squares
 
 
 def adjacency_bl(positions_bl: np.ndarray, link_range: float) -> np.ndarray:
@@ -111,22 +120,51 @@ def closure_bl(adj_bl: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(r.transpose(1, 2, 0) > 0)
 
 
-def connected_bl(adj_bl: np.ndarray) -> np.ndarray:
-    """Whether each batch-last graph (n, n, M) is connected, shape (M,).
+def _restrict(adj_bl: np.ndarray, alive_bl: np.ndarray | None) -> np.ndarray:
+    """The adjacency without the links of nodes that are not alive."""
+    return adj_bl if alive_bl is None else adj_bl & alive_bl[:, None, :] & alive_bl[None, :, :]
 
-    A breadth-first search from node 0 run on all graphs at once; it stops when no frontier
-    grows, after at most n - 1 rounds.
+
+def _first_seeds(alive_bl: np.ndarray | None, n: int, m: int) -> np.ndarray:
+    """(n, M): the first alive node of each graph (node 0 without a mask), with every dead node counted as reached."""
+    reached = np.zeros((n, m), dtype=bool)
+    if alive_bl is None:
+        reached[0] = True
+        return reached
+    reached[alive_bl.argmax(axis=0), np.arange(m)] = alive_bl.any(axis=0)
+    return reached | ~alive_bl
+
+
+def connected_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> np.ndarray:
+    """Whether each batch-last graph (n, n, M) is connected, shape (M,); with ``alive_bl``, its alive nodes.
+
+    A breadth-first search from the first (alive) node run on all graphs at once; it stops when no
+    frontier grows, after at most n - 1 rounds.
     """
-    n = adj_bl.shape[0]
-    reached = np.zeros(adj_bl.shape[1:], dtype=bool)  # (n, M)
-    reached[0] = True
+    n, _, m = adj_bl.shape
+    adj_bl = _restrict(adj_bl, alive_bl)
+    reached = _first_seeds(alive_bl, n, m)  # (n, M)
     for _ in range(n - 1):
         grown = np.logical_or.reduce(adj_bl & reached[None, :, :], axis=1)
         grown |= reached
         if np.array_equal(grown, reached):
             break
         reached = grown
-    return np.asarray(reached.all(axis=0))
+    connected = np.asarray(reached.all(axis=0))
+    return connected if alive_bl is None else connected & alive_bl.any(axis=0)
+
+
+def n_components_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> np.ndarray:
+    """Number of connected components of each batch-last graph (n, n, M), counting alive nodes only; (M,) int64."""
+    n, _, m = adj_bl.shape
+    adj_bl = _restrict(adj_bl, alive_bl)
+    if m <= _BITS_MAX_M:
+        counts = np.array([n_components_bits(bit_rows(adj_bl[:, :, k])) for k in range(m)], dtype=np.int64)
+    else:
+        counts = n_components_from_closure_bl(closure_bl(adj_bl)).astype(np.int64)
+    if alive_bl is not None:
+        counts -= n - alive_bl.sum(axis=0)  # each node that is not alive is a component of its own
+    return counts
 
 
 def n_components_from_closure_bl(reach_bl: np.ndarray) -> np.ndarray:
@@ -140,24 +178,33 @@ def n_components_from_closure_bl(reach_bl: np.ndarray) -> np.ndarray:
     return n - not_first.sum(axis=0)
 
 
-def biconnected_bl(adj_bl: np.ndarray) -> np.ndarray:
-    """Whether each batch-last graph (n, n, M) is biconnected, shape (M,).
+def biconnected_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> np.ndarray:
+    """Whether each batch-last graph (n, n, M) is biconnected, shape (M,); with ``alive_bl``, its alive nodes.
 
     Biconnected means connected with no articulation point: removing any one node leaves the
     rest connected (for n = 2: the single edge is present; a single node is not biconnected,
     as in networkx). All n single-node removals of all M graphs are tested as one batch.
     """
     n, _, m = adj_bl.shape
+    adj_bl = _restrict(adj_bl, alive_bl)
+    if m <= _BITS_MAX_M:
+        alive_bits: list[int | None] = (
+            [None] * m if alive_bl is None else [bit_rows(alive_bl[:, k][None, :])[0] for k in range(m)]
+        )
+        return np.array([biconnected_bits(bit_rows(adj_bl[:, :, k]), alive_bits[k]) for k in range(m)], dtype=bool)
     if n < 2:
         return np.zeros(m, dtype=bool)
     keep = ~np.eye(n, dtype=bool)  # keep[v, i]: node i survives the removal of v
     # (n, n, v, M): the graph without node v, as graph number (v, M) of the batch.
     removed = adj_bl[:, :, None, :] & keep.T[:, None, :, None] & keep.T[None, :, :, None]
     removed = removed.reshape(n, n, n * m)
-    start = np.where(np.arange(n) == 0, 1, 0)  # search from node 0, or from node 1 if 0 is removed
-    seeds = np.zeros((n, n, m), dtype=bool)  # (node, v, M)
-    seeds[start, np.arange(n), :] = True
-    reached = seeds.reshape(n, n * m)
+    alive = np.ones((n, m), dtype=bool) if alive_bl is None else alive_bl
+    # Search from the first alive node other than v; the nodes that are not alive count as reached.
+    candidates = alive[:, None, :] & keep[:, :, None]  # (node, v, M)
+    seeds = np.zeros((n, n, m), dtype=bool)
+    v_index, m_index = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+    seeds[candidates.argmax(axis=0), v_index, m_index] = candidates.any(axis=0)
+    reached = (seeds | ~alive[:, None, :]).reshape(n, n * m)
     for _ in range(n - 2):
         grown = np.logical_or.reduce(removed & reached[None, :, :], axis=1)
         grown |= reached
@@ -166,21 +213,29 @@ def biconnected_bl(adj_bl: np.ndarray) -> np.ndarray:
         reached = grown
     # The removed node counts as reached; every other node must be.
     reached = reached.reshape(n, n, m) | ~keep.T[:, :, None]
-    return connected_bl(adj_bl) & reached.all(axis=(0, 1))
+    return connected_bl(adj_bl, alive_bl) & reached.all(axis=(0, 1)) & (alive.sum(axis=0) >= 2)
 
 
-def algebraic_connectivity_bl(adj_bl: np.ndarray) -> np.ndarray:
-    """Second-smallest eigenvalue of the graph Laplacian of each graph (n, n, M), shape (M,).
+def algebraic_connectivity_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> np.ndarray:
+    """Second-smallest eigenvalue of the graph Laplacian of each graph (n, n, M), shape (M,); with ``alive_bl``, of
+    the graph of its alive nodes.
 
-    It is > 0 iff the graph is connected; 0.0 for a single node.
+    It is > 0 iff the graph is connected; 0.0 for a single node. A node that is not alive is isolated and adds one
+    zero to the Laplacian's eigenvalues, so the alive graph's value is eigenvalue number (dead nodes + 1).
     """
-    n = adj_bl.shape[0]
+    n, _, m = adj_bl.shape
+    adj_bl = _restrict(adj_bl, alive_bl)
     if n < 2:
-        return np.zeros(adj_bl.shape[-1])
+        return np.zeros(m)
     a = adj_bl.transpose(2, 0, 1).astype(np.float64)  # (M, n, n)
     laplacian = -a
     laplacian[:, np.arange(n), np.arange(n)] = a.sum(axis=-1)
-    return np.linalg.eigvalsh(laplacian)[:, 1]
+    eigenvalues = np.linalg.eigvalsh(laplacian)  # (M, n), ascending
+    if alive_bl is None:
+        return eigenvalues[:, 1]
+    dead = n - alive_bl.sum(axis=0)
+    value = np.take_along_axis(eigenvalues, np.minimum(dead + 1, n - 1)[:, None], axis=1)[:, 0]
+    return np.where(n - dead >= 2, value, 0.0)
 
 
 def bit_rows(matrix: np.ndarray) -> list[int]:
@@ -208,32 +263,29 @@ def _reached_bits(rows: Sequence[int], start: int, allowed: int) -> int:
 
 def n_components_bits(rows: Sequence[int]) -> int:
     """Number of connected components of one graph given by its :func:`bit_rows` (self-loops allowed)."""
-    remaining = (1 << len(rows)) - 1
+    everyone = remaining = (1 << len(rows)) - 1
     count = 0
     while remaining:
-        # The component of the lowest remaining node (the search of _reached_bits, inline).
-        reached = todo = remaining & -remaining
-        while todo:
-            node = todo & -todo
-            todo ^= node
-            grown = rows[node.bit_length() - 1] & ~reached
-            reached |= grown
-            todo |= grown
-        remaining &= ~reached
+        remaining &= ~_reached_bits(rows, remaining & -remaining, everyone)  # the lowest remaining node's component
         count += 1
     return count
 
 
-def biconnected_bits(rows: Sequence[int]) -> bool:
-    """Whether one graph given by its :func:`bit_rows` is biconnected, as :func:`biconnected_bl` decides."""
-    n = len(rows)
-    if n < 2:
+def biconnected_bits(rows: Sequence[int], alive: int | None = None) -> bool:
+    """Whether one graph given by its :func:`bit_rows` is biconnected, as :func:`biconnected_bl` decides.
+
+    :param alive: the bit set of the nodes that count (links of the others must be absent); None: every node
+    """
+    everyone = (1 << len(rows)) - 1 if alive is None else alive
+    if everyone.bit_count() < 2:
         return False
-    everyone = (1 << n) - 1
-    if _reached_bits(rows, 1, everyone) != everyone:
+    if _reached_bits(rows, everyone & -everyone, everyone) != everyone:
         return False
-    for v in range(n):
-        others = everyone & ~(1 << v)
+    todo = everyone
+    while todo:
+        v = todo & -todo
+        todo ^= v
+        others = everyone & ~v
         if _reached_bits(rows, others & -others, others) != others:
             return False
     return True
@@ -251,7 +303,7 @@ def is_connected(adjacency: np.ndarray) -> np.ndarray:
 
 def n_components(adjacency: np.ndarray) -> np.ndarray:
     """Number of connected components of each graph, shape (...)."""
-    return _batched(lambda a: n_components_from_closure_bl(closure_bl(a)), adjacency)
+    return _batched(n_components_bl, adjacency)
 
 
 def is_biconnected(adjacency: np.ndarray) -> np.ndarray:

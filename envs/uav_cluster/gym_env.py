@@ -21,7 +21,8 @@ from gymnasium import spaces
 
 from uav_cluster.config import N_DISCRETE_ACTIONS, ClusterConfig, make_config
 from uav_cluster.render import Viewer
-from uav_cluster.sim import ClusterSim, ClusterStep, StepResult
+from uav_cluster.scenario import ObservationLayout
+from uav_cluster.sim import ClusterSim, ClusterStep, StepResult, disturbance_stream
 
 
 def observation_space(config: ClusterConfig) -> spaces.Box:
@@ -89,10 +90,17 @@ class UAVClusterEnv(gym.Env):
     def n_uavs(self) -> int:
         return self.config.n_uavs
 
+    @property
+    def observation_layout(self) -> ObservationLayout:
+        """How each row of the observation is laid out (own part, neighbour slots, masks)."""
+        return self.sim.observation_layout
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         # The episode's randomness is the env's own np_random, so gymnasium seeding applies as usual.
         self.sim.generators[0] = self.np_random
+        if seed is not None:
+            self.sim.disturbance_generators[0] = disturbance_stream(seed)
         obs = self.sim.reset()
         self._track = [self.sim.positions[0]]
         info = {"world_positions": self.sim.world_positions()[0]}

@@ -104,7 +104,8 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 from uav_cluster.config import N_DISCRETE_ACTIONS, ClusterConfig, make_config
 from uav_cluster.gym_env import observation_space, step_info
 from uav_cluster.render import Viewer
-from uav_cluster.sim import ClusterSim
+from uav_cluster.scenario import ObservationLayout
+from uav_cluster.sim import ClusterSim, disturbance_stream
 
 __all__ = ["UAVClusterParallelEnv", "env", "parallel_env"]
 
@@ -191,6 +192,11 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
     def n_uavs(self) -> int:
         return self.config.n_uavs
 
+    @property
+    def observation_layout(self) -> ObservationLayout:
+        """How each agent's observation is laid out (own part, neighbour slots, masks)."""
+        return self.sim.observation_layout
+
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
@@ -203,8 +209,10 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
         """
         if seed is not None:
             self._np_random, self._np_random_seed = seeding.np_random(seed)
-        # Same generator in the same place as UAVClusterEnv: equal seeds give equal episodes.
+        # Same generators in the same places as UAVClusterEnv: equal seeds give equal episodes.
         self.sim.generators[0] = self.np_random
+        if seed is not None:
+            self.sim.disturbance_generators[0] = disturbance_stream(seed)
         obs = self.sim.reset()[0]
         self.agents = self.possible_agents[:]
         self._track = [self.sim.positions[0]]

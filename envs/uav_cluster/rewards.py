@@ -35,8 +35,9 @@ def shaping_reward(
     delta = np.asarray(delta, dtype=np.float64)
     approaching = delta < 0
     magnitude = np.exp(distance * np.where(approaching, 1.0 / sigma2, 1.0 / sigma1))
-    gain = magnitude if max_step is None else magnitude * (-delta / max_step)
-    return np.where(approaching, gain, -magnitude) * (distance > l_max)
+    # +1 (eq. 18) or the progress weight -delta / max_step when approaching, -1 otherwise
+    sign = np.where(approaching, 1.0 if max_step is None else delta / -max_step, -1.0)
+    return magnitude * sign * (distance > l_max)
 
 
 def local_reward(shaping: np.ndarray, exceeded: np.ndarray, r_c: float) -> np.ndarray:

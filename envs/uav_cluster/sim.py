@@ -7,22 +7,24 @@ rotate and a UAV's relative velocity v'_i (eq. 6, the action) integrates directl
 :mod:`uav_cluster.frames`.
 
 Arrays at the interface are batch-first, ``(B, n, 3)``; internally the batch is the last axis,
-``(3, n, B)``, so numpy's inner loops run over clusters. A simulator of one cluster (B = 1) steps
-through a lean path with far fewer numpy calls (:meth:`ClusterSim.step_single`); it computes the
-same numbers with the same floating-point operations as the batched path.
+``(3, n, B)``, so numpy's inner loops run over clusters. :meth:`ClusterSim.step` is the one
+definition of a step for any B (a single cluster is B = 1; :mod:`uav_cluster.graph` searches the
+graphs of small batches as bit sets). What a task adds, disturbances, losses, observations,
+rewards and ends, comes in through the hooks of :mod:`uav_cluster.scenario`.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
-from uav_cluster import graph, rewards
+from uav_cluster import graph
 from uav_cluster.config import MAX_RESET_DRAWS, N_DISCRETE_ACTIONS, ClusterConfig
 from uav_cluster.frames import cluster_to_world, cluster_velocity_to_world, polar_direction, world_to_cluster_matrix
+from uav_cluster.scenario import ObservationLayout, Scenario, StepView, TaskInputs, build_scenario
 
 #: Unit directions of the discrete moves in the cluster frame: +x, -x, +y, -y, +z, -z. They are the
 #: distinct directions of the paper's grid beta in {-pi/2, 0, pi/2} x zeta in {0, pi/2, pi, 3pi/2}.
@@ -31,6 +33,8 @@ DISCRETE_DIRECTIONS = np.array(
 )
 
 SeedLike = int | Sequence[int] | None
+#: spawn_key of the disturbance streams' seed sequences (the main stream's is empty)
+DISTURBANCE_SPAWN_KEY = 1
 
 
 def relative_velocities(actions: np.ndarray, config: ClusterConfig) -> np.ndarray:
@@ -45,10 +49,7 @@ def relative_velocities(actions: np.ndarray, config: ClusterConfig) -> np.ndarra
     a = np.asarray(actions)
     mode = config.action_mode
     if mode == "discrete":
-        if a.dtype.kind not in "iu":
-            raise _discrete_dtype_error(a)
-        if a.size and (a.min() < 0 or a.max() >= N_DISCRETE_ACTIONS):
-            raise _discrete_range_error(a)
+        _check_discrete(a)
         return DISCRETE_DIRECTIONS[a] * config.v_max
     if a.ndim < 1 or a.shape[-1] != 3:
         raise ValueError(f"{mode} actions must have a last axis of size 3, got shape {a.shape}")
@@ -66,14 +67,14 @@ def relative_velocities(actions: np.ndarray, config: ClusterConfig) -> np.ndarra
     return a * (config.v_max / np.maximum(norm, 1.0))
 
 
-def _discrete_dtype_error(actions: np.ndarray) -> ValueError:
-    return ValueError(f"discrete actions must be integers, got dtype {actions.dtype}")
-
-
-def _discrete_range_error(actions: np.ndarray) -> ValueError:
-    return ValueError(
-        f"discrete actions must be in [0, {N_DISCRETE_ACTIONS}), got values in [{actions.min()}, {actions.max()}]"
-    )
+def _check_discrete(actions: np.ndarray) -> None:
+    """Raise unless ``actions`` are integers in [0, 6)."""
+    if actions.dtype.kind not in "iu":
+        raise ValueError(f"discrete actions must be integers, got dtype {actions.dtype}")
+    if actions.size and (actions.min() < 0 or actions.max() >= N_DISCRETE_ACTIONS):
+        raise ValueError(
+            f"discrete actions must be in [0, {N_DISCRETE_ACTIONS}), got values in [{actions.min()}, {actions.max()}]"
+        )
 
 
 def ned_velocity_commands(actions: np.ndarray, config: ClusterConfig) -> np.ndarray:
@@ -131,9 +132,12 @@ class ClusterSim:
     """
     B independent clusters of one :class:`ClusterConfig`.
 
-    Each cluster has its own random generator, so cluster b of a batch follows exactly the
-    trajectory a single-cluster simulator would with the same seed. There is no automatic reset:
-    after an episode ends, ``reset(indices=...)`` starts the next one of those clusters.
+    Each cluster has its own random generators, so cluster b of a batch follows exactly the
+    trajectory a single-cluster simulator would with the same seed: a main stream (initial
+    positions, and link dropout as it has always drawn it) and a disturbance stream for what the
+    scenario's disturbances draw at reset, so that one seed gives the same initial positions on
+    every task. There is no automatic reset: after an episode ends, ``reset(indices=...)`` starts
+    the next one of those clusters.
 
     :param config: the task parameters
     :param num_clusters: B, the number of clusters stepped in one call
@@ -150,92 +154,47 @@ class ClusterSim:
         self._h = config.half_extent
         self._range = config.link_range
         self._matrix = world_to_cluster_matrix(np.asarray(config.navigator_velocity))
+        #: The hooks the step calls (:mod:`uav_cluster.scenario`).
+        self.scenario: Scenario = build_scenario(config, self.num_clusters)
         #: One random generator per cluster; a face may put its own generator in place.
         self.generators: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.num_clusters)]
+        #: One disturbance stream per cluster, seeded with the main stream by :meth:`seed`.
+        self.disturbance_generators: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.num_clusters)]
         n, b = self.n_uavs, self.num_clusters
         self._pos = np.zeros((3, n, b))  # (3, n, B) metres, cluster frame
         self._dist = np.zeros((n, b))  # (n, B) distance to the navigator at the last step
+        self._alive = np.ones((b, n), dtype=bool)  # (B, n)
+        self._all_alive = True
         self._steps = np.zeros(b, dtype=np.int64)
+        self._no_metric = np.full(b, np.nan)  # algebraic connectivity where not computed
         self._needs_reset = np.ones(b, dtype=bool)
         self._velocities = np.zeros((3, n, b))  # last commanded relative velocities, cluster frame
+        self._last_moves: np.ndarray | None = None  # the last discrete actions, (B, n), for world_velocity_commands
         self._nav_position = np.asarray(config.navigator_position)
         self._nav_velocity = np.asarray(config.navigator_velocity)
-        self._init_single_path()
-
-    #: Views of ``_pos`` kept by the single-cluster path: a pickle would turn them into copies, so they are made anew
-    _POSITION_VIEWS = ("_pos_columns", "_pos_rows", "_pos_batch_first")
-
-    def _make_position_views(self) -> None:
-        pos = self._pos[:, :, 0]  # (3, n), C-contiguous
-        self._pos_columns, self._pos_rows = pos[:, :, None], pos[:, None, :]
-        self._pos_batch_first = self._pos.transpose(2, 1, 0)  # (1, n, 3)
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        for name in self._POSITION_VIEWS:
-            state.pop(name, None)
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        if "_single_pos" in state:
-            self._make_position_views()
-
-    def _init_single_path(self) -> None:
-        """Constants and scratch arrays of :meth:`_step_one`, each value computed as the batched path computes it."""
-        cfg, n = self.config, self.n_uavs
         # Navigator positions of every step of an episode, as navigator_positions computes them.
         self._navigator_track: np.ndarray | None = None
-        if cfg.max_steps <= 100_000:
-            t = np.arange(cfg.max_steps + 1) * cfg.dt
+        if config.max_steps <= 100_000:
+            t = np.arange(config.max_steps + 1) * config.dt
             self._navigator_track = self._nav_position + t[:, None] * self._nav_velocity
-        self._world_velocity_rows: np.ndarray | None = None  # world_velocity_commands of the last step, once
-        if self.num_clusters != 1:
-            return
-        self._single_shape = self.action_shape[1:]
-        self._discrete = cfg.action_mode == "discrete"
-        self._move_velocities = DISCRETE_DIRECTIONS * cfg.v_max  # (6, 3): v' of each discrete move
-        self._move_velocities_bl = np.ascontiguousarray(self._move_velocities.T)[:, :, None]  # (3, 6, 1)
-        self._move_steps = np.ascontiguousarray((self._move_velocities * cfg.dt).T)  # (3, 6): v' dt
-        # NED commands of the moves. A command's component is one product v_max M_kj (the other two
-        # are products with 0), plus v_o: the same in any summation order, except for the sign of a
-        # zero, which survives only where a component of v_o is -0.0.
+        # NED commands of the discrete moves. A command's component is one product v_max M_kj (the
+        # other two are products with 0), plus v_o: the same in any summation order, except for the
+        # sign of a zero, which survives only where a component of v_o is -0.0.
+        self._move_table: np.ndarray | None = None  # (3, 6): v' of each discrete move
         self._move_world_velocities: np.ndarray | None = None
-        if not any(v == 0.0 and math.copysign(1.0, v) < 0.0 for v in cfg.navigator_velocity):
-            self._move_world_velocities = cluster_velocity_to_world(self._move_velocities, self._nav_velocity, self._matrix)
-        # The state is stepped in place; the scratch arrays and their views are made once.
-        self._single_pos = self._pos
-        self._make_position_views()
-        self._scratch_squares = np.empty((3, n))
-        self._scratch_norms = np.empty(n)
-        self._scratch_diff = np.empty((3, n, n))
-        self._scratch_sq = np.empty((n, n))
-        self._scratch_reach = np.empty((n, n), dtype=bool)
-        self._identity = np.eye(n, dtype=bool)
-        # Scalar operands as 0-d arrays (numpy converts a Python float on every call); same values.
-        self._c_h = np.array(self._h)
-        self._c_neg_h = np.array(-self._h)
-        self._c_two_h = np.array(2.0 * self._h)
-        self._c_range_sq = np.array(self._range * self._range)
-        self._c_zero = np.array(0.0)
-        self._c_minus_one = np.array(-1.0)
-        self._c_l_max = np.array(cfg.l_max)
-        self._c_neg_max_step = np.array(-(cfg.v_max * cfg.dt))
-        self._c_r_c = np.array(cfg.r_c)
-        self._c_no_penalty = np.array(cfg.r_c * 0.0)
-        self._retreat_coefficients = np.array([1.0 / cfg.sigma2, 1.0 / cfg.sigma1])  # eq. (18), indexed by delta >= 0
-        self._paper_signs = np.array([1.0, -1.0])
-        # Adding r_c * 0 (no UAV left S) to a reward changes no bit of it unless r_c * 0 is +0.0.
-        self._penalty_free = math.copysign(1.0, cfg.r_c * 0.0) < 0.0
-        self._r2 = float(cfg.r2)
-        self._running_flag = np.zeros(1, dtype=bool)
+        if config.action_mode == "discrete":
+            moves = relative_velocities(np.arange(N_DISCRETE_ACTIONS), config)  # (6, 3)
+            self._move_table = np.ascontiguousarray(moves.T)
+            if not any(v == 0.0 and math.copysign(1.0, v) < 0.0 for v in self._nav_velocity):
+                self._move_world_velocities = cluster_velocity_to_world(moves, self._nav_velocity, self._matrix)
 
     # ------------------------------------------------------------------ reset
 
     def seed(self, seed: SeedLike, indices: Sequence[int] | np.ndarray | None = None) -> None:
         """
         Reseed clusters: an int gives the k-th listed cluster ``seed + k``; a sequence gives one
-        seed per listed cluster; None draws fresh entropy.
+        seed per listed cluster; None draws fresh entropy. A cluster's disturbance stream is
+        seeded from the same seed (an independent child of it).
         """
         idx = self._indices(indices)
         if seed is None:
@@ -250,13 +209,15 @@ class ClusterSim:
                 )
         for i, s in zip(idx, seeds):
             self.generators[i] = np.random.default_rng(s)
+            self.disturbance_generators[i] = disturbance_stream(s)
 
     def reset(self, seed: SeedLike = None, indices: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
         """
         Start new episodes at the failure instant t0 for the given clusters (all by default).
 
         UAVs are placed uniformly in the cube; a cluster whose draw already meets the connectivity
-        target is drawn again (up to 100 times).
+        target is drawn again (up to 100 times). Then each disturbance draws the episode's own
+        randomness from the disturbance streams.
 
         :param seed: reseed those clusters first (see :meth:`seed`); None keeps their streams
         :param indices: clusters to reset; None means all
@@ -287,7 +248,8 @@ class ClusterSim:
 
     def set_positions(self, positions: np.ndarray, indices: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
         """
-        Start episodes from given positions instead of random ones (scenarios, tests).
+        Start episodes from given positions instead of random ones (scenarios, tests); the
+        disturbances draw their episodes as in :meth:`reset`.
 
         :param positions: positions relative to the navigator in the cluster frame, metres,
             shape (len(indices), n, 3), inside the cube
@@ -305,7 +267,11 @@ class ClusterSim:
         self._steps[idx] = 0
         self._needs_reset[idx] = False
         self._velocities[:, :, idx] = 0.0
-        self._world_velocity_rows = None
+        self._alive[idx] = True
+        self._all_alive = bool(self._alive.all())
+        self._last_moves = None
+        for disturbance in self.scenario.disturbances:
+            disturbance.reset(idx, [self.disturbance_generators[i] for i in idx])
         return self.observations()
 
     def _indices(self, indices: Sequence[int] | np.ndarray | None) -> np.ndarray:
@@ -334,13 +300,15 @@ class ClusterSim:
         if a.shape != self.action_shape:
             names = "(num_clusters, n_uavs)" if self.config.action_mode == "discrete" else "(num_clusters, n_uavs, 3)"
             raise ValueError(f"{self.config.action_mode} actions must have shape {names} = {self.action_shape}, got {a.shape}")
-        if self.config.action_mode == "discrete":
-            return relative_velocities(a.T, self.config).transpose(2, 0, 1)
+        if self._move_table is not None:
+            _check_discrete(a)
+            return self._move_table.take(a.T, axis=1)  # (3, n, B): relative_velocities of each move, looked up
         return relative_velocities(a, self.config).transpose(2, 1, 0)
 
     def step(self, actions: np.ndarray, compute_metrics: bool = False) -> StepResult:
         """
-        Move every UAV of every cluster once.
+        Move every UAV of every cluster once: the one definition of the dynamics, with the
+        scenario's hooks (:mod:`uav_cluster.scenario`) called at their points.
 
         :param actions: see :meth:`decode_actions`
         :param compute_metrics: compute algebraic connectivity (and biconnectivity, unless it is
@@ -350,175 +318,17 @@ class ClusterSim:
             raise RuntimeError(
                 f"clusters {np.flatnonzero(self._needs_reset).tolist()} have no running episode: call reset(indices=...) first"
             )
-        if self.num_clusters > 1:
-            return self._step_batched(actions, compute_metrics)
-        a = np.asarray(actions)
-        if a.shape != self.action_shape:
-            self._decode_bl(a)  # raises the shape error
-        one = self._step_one(a[0], compute_metrics)
-        done = np.array([one.terminated or one.truncated])
-        self._needs_reset = done
-        return StepResult(
-            observations=one.observations[None],
-            local_rewards=one.local_rewards[None],
-            global_reward=np.array([one.global_reward]),
-            terminated=np.array([one.terminated]),
-            truncated=np.array([one.truncated]),
-            success=np.array([one.success]),
-            connected=np.array([one.connected]),
-            n_components=np.array([one.n_components], dtype=np.int64),
-            exceeded=one.exceeded[None],
-            boundary_failure=np.array([one.boundary_failure]),
-            steps=np.array([one.steps], dtype=np.int64),
-            metrics_computed=np.ones(1, dtype=bool) if compute_metrics else done,
-            algebraic_connectivity=np.array([one.algebraic_connectivity]),
-            biconnected=np.array([one.biconnected]),
-        )
-
-    def step_single(self, action: np.ndarray, compute_metrics: bool = False) -> ClusterStep:
-        """
-        Move every UAV of the only cluster once: :meth:`step` of a simulator with num_clusters == 1,
-        without the batch axis. Every number equals that of ``step(action[None])``.
-
-        :param action: ``"discrete"``: ints in [0, 6), shape (n,); otherwise floats in [-1, 1], shape (n, 3)
-        :param compute_metrics: compute algebraic connectivity and biconnectivity even if the
-            episode goes on
-        """
-        if self.num_clusters != 1:
-            raise ValueError(f"step_single steps a simulator of one cluster, this one has num_clusters={self.num_clusters}")
-        if self._needs_reset[0]:
-            raise RuntimeError("clusters [0] have no running episode: call reset(indices=...) first")
-        a = np.asarray(action)
-        if a.shape != self._single_shape:
-            names = "(n_uavs,)" if self.config.action_mode == "discrete" else "(n_uavs, 3)"
-            raise ValueError(f"{self.config.action_mode} action must have shape {names} = {self._single_shape}, got {a.shape}")
-        one = self._step_one(a, compute_metrics)
-        # An array of the simulator's own: the one step() leaves here is also a StepResult's metrics_computed.
-        flag = self._running_flag
-        flag[0] = one.terminated or one.truncated
-        self._needs_reset = flag
-        return one
-
-    def _step_one(self, action: np.ndarray, compute_metrics: bool) -> ClusterStep:
-        """
-        The step of the only cluster: the floating-point operations of :meth:`_step_batched` on
-        (3, n) arrays, in place where possible, the graph searched as bit sets, Python scalars for
-        arrays of size 1.
-
-        :param action: the joint action, shape already checked
-        """
-        cfg = self.config
-        n = self.n_uavs
-        if self._pos is not self._single_pos:  # _step_batched replaced the state
-            self._single_pos[...] = self._pos
-            self._pos = self._single_pos
-        pos = self._pos_columns[:, :, 0]
-        if self._discrete:
-            if action.dtype.kind not in "iu":
-                raise _discrete_dtype_error(action)
-            codes = action.tolist()
-            if min(codes) < 0 or max(codes) >= N_DISCRETE_ACTIONS:
-                raise _discrete_range_error(action)
-            velocities = self._move_velocities_bl.take(action, axis=1)  # (3, n, 1)
-            pos += self._move_steps.take(action, axis=1)
-            if self._move_world_velocities is not None:
-                self._world_velocity_rows = self._move_world_velocities.take(action, axis=0)
-        else:
-            rows = relative_velocities(action, cfg)  # (n, 3)
-            velocities = rows.T[:, :, None]
-            pos += rows.T * cfg.dt
-            self._world_velocity_rows = None
-        outside: np.ndarray = np.abs(pos) > self._c_h
-        left = bool(np.count_nonzero(outside))
-        boundary_failure = False
-        if not left:
-            exceeded: np.ndarray = np.zeros(n, dtype=bool)
-        else:
-            exceeded = np.asarray(outside.any(axis=0))  # eq. (20): s'_i not in S
-            if cfg.boundary == "rebound":
-                # Reflect off the walls in place: 2 h - p above, -2 h - p below, as the batched path.
-                np.subtract(np.copysign(self._c_two_h, pos), pos, out=pos, where=outside)
-            else:
-                np.clip(pos, self._c_neg_h, self._c_h, out=pos)
-                boundary_failure = True
-
-        # Squared distances summed as graph.squared_distances_bl sums them; the zero diagonal gives I + A.
-        diff = np.subtract(self._pos_columns, self._pos_rows, out=self._scratch_diff)  # (3, n, n)
-        np.multiply(diff, diff, out=diff)
-        sq = np.add(diff[0], diff[1], out=self._scratch_sq)
-        sq += diff[2]
-        reach = np.less_equal(sq, self._c_range_sq, out=self._scratch_reach)
-        if cfg.link_dropout > 0.0:
-            reach &= self._link_mask_bl()[:, :, 0] | self._identity
-        rows_bits = graph.bit_rows(reach)
-        n_components = graph.n_components_bits(rows_bits)
-        connected = n_components == 1
-        biconnected_target = cfg.connectivity == "biconnected"
-        target_met = graph.biconnected_bits(rows_bits) if biconnected_target else connected
-        success = target_met and not boundary_failure
-
-        # Rewards: eq. (18) shaping as rewards.shaping_reward, rewritten as magnitude * factor with the
-        # same products: factor = -delta / max_step (approach) or -1 (retreat), times (d > l_max).
-        squares = np.multiply(pos, pos, out=self._scratch_squares)
-        norms = np.add(squares[0], squares[1], out=self._scratch_norms)
-        norms += squares[2]
-        dist = np.sqrt(norms)  # (n,)
-        delta = dist - self._dist[:, 0]
-        retreat = delta >= self._c_zero
-        magnitude = np.exp(dist * self._retreat_coefficients.take(retreat))
-        if cfg.shaping == "paper":
-            factor = self._paper_signs.take(retreat)
-        else:
-            factor = delta / self._c_neg_max_step
-            np.copyto(factor, self._c_minus_one, where=retreat)
-        factor *= dist > self._c_l_max
-        local = magnitude * factor
-        if left:
-            local += self._c_r_c * exceeded  # rewards.local_reward
-        elif not self._penalty_free:
-            local += self._c_no_penalty
-        global_reward = self._r2 if success else 0.0
-
-        steps = self._steps.item() + 1
-        self._steps[0] = steps
-        self._dist = dist[:, None]
-        self._velocities = velocities
-        terminated = success or boundary_failure
-        truncated = steps >= cfg.max_steps and not terminated
-
-        metrics = compute_metrics or terminated or truncated
-        algebraic = math.nan
-        biconnected = False
-        if metrics:
-            adj = reach & ~self._identity
-            algebraic = float(graph.algebraic_connectivity_bl(adj[:, :, None])[0])
-            biconnected = target_met if biconnected_target else graph.biconnected_bits(rows_bits)
-
-        obs = pos / self._c_h if cfg.observation_units == "normalized" else pos
-        return ClusterStep(
-            obs.astype(np.float32).T,
-            local,
-            global_reward,
-            terminated,
-            truncated,
-            success,
-            connected,
-            n_components,
-            exceeded,
-            boundary_failure,
-            steps,
-            metrics,
-            algebraic,
-            biconnected,
-        )
-
-    def _step_batched(self, actions: np.ndarray, compute_metrics: bool) -> StepResult:
-        """:meth:`step` of any number of clusters, batch-last."""
         cfg = self.config
         h = self._h
         b = self.num_clusters
         velocities = self._decode_bl(actions)  # (3, n, B)
-        self._world_velocity_rows = None
+        self._last_moves = np.array(actions) if self._move_world_velocities is not None else None
+        disturbances = self.scenario.disturbances
+        view = self._step_view() if disturbances else None
+        alive = self._update_alive(view)  # (B, n) or None: losses apply at the start of the step
+        if alive is not None:
+            velocities = velocities * alive.T[None]  # a lost UAV no longer moves
+
         pos = self._pos + velocities * cfg.dt  # (3, n, B)
         boundary_failure: np.ndarray = np.zeros(b, dtype=bool)
         exceeded: np.ndarray
@@ -534,67 +344,113 @@ class ClusterSim:
                 np.clip(pos, -h, h, out=pos)
                 boundary_failure = np.asarray(exceeded.any(axis=0))
 
-        # Communication graph (eq. 11) and the connectivity target.
+        # Communication graph (eq. 11) of the alive UAVs, the links the disturbances take down, the target.
         adj = graph.adjacency_bl(pos, self._range)  # (n, n, B)
-        if cfg.link_dropout > 0.0:
-            adj &= self._link_mask_bl()
-        reach = graph.closure_bl(adj)
-        n_components = graph.n_components_from_closure_bl(reach)
+        for disturbance in disturbances:
+            up = disturbance.links_up(view)  # type: ignore[arg-type]
+            if up is not None:
+                adj &= up.transpose(1, 2, 0)
+        alive_bl = None if alive is None else alive.T  # (n, B)
+        if alive_bl is not None:
+            adj &= alive_bl[:, None, :] & alive_bl[None, :, :]  # a lost UAV has no link
+        n_components = graph.n_components_bl(adj, alive_bl)
         connected = n_components == 1
         biconnected_target = cfg.connectivity == "biconnected"
-        target_met = graph.biconnected_bl(adj) if biconnected_target else connected
-        success = target_met & ~boundary_failure
+        target_met = graph.biconnected_bl(adj, alive_bl) if biconnected_target else connected
 
-        # Rewards: eq. (18) shaping, eq. (20) local, eq. (19) global.
-        dist = np.sqrt(np.einsum("cnb,cnb->nb", pos, pos))  # (n, B)
-        max_step = cfg.v_max * cfg.dt if cfg.shaping == "progress" else None
-        shaping = rewards.shaping_reward(dist, dist - self._dist, cfg.l_max, cfg.sigma1, cfg.sigma2, max_step)
-        local = rewards.local_reward(shaping, exceeded, cfg.r_c)
-        global_r = rewards.global_reward(success, cfg.r2)
-
+        # The task's rewards, termination and success; the horizon truncates the rest.
+        squares = pos * pos
+        dist = squares[0] + squares[1]
+        dist += squares[2]
+        np.sqrt(dist, out=dist)  # (n, B)
+        steps = self._steps + 1
+        outcome = self.scenario.task.outcome(
+            TaskInputs(dist.T, (dist - self._dist).T, exceeded.T, target_met, boundary_failure, steps, alive)
+        )
         self._pos = pos
         self._dist = dist
-        self._steps += 1
+        self._steps = steps
         self._velocities = velocities
-        terminated = success | boundary_failure
-        truncated = (self._steps >= cfg.max_steps) & ~terminated
+        terminated = outcome.terminated
+        truncated = (steps >= cfg.max_steps) & ~terminated
         done = terminated | truncated
         self._needs_reset = done
 
         metrics_mask = np.ones(b, dtype=bool) if compute_metrics else done
-        algebraic = np.full(b, np.nan)
+        algebraic = self._no_metric.copy()
         biconnected = np.zeros(b, dtype=bool)
-        if metrics_mask.any():
+        if compute_metrics or done.any():
             sub = adj[:, :, metrics_mask]
-            algebraic[metrics_mask] = graph.algebraic_connectivity_bl(sub)
-            biconnected[metrics_mask] = target_met[metrics_mask] if biconnected_target else graph.biconnected_bl(sub)
+            sub_alive = None if alive_bl is None else alive_bl[:, metrics_mask]
+            algebraic[metrics_mask] = graph.algebraic_connectivity_bl(sub, sub_alive)
+            if biconnected_target:
+                biconnected[metrics_mask] = target_met[metrics_mask]
+            else:
+                biconnected[metrics_mask] = graph.biconnected_bl(sub, sub_alive)
 
         return StepResult(
             observations=self.observations(),
-            local_rewards=local.T,
-            global_reward=global_r,
+            local_rewards=outcome.local_rewards,
+            global_reward=outcome.global_reward,
             terminated=terminated,
             truncated=truncated,
-            success=success,
+            success=outcome.success,
             connected=connected,
             n_components=n_components,
             exceeded=exceeded.T,
             boundary_failure=boundary_failure,
-            steps=self._steps.copy(),
+            steps=steps.copy(),
             metrics_computed=metrics_mask,
             algebraic_connectivity=algebraic,
             biconnected=biconnected,
         )
 
-    def _link_mask_bl(self) -> np.ndarray:
-        """Links up in this step under link_dropout: symmetric, one draw per pair and cluster."""
-        n = self.n_uavs
-        iu = np.triu_indices(n, 1)
-        up = np.stack([rng.random(len(iu[0])) >= self.config.link_dropout for rng in self.generators], axis=-1)  # (pairs, B)
-        mask = np.zeros((n, n, self.num_clusters), dtype=bool)
-        mask[iu] = up
-        mask[iu[1], iu[0]] = up
-        return mask
+    def _step_view(self) -> StepView:
+        return StepView(self._pos.transpose(2, 1, 0), self._steps, self._alive, self.generators, self.disturbance_generators)
+
+    def _update_alive(self, view: StepView | None) -> np.ndarray | None:
+        """The alive mask of this step from the disturbances' alive hooks; None while every UAV is alive."""
+        if view is not None:
+            for disturbance in self.scenario.disturbances:
+                alive = disturbance.alive(view)
+                if alive is not None:
+                    self._alive &= alive
+                    self._all_alive = bool(self._alive.all())
+        return None if self._all_alive else self._alive
+
+    def step_single(self, action: np.ndarray, compute_metrics: bool = False) -> ClusterStep:
+        """
+        Move every UAV of the only cluster once: :meth:`step` of a simulator with num_clusters == 1,
+        without the batch axis, flags and counts as Python scalars.
+
+        :param action: ``"discrete"``: ints in [0, 6), shape (n,); otherwise floats in [-1, 1], shape (n, 3)
+        :param compute_metrics: compute algebraic connectivity and biconnectivity even if the
+            episode goes on
+        """
+        if self.num_clusters != 1:
+            raise ValueError(f"step_single steps a simulator of one cluster, this one has num_clusters={self.num_clusters}")
+        a = np.asarray(action)
+        if a.shape != self.action_shape[1:]:
+            names = "(n_uavs,)" if self.config.action_mode == "discrete" else "(n_uavs, 3)"
+            mode = self.config.action_mode
+            raise ValueError(f"{mode} action must have shape {names} = {self.action_shape[1:]}, got {a.shape}")
+        r = self.step(a[None], compute_metrics)
+        return ClusterStep(
+            r.observations[0],
+            r.local_rewards[0],
+            float(r.global_reward[0]),
+            bool(r.terminated[0]),
+            bool(r.truncated[0]),
+            bool(r.success[0]),
+            bool(r.connected[0]),
+            int(r.n_components[0]),
+            r.exceeded[0],
+            bool(r.boundary_failure[0]),
+            int(r.steps[0]),
+            bool(r.metrics_computed[0]),
+            float(r.algebraic_connectivity[0]),
+            bool(r.biconnected[0]),
+        )
 
     def _target_met_bl(self, adj_bl: np.ndarray) -> np.ndarray:
         if self.config.connectivity == "biconnected":
@@ -610,9 +466,19 @@ class ClusterSim:
         return (b, n) if self.config.action_mode == "discrete" else (b, n, 3)
 
     @property
+    def observation_layout(self) -> ObservationLayout:
+        """How a UAV's observation row is laid out (own part, neighbour slots, masks)."""
+        return self.scenario.observation.layout
+
+    @property
     def steps(self) -> np.ndarray:
         """Steps taken in the current episode of each cluster, (B,)."""
         return self._steps.copy()
+
+    @property
+    def alive(self) -> np.ndarray:
+        """Which UAVs are alive, (B, n) bool (all True unless a disturbance removes UAVs)."""
+        return self._alive.copy()
 
     @property
     def positions(self) -> np.ndarray:
@@ -630,11 +496,8 @@ class ClusterSim:
         return self._matrix.copy()
 
     def observations(self) -> np.ndarray:
-        """Every cluster's joint observation, (B, n, 3) float32 (normalised or metres, as configured)."""
-        obs = self._pos.transpose(2, 1, 0)
-        if self.config.observation_units == "normalized":
-            obs = obs / self._h
-        return obs.astype(np.float32)
+        """Every cluster's joint observation, (B, n, obs_dim) float32, from the scenario's observation hook."""
+        return self.scenario.observation.observe(self._pos.transpose(2, 1, 0), None if self._all_alive else self._alive)
 
     def navigator_positions(self) -> np.ndarray:
         """World (NED) position of each cluster's virtual navigator now, (B, 3)."""
@@ -645,16 +508,17 @@ class ClusterSim:
 
     def world_positions(self) -> np.ndarray:
         """World (NED) positions of the UAVs, (B, n, 3)."""
-        if self.num_clusters == 1 and self._navigator_track is not None and self._pos is self._single_pos:
-            # cluster_to_world of the only cluster, with the navigator's position looked up
-            return self._pos_batch_first @ self._matrix + self._navigator_track[self._steps.item()]
         return cluster_to_world(self._pos.transpose(2, 1, 0), self.navigator_positions()[:, None, :], self._matrix)
 
     def world_velocity_commands(self) -> np.ndarray:
         """World (NED) velocity each UAV was commanded to fly in the last step, (B, n, 3)."""
-        rows = self._world_velocity_rows
-        if rows is not None:
-            # Looked up by step_single; handed out once, so that every call returns a new array.
-            self._world_velocity_rows = None
-            return rows[None]
+        if self._last_moves is not None and self._move_world_velocities is not None and self._all_alive:
+            return self._move_world_velocities.take(self._last_moves, axis=0)  # the commands of the moves, looked up
         return cluster_velocity_to_world(self._velocities.transpose(2, 1, 0), self._nav_velocity, self._matrix)
+
+
+def disturbance_stream(seed: int | None) -> np.random.Generator:
+    """The disturbance stream of a cluster seeded with ``seed``: a child of the seed independent of ``default_rng(seed)``."""
+    if seed is None:
+        return np.random.default_rng()
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(DISTURBANCE_SPAWN_KEY,)))
