@@ -21,14 +21,15 @@ from gymnasium import spaces
 
 from uav_cluster.config import N_DISCRETE_ACTIONS, ClusterConfig, make_config
 from uav_cluster.render import Viewer
-from uav_cluster.scenario import ObservationLayout
+from uav_cluster.scenario import ObservationLayout, build_scenario
 from uav_cluster.sim import ClusterSim, ClusterStep, StepResult, disturbance_stream
 
 
 def observation_space(config: ClusterConfig) -> spaces.Box:
-    """The joint observation space of a cluster: Box(n, 3) float32."""
-    bound = 1.0 if config.observation_units == "normalized" else config.half_extent
-    return spaces.Box(-bound, bound, shape=(config.n_uavs, 3), dtype=np.float32)
+    """The joint observation space of a cluster, from its observation hook: Box(n, obs_dim) float32 (obs_dim 3 today)."""
+    low, high = build_scenario(config, 1).observation.bounds()
+    n = config.n_uavs
+    return spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)), dtype=np.float32)
 
 
 def action_space(config: ClusterConfig) -> spaces.MultiDiscrete | spaces.Box:

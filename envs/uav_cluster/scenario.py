@@ -185,6 +185,10 @@ class Observation:
 
     layout: ObservationLayout
 
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lowest and highest value of each feature, ``(layout.size,)`` each: the faces' observation spaces."""
+        raise NotImplementedError
+
     def observe(self, positions: np.ndarray, alive: np.ndarray | None) -> np.ndarray:
         """
         Every UAV's observation.
@@ -209,6 +213,10 @@ class OwnPosition(Observation):
     def __init__(self, half_extent: float, normalized: bool) -> None:
         self.half_extent = half_extent
         self.normalized = normalized
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        bound = 1.0 if self.normalized else self.half_extent
+        return np.full(3, -bound, dtype=np.float32), np.full(3, bound, dtype=np.float32)
 
     def observe(self, positions: np.ndarray, alive: np.ndarray | None) -> np.ndarray:
         obs = positions / self.half_extent if self.normalized else positions
