@@ -49,6 +49,12 @@ connectivity="connected", link_dropout=0.0, sigma1=50.0, sigma2=100.0, r2=100.0,
 navigator_velocity=(2.0, 1.0, -0.5), navigator_position=(0.0, 0.0, -100.0),
 observation_units="normalized"``.
 
+## Scenario hooks
+
+One step (:meth:`ClusterSim.step`) serves every task; disturbances (what an episode draws at reset,
+which links are down, which UAVs are alive), the observation and its published layout, and the
+task's reward, termination and success are the hooks of :mod:`uav_cluster.scenario`.
+
 ## Version history
 
 - v0: initial release (paper Table 1 defaults).
