@@ -12,7 +12,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from uav_cluster.config import ClusterConfig, make_config
-from uav_cluster.gym_env import action_space, observation_space, step_info
+from uav_cluster.gym_env import action_space, declared_chart, observation_space, step_info
 from uav_cluster.scenario import ObservationLayout
 from uav_cluster.sim import ClusterSim
 
@@ -59,6 +59,11 @@ class ClusterVecEnv(VecEnv):
         self._episode_starts = np.full(self.num_envs, time.time())
         self._t_start = time.time()
         self._tracks: list[np.ndarray] = []
+
+    @property
+    def action_chart(self) -> str | None:
+        """The chart the clusters declare for their actions, as ``UAVClusterEnv.action_chart``."""
+        return declared_chart(self.config)
 
     @property
     def observation_layout(self) -> ObservationLayout:
@@ -138,7 +143,15 @@ class ClusterVecEnv(VecEnv):
         return self.get_images()[0]
 
     # The clusters share one config; attributes are those of the equivalent UAVClusterEnv.
-    _ATTRIBUTES = ("config", "render_mode", "n_uavs", "observation_space", "action_space")
+    _ATTRIBUTES = (
+        "config",
+        "render_mode",
+        "n_uavs",
+        "observation_space",
+        "action_space",
+        "action_chart",
+        "observation_layout",
+    )
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         if attr_name not in self._ATTRIBUTES:

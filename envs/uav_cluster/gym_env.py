@@ -32,6 +32,11 @@ def observation_space(config: ClusterConfig) -> spaces.Box:
     return spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)), dtype=np.float32)
 
 
+def declared_chart(config: ClusterConfig) -> str | None:
+    """The coordinates of a cluster's Box actions for a learner: ``"spherical"`` in polar mode, else None."""
+    return "spherical" if config.action_mode == "polar" else None
+
+
 def action_space(config: ClusterConfig) -> spaces.MultiDiscrete | spaces.Box:
     """The joint action space of a cluster: MultiDiscrete([6] * n) or Box(-1, 1, (n, 3))."""
     if config.action_mode == "discrete":
@@ -90,6 +95,12 @@ class UAVClusterEnv(gym.Env):
     @property
     def n_uavs(self) -> int:
         return self.config.n_uavs
+
+    @property
+    def action_chart(self) -> str | None:
+        """``"spherical"`` for ``action_mode="polar"``: the actions are (v, beta, zeta), spherical coordinates of the
+        velocity, which a learner may learn in a cartesian chart (``sb3_demaddpg.common.charts``); None otherwise."""
+        return declared_chart(self.config)
 
     @property
     def observation_layout(self) -> ObservationLayout:

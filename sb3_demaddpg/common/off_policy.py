@@ -17,6 +17,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
 from sb3_demaddpg.common.buffers import MultiAgentReplayBuffer
+from sb3_demaddpg.common.charts import chart_actions, declared_action_chart
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
 from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, check_joint_spaces
 
@@ -71,7 +72,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     Exploration: discrete actions are epsilon-greedy (``exploration_noise`` is epsilon, per agent and step) and stored
     one-hot; the actor's update differentiates through a (straight-through) Gumbel-softmax. Continuous actions get
     Gaussian noise of std ``exploration_noise`` on the [-1, 1] scale, or the ``action_noise`` given. Before
-    ``learning_starts`` steps, actions are uniform.
+    ``learning_starts`` steps, actions are uniform. Continuous actions are learnt, explored and stored in the policy's
+    action chart (``policy_kwargs["action_chart"]``; by default the one the env declares, :mod:`~sb3_demaddpg.common.charts`)
+    and sent to the env in its own coordinates.
 
     The update ratio: ``gradient_steps`` updates every ``train_freq`` vectorised steps, i.e. with ``n_envs`` envs
     one update per ``train_freq * n_envs / gradient_steps`` transitions (defaults: one per ``2 * n_envs``).
@@ -200,6 +203,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             supported_action_spaces=None,  # checked in _setup_model, with a ValueError
             support_multi_env=True,
         )
+        if self.env is not None and "action_chart" not in self.policy_kwargs:
+            # An env whose actions are in coordinates with seams declares a chart to learn them in (charts.py)
+            self.policy_kwargs = {**self.policy_kwargs, "action_chart": declared_action_chart(self.env)}
         self.critic_learning_rate = critic_learning_rate
         self.exploration_noise = exploration_noise
         self.gumbel_temperature = gumbel_temperature
@@ -230,7 +236,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             _check_range("exploration_noise", self.exploration_noise, 0.0, 1.0)
         self._check_action_noise(self.action_noise)
         self.replay_buffer_kwargs.setdefault("require_decomposed_rewards", self.requires_decomposed_rewards)
-        self.policy_kwargs.update(self._policy_specific_kwargs())
+        self.policy_kwargs = {**self.policy_kwargs, **self._policy_specific_kwargs()}  # the user's dict stays as given
         super()._setup_model()
         self.critic_lr_schedule = FloatSchedule(self.critic_learning_rate)
         for optimizer in self.policy.critic_optimizers():
@@ -324,19 +330,20 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             scaled_action = self._greedy_actions().reshape(shape)
             noise = action_noise() if action_noise is not None else np.random.normal(0.0, self.exploration_noise, shape)
             scaled_action = np.clip(scaled_action + noise, -1.0, 1.0)
-        buffer_action = scaled_action.astype(np.float32)
-        return self.policy.unscale_action(buffer_action), buffer_action
+        buffer_action = scaled_action.astype(np.float32)  # in the policy's action chart
+        return self.policy.unscale_action(chart_actions(self.policy.chart, buffer_action)), buffer_action
 
     def _greedy_actions(self) -> np.ndarray:
         """
         ``predict(self._last_obs, deterministic=True)`` without its per-call overhead (space checks, the training-mode
-        switch of every module): the move index (n_envs, n_agents) or the action on the [-1, 1] scale.
+        switch of every module), before the action chart: the move index (n_envs, n_agents) or the latent action in
+        [-1, 1].
         ``self._last_obs`` is already normalised where a ``VecNormalize`` is used, as SB3's ``_sample_action`` has it.
         """
         assert self._last_obs is not None, "self._last_obs was not set"
         obs = th.as_tensor(self._last_obs, device=self.device)  # (n_envs, n_agents, obs_dim)
         with th.no_grad():
-            return self.policy._predict(obs).cpu().numpy()
+            return self.policy.latent_actions(obs).cpu().numpy()
 
     # ------------------------------------------------------------------ logging
 

@@ -10,6 +10,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_demaddpg.common.buffers import action_dim_per_agent
+from sb3_demaddpg.common.charts import ActionChart, IdentityChart, make_chart
 from sb3_demaddpg.common.distributions import gumbel_softmax, onehot_from_logits
 from sb3_demaddpg.common.layers import BatchedLinear, BatchedMLP
 
@@ -259,16 +260,18 @@ class ExportedActor(nn.Module):
     """
     Agent i's actor alone, self-contained: observation (obs_dim,) or (batch, obs_dim) -> action.
 
-    Discrete: the move index (int64). Continuous: the action in the env's units (rescaled from [-1, 1]).
+    Discrete: the move index (int64). Continuous: the action in the env's units (through the policy's action chart,
+    then rescaled from [-1, 1]).
     """
 
     low: th.Tensor
     high: th.Tensor
 
-    def __init__(self, net: nn.Sequential, discrete: bool, low: th.Tensor, high: th.Tensor):
+    def __init__(self, net: nn.Sequential, discrete: bool, low: th.Tensor, high: th.Tensor, chart: nn.Module):
         super().__init__()
         self.net = net
         self.discrete = discrete
+        self.chart = chart
         self.register_buffer("low", low)
         self.register_buffer("high", high)
 
@@ -276,7 +279,7 @@ class ExportedActor(nn.Module):
         out = self.net(obs)
         if self.discrete:
             return out.argmax(dim=-1)
-        return self.low + 0.5 * (th.tanh(out) + 1.0) * (self.high - self.low)
+        return self.low + 0.5 * (self.chart(th.tanh(out)) + 1.0) * (self.high - self.low)
 
 
 def check_joint_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
@@ -322,6 +325,9 @@ class MultiAgentPolicy(BasePolicy):
     :param optimizer_class: Optimizer of every network
     :param optimizer_kwargs: Extra optimizer arguments (learning rate excluded)
     :param share_parameters: Homogeneous agents: one network of each kind for all agents
+    :param action_chart: Box actions only: None (learn in the env's coordinates) or ``"spherical"`` (the actor and
+        critics work with a cartesian vector that is sent as the env's spherical coordinates;
+        :mod:`sb3_demaddpg.common.charts`). The algorithms take the chart the env declares where none is given
     """
 
     actor: MultiAgentActor
@@ -337,8 +343,10 @@ class MultiAgentPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         share_parameters: bool = False,
+        action_chart: ActionChart | None = None,
     ):
         check_joint_spaces(observation_space, action_space)
+        chart = make_chart(action_chart, action_space)
         super().__init__(
             observation_space,
             action_space,
@@ -355,6 +363,8 @@ class MultiAgentPolicy(BasePolicy):
         self.arch = self._parse_net_arch(net_arch)
         self.activation_fn = activation_fn
         self.share_parameters = share_parameters
+        self.action_chart = action_chart
+        self.chart = chart
         self._build(lr_schedule)
         self._mode_modules: tuple[nn.Module, ...] | None = None  # every submodule, for set_training_mode
 
@@ -436,6 +446,7 @@ class MultiAgentPolicy(BasePolicy):
                 "optimizer_class": self.optimizer_class,
                 "optimizer_kwargs": self.optimizer_kwargs,
                 "share_parameters": self.share_parameters,
+                "action_chart": self.action_chart,
                 "lr_schedule": self._dummy_schedule,
             }
         )
@@ -446,6 +457,14 @@ class MultiAgentPolicy(BasePolicy):
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         # Decentralised: agent i's action from row i only. Always deterministic (exploration is the algorithm's).
+        latent = self.latent_actions(observation)
+        return latent if self.discrete else self.chart(latent)
+
+    def latent_actions(self, observation: PyTorchObs) -> th.Tensor:
+        """
+        The actors' deterministic actions as the buffer and the critics know them: the move index (batch, n_agents),
+        or the action in [-1, 1] of the action chart (batch, n_agents, act_dim).
+        """
         assert isinstance(observation, th.Tensor)
         raw = self.actor.raw(observation.float())  # (batch, n_agents, action_dim)
         return raw.argmax(dim=-1) if self.discrete else th.tanh(raw)
@@ -470,4 +489,5 @@ class MultiAgentPolicy(BasePolicy):
             assert isinstance(self.action_space, spaces.Box)
             low = th.as_tensor(self.action_space.low[agent], dtype=th.float32)
             high = th.as_tensor(self.action_space.high[agent], dtype=th.float32)
-        return th.jit.script(ExportedActor(net, self.discrete, low, high))
+        chart = IdentityChart() if self.discrete else type(self.chart)()
+        return th.jit.script(ExportedActor(net, self.discrete, low, high, chart))

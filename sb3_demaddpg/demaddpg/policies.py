@@ -7,6 +7,7 @@ from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
+from sb3_demaddpg.common.charts import ActionChart
 from sb3_demaddpg.common.policies import CentralCritics, LocalCritics, MultiAgentPolicy
 
 
@@ -23,6 +24,7 @@ class DEMADDPGPolicy(MultiAgentPolicy):
     :param optimizer_kwargs: Extra optimizer arguments
     :param share_parameters: One actor and one local critic for all agents (the global critic is one network anyway)
     :param n_local_critics: Local critics per agent (2 for TD3's clipped double-Q)
+    :param action_chart: See ``MultiAgentPolicy`` (None or ``"spherical"``)
     """
 
     global_critic: CentralCritics
@@ -41,6 +43,7 @@ class DEMADDPGPolicy(MultiAgentPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         share_parameters: bool = False,
         n_local_critics: int = 1,
+        action_chart: ActionChart | None = None,
     ):
         self.n_local_critics = n_local_critics
         super().__init__(
@@ -52,6 +55,7 @@ class DEMADDPGPolicy(MultiAgentPolicy):
             optimizer_class,
             optimizer_kwargs,
             share_parameters,
+            action_chart,
         )
 
     def make_global_critic(self) -> CentralCritics:

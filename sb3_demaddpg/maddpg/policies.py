@@ -7,6 +7,7 @@ from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
+from sb3_demaddpg.common.charts import ActionChart
 from sb3_demaddpg.common.policies import CentralCritics, MultiAgentPolicy
 
 
@@ -23,6 +24,7 @@ class MADDPGPolicy(MultiAgentPolicy):
     :param optimizer_kwargs: Extra optimizer arguments
     :param share_parameters: One actor and one critic for all agents
     :param critic_agent_id: Give a shared critic the agent's one-hot id (needed when the agents' rewards differ)
+    :param action_chart: See ``MultiAgentPolicy`` (None or ``"spherical"``)
     """
 
     critic: CentralCritics
@@ -39,6 +41,7 @@ class MADDPGPolicy(MultiAgentPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         share_parameters: bool = False,
         critic_agent_id: bool = False,
+        action_chart: ActionChart | None = None,
     ):
         self.critic_agent_id = critic_agent_id
         super().__init__(
@@ -50,6 +53,7 @@ class MADDPGPolicy(MultiAgentPolicy):
             optimizer_class,
             optimizer_kwargs,
             share_parameters,
+            action_chart,
         )
 
     def make_critic(self) -> CentralCritics:
