@@ -27,7 +27,8 @@ from uav_cluster import ClusterConfig, ClusterSim, evaluate_cluster
 from uav_cluster.sim import DISCRETE_DIRECTIONS
 
 
-def _load(path: Path) -> DEMADDPG | MADDPG:
+def load_model(path: Path) -> DEMADDPG | MADDPG:
+    """The DEMADDPG or MADDPG model saved at ``path``, on the CPU."""
     for algo in (DEMADDPG, MADDPG):
         try:
             return algo.load(path, device="cpu")
@@ -69,7 +70,7 @@ def monte_carlo_return(model: DEMADDPG | MADDPG, config: ClusterConfig, episodes
 
 def diagnose(path: Path, shaping: str = "progress", positions: int = 4000, episodes: int = 200) -> str:
     """One markdown row of diagnostics of the model at ``path`` (see the module docstring)."""
-    model = _load(path)
+    model = load_model(path)
     config = ClusterConfig(n_uavs=model.n_agents, shaping=shaping)  # type: ignore[arg-type]
     success = evaluate_cluster(model, episodes, seed=2_000_000, config=config.replace(boundary="fail")).success_rate
     rng = np.random.default_rng(0)

@@ -36,10 +36,11 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
+from diagnose import load_model  # benchmarks/diagnose.py, beside this script
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from sb3_demaddpg import DEMADDPG, MADDPG, make_cluster_vec_env
+from sb3_demaddpg import DEMADDPG, make_cluster_vec_env
 from uav_cluster import ClusterConfig, evaluate_cluster
 from uav_cluster.sim import relative_velocities
 
@@ -97,15 +98,6 @@ def geometry(samples: int = 200_000, sigma: float = 0.1, seed: int = 0) -> str:
     return "\n".join(lines)
 
 
-def _load(path: Path) -> DEMADDPG | MADDPG:
-    for algo in (DEMADDPG, MADDPG):
-        try:
-            return algo.load(path, device="cpu")
-        except (TypeError, KeyError, ValueError, AttributeError):
-            continue
-    raise ValueError(f"{path} is neither a DEMADDPG nor a MADDPG model")
-
-
 def _seam_gap(model: DEMADDPG, obs: th.Tensor, polar: np.ndarray, near: np.ndarray) -> float:
     """Mean |Q(a2 = -0.995) - Q(a2 = +0.995)| over the spread of Q over 41 headings, at the seam's best moves."""
     rows = np.flatnonzero(near.any(axis=1))[:256]
@@ -131,13 +123,15 @@ def _fibonacci_sphere(count: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
 
 
-def _critic_heading_error(model: DEMADDPG, obs: th.Tensor, direction: np.ndarray, outside: np.ndarray) -> float:
+def _critic_heading_error(
+    model: DEMADDPG, obs: th.Tensor, direction: np.ndarray, outside: np.ndarray, polar_coordinates: bool
+) -> float:
     """Median angle (deg) between the local critic's best full-speed direction (of 400) and the straight-in one."""
     candidates = _fibonacci_sphere(400)  # (k, 3)
-    if model.policy.action_chart == "spherical":
-        coded = candidates  # the critic's own coordinates: the cartesian latent
-    else:
+    if polar_coordinates:
         coded = straight_in(-candidates)[1]  # the polar action of each direction (straight_in flips the sign)
+    else:
+        coded = candidates  # the critic's own coordinates: cartesian (the cartesian mode or the spherical chart)
     rows = np.flatnonzero(outside.any(axis=1))[:256]
     o = obs[rows]
     values = []
@@ -151,7 +145,7 @@ def _critic_heading_error(model: DEMADDPG, obs: th.Tensor, direction: np.ndarray
 
 def diagnose(path: Path, positions: int = 4000) -> str:
     """Part 2: one markdown row for the model at ``path``."""
-    model = _load(path)
+    model = load_model(path)
     mode = "polar" if model.policy.action_chart == "spherical" or _is_polar_run(path) else "cartesian"
     config = ClusterConfig(n_uavs=model.n_agents, action_mode=mode)  # type: ignore[arg-type]
     success = evaluate_cluster(model, 200, seed=2_000_000, config=config.replace(boundary="fail")).success_rate
@@ -170,13 +164,12 @@ def diagnose(path: Path, positions: int = 4000) -> str:
     inside = distance < config.l_max / 2.0
     speed = np.linalg.norm(velocity, axis=-1)[inside].mean() / config.v_max
     gap, critic_error = "n/a", "n/a"
-    if isinstance(model, DEMADDPG) and mode == "polar" and model.policy.action_chart is None:
-        gap = f"{_seam_gap(model, th.as_tensor(obs), polar, seam):.2f}"
-    if isinstance(model, DEMADDPG) and (mode == "polar" or model.policy.action_chart is not None):
-        critic_error = f"{_critic_heading_error(model, th.as_tensor(obs), direction, outside):.1f}"
-    saturated = (
-        f"{np.mean(np.abs(actions[outside]) > 0.99):.2f}" if mode == "polar" and model.policy.action_chart is None else "n/a"
-    )
+    in_env_coordinates = mode == "polar" and model.policy.action_chart is None
+    if isinstance(model, DEMADDPG):
+        critic_error = f"{_critic_heading_error(model, th.as_tensor(obs), direction, outside, in_env_coordinates):.1f}"
+        if in_env_coordinates:
+            gap = f"{_seam_gap(model, th.as_tensor(obs), polar, seam):.2f}"
+    saturated = f"{np.mean(np.abs(actions[outside]) > 0.99):.2f}" if in_env_coordinates else "n/a"
     chart = model.policy.action_chart or "none"
     cells = [mode, chart, f"{success:.2f}", f"{np.median(error[seam]):.1f}", f"{np.median(error[rest]):.1f}"]
     cells += [f"{np.median(error[vertical]):.1f}", f"{speed:.2f}", saturated, critic_error, gap]

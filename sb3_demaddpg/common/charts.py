@@ -63,7 +63,11 @@ def make_chart(action_chart: ActionChart | None, action_space: spaces.Space) -> 
     if action_chart not in ACTION_CHARTS:
         raise ValueError(f"action_chart must be None or one of {ACTION_CHARTS}, got {action_chart!r}")
     if not isinstance(action_space, spaces.Box) or action_space.shape[-1:] != (3,):
-        raise ValueError(f"action_chart='spherical' needs Box actions of 3 coordinates per agent, got {action_space}")
+        raise ValueError(
+            f"action_chart='spherical' needs Box actions of 3 coordinates per agent, got {action_space} "
+            "(an env wrapper that changes the actions of an env that declares a chart: pass policy_kwargs="
+            "dict(action_chart=None))"
+        )
     return SphericalChart()
 
 
