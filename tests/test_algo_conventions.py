@@ -272,6 +272,9 @@ def test_bad_hyperparameters_are_refused():
         (MADDPG, {"max_grad_norm": 0.0}, "max_grad_norm"),
         (MADDPG, {"batch_size": 0}, "batch_size"),
         (MADDPG, {"policy_kwargs": {"net_arch": {"actor": [8]}}}, "net_arch"),
+        (DEMADDPG, {"policy_kwargs": {"net_arch": {"pi": [-4]}}}, r"net_arch\['pi'\] must be a list of hidden layer sizes"),
+        (MADDPG, {"policy_kwargs": {"net_arch": [64, 0]}}, r"net_arch\['pi'\] must be"),
+        (DEMADDPG, {"policy_kwargs": {"net_arch": {"local_qf": [8.5]}}}, r"net_arch\['local_qf'\]"),
     ]
     for algo, kwargs, match in cases:
         with pytest.raises(ValueError, match=match):
@@ -310,3 +313,25 @@ def test_replay_buffer_layout_and_timeouts():
         buffer.add(np.zeros((2, 3, 2)), np.zeros((2, 3, 2)), np.zeros((2, 3)), np.zeros(2), np.zeros(2), infos)
     with pytest.raises(ValueError, match="optimize_memory_usage"):
         MultiAgentReplayBuffer(10, obs_space, spaces.MultiDiscrete([5] * 3), optimize_memory_usage=True)
+
+
+def test_predict_refuses_an_observation_that_is_not_finite():
+    env = make_gather_vec_env(2)
+    model = MADDPG("MlpPolicy", env, **FAST)
+    obs = env.reset()
+    model.predict(obs)  # finite: fine
+    obs[1, 0, 1] = np.nan
+    with pytest.raises(ValueError, match=r"observation must be finite; it holds nan at index \[1, 0, 1\]"):
+        model.predict(obs)
+    obs[1, 0, 1] = np.inf
+    with pytest.raises(ValueError, match="observation must be finite"):
+        model.policy.predict(obs)
+
+
+@pytest.mark.parametrize("saver, loader", [(DEMADDPG, MADDPG), (MADDPG, DEMADDPG)])
+def test_load_names_the_algorithm_a_file_holds(saver, loader, tmp_path):
+    env = make_gather_vec_env(1)
+    saver("MlpPolicy", env, **FAST).save(tmp_path / "model")
+    with pytest.raises(ValueError, match=f"holds a {saver.__name__} model .*load it with {saver.__name__}.load, not"):
+        loader.load(tmp_path / "model.zip", env=env)
+    assert isinstance(saver.load(tmp_path / "model", env=env), saver)  # the suffix may be left out, as in SB3

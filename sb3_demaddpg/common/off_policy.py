@@ -1,7 +1,12 @@
 """The base of MADDPG and DE-MADDPG: joint-view spaces, exploration, the replay buffer, and every shared hyperparameter."""
 
 import copy
+import io
+import json
+import pathlib
+import re
 import sys
+import zipfile
 from collections import deque
 from typing import Any, ClassVar, Literal, TypedDict, TypeVar
 
@@ -11,6 +16,7 @@ from gymnasium import spaces
 from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import open_path
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, safe_mean, update_learning_rate
 from stable_baselines3.common.vec_env import VecNormalize
@@ -298,6 +304,21 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             "_ep_exceeded",
         ]
 
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfMultiAgentOffPolicyAlgorithm],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfMultiAgentOffPolicyAlgorithm:
+        """SB3's ``load``, refusing with a ``ValueError`` a file that another algorithm saved (it names that one)."""
+        _check_saved_algorithm(cls, path)
+        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+
     # ------------------------------------------------------------------ acting
 
     def _sample_action(
@@ -463,6 +484,25 @@ def _check_range(name: str, value: float, low: float, high: float, low_open: boo
     if not ok:
         bracket = "(" if low_open else "["
         raise ValueError(f"{name} must be in {bracket}{low}, {high}], got {value!r}")
+
+
+def _check_saved_algorithm(cls: type[MultiAgentOffPolicyAlgorithm], path: str | pathlib.Path | io.BufferedIOBase) -> None:
+    """Raise a ``ValueError`` when the model file at ``path`` holds a policy ``cls`` cannot load (another algorithm's)."""
+    expected = cls.policy_aliases.get("MlpPolicy")
+    if expected is None or not isinstance(path, str | pathlib.Path):
+        return  # a file object is read once, by SB3
+    with open_path(path, "r", verbose=0, suffix="zip") as file, zipfile.ZipFile(file) as archive:
+        if "data" not in archive.namelist():
+            return  # SB3 reports it
+        saved = json.loads(archive.read("data")).get("policy_class", {})
+    module = saved.get("__module__", "") if isinstance(saved, dict) else ""
+    init = str(saved.get("__init__", "")) if isinstance(saved, dict) else ""
+    match = re.match(r"<function (\w+)\.__init__", init)
+    if match and module.startswith("sb3_demaddpg.") and (module, match[1]) != (expected.__module__, expected.__name__):
+        holder = match[1].removesuffix("Policy")
+        raise ValueError(
+            f"{path} holds a {holder} model (policy {match[1]}); load it with {holder}.load, not {cls.__name__}.load"
+        )
 
 
 def _check_vec_normalize(vec_normalize: VecNormalize | None) -> None:

@@ -374,12 +374,14 @@ class MultiAgentPolicy(BasePolicy):
         if net_arch is None:
             return arch
         if isinstance(net_arch, list):
-            arch["pi"] = arch["qf"] = list(net_arch)
-            return arch
+            net_arch = {"pi": net_arch, "qf": net_arch}
         unknown = set(net_arch) - set(DEFAULT_NET_ARCH)
         if unknown:
             raise ValueError(f"net_arch has unknown keys {sorted(unknown)}; allowed: {sorted(DEFAULT_NET_ARCH)}")
         arch.update({key: list(value) for key, value in net_arch.items()})
+        for key, sizes in arch.items():
+            if not all(isinstance(size, int | np.integer) and not isinstance(size, bool) and size >= 1 for size in sizes):
+                raise ValueError(f"net_arch[{key!r}] must be a list of hidden layer sizes, ints >= 1, got {sizes!r}")
         return arch
 
     def make_actor(self) -> MultiAgentActor:
@@ -454,6 +456,19 @@ class MultiAgentPolicy(BasePolicy):
 
     def forward(self, obs: th.Tensor, deterministic: bool = True) -> th.Tensor:
         return self._predict(obs, deterministic=deterministic)
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict``, refusing an observation that is not finite (a NaN would give every agent some action)."""
+        if isinstance(observation, np.ndarray) and not np.isfinite(observation).all():
+            bad = np.argwhere(~np.isfinite(observation))[0].tolist()
+            raise ValueError(f"observation must be finite; it holds {observation[tuple(bad)]} at index {bad}")
+        return super().predict(observation, state, episode_start, deterministic)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         # Decentralised: agent i's action from row i only. Always deterministic (exploration is the algorithm's).
