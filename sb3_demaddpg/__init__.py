@@ -1,11 +1,10 @@
 """DE-MADDPG and MADDPG for Stable-Baselines3."""
 
 import uav_cluster  # noqa: F401  (registers the Gymnasium ids)
-from sb3_demaddpg.common.callbacks import ClusterEvalCallback
+from sb3_demaddpg.cluster import ClusterEvalCallback, ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.demaddpg import DEMADDPG
 from sb3_demaddpg.maddpg import MADDPG
 from sb3_demaddpg.pettingzoo_env import PettingZooJointEnv
-from sb3_demaddpg.vec_env import ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.version import __version__
 
 __all__ = [

@@ -19,7 +19,7 @@ from pathlib import Path
 import torch as th
 
 from sb3_demaddpg import DEMADDPG, make_cluster_vec_env
-from sb3_demaddpg.common.callbacks import EVAL_SEED
+from sb3_demaddpg.cluster.callbacks import EVAL_SEED
 from uav_cluster import ClusterEvaluation, FlyToNavigator, RandomController, UAVClusterEnv, evaluate_cluster
 from uav_cluster.evaluation import rollout_track
 from uav_cluster.render import plot_tracks

@@ -9,11 +9,11 @@ rl-zoo3's own ``train`` / ``enjoy`` entry points, so every rl-zoo3 flag works. W
 - Training envs are one batched :class:`sb3_demaddpg.ClusterVecEnv` (YAML key ``vec_env_class``, default for these
   ids; rl-zoo3's ``--vec-env`` only knows dummy/subproc), with a ``VecMonitor`` writing the log folder's monitor file.
 - Evaluation (``--eval-freq``, ``--eval-episodes``, and the Optuna objective) is
-  :class:`~sb3_demaddpg.common.callbacks.ClusterEvalCallback`: ``uav_cluster.evaluate_cluster`` on the test env
+  :class:`~sb3_demaddpg.cluster.callbacks.ClusterEvalCallback`: ``uav_cluster.evaluate_cluster`` on the test env
   (``boundary="fail"``) of the training config; ``--eval-env-kwargs`` override fields of it (rl-zoo3 would reuse the
   training env's kwargs). ``enjoy`` runs the test env too unless ``--env-kwargs boundary:"'rebound'"`` says otherwise.
 - The Optuna objective is the eval success rate, ties broken by fewer steps to connect
-  (:func:`~sb3_demaddpg.common.callbacks.success_score`); each trial records its worker (``host:pid``) and its last
+  (:func:`~sb3_demaddpg.cluster.callbacks.success_score`); each trial records its worker (``host:pid``) and its last
   evaluation's metrics as user attributes. Trials are seeded with ``--seed`` (rl-zoo3 leaves them unseeded), so the
   trials of a sweep, and two algorithms' sweeps, differ by their hyperparameters only.
 
@@ -54,11 +54,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv, VecFrameStack, VecMonitor
 
-from sb3_demaddpg.common.callbacks import EVAL_SEED, ClusterEvalCallback
+from sb3_demaddpg.cluster.callbacks import EVAL_SEED, ClusterEvalCallback
+from sb3_demaddpg.cluster.vec_env import ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.common.policies import check_joint_spaces
 from sb3_demaddpg.demaddpg import DEMADDPG
 from sb3_demaddpg.maddpg import MADDPG
-from sb3_demaddpg.vec_env import ClusterVecEnv, make_cluster_vec_env
 from uav_cluster.gym_env import UAVClusterEnv
 
 ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {"demaddpg": DEMADDPG, "maddpg": MADDPG}

@@ -23,6 +23,8 @@ class GatherEnv(gym.Env):
     :param decomposed: Put ``local_rewards`` / ``global_reward`` in the infos
     """
 
+    episode_flags = {"exceeded": "exceed_rate"}  # logged by the algorithms as rollout/exceed_rate
+
     def __init__(self, n_agents: int = 3, discrete: bool = True, max_steps: int = 25, decomposed: bool = True):
         self.n_agents = n_agents
         self.discrete = discrete

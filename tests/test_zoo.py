@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, make_cluster_vec_env
-from sb3_demaddpg.common.callbacks import ClusterEvalCallback, success_score
+from sb3_demaddpg.cluster.callbacks import ClusterEvalCallback, success_score
 from sb3_demaddpg.zoo import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, ClusterExperimentManager, enjoy_argv, main
 from uav_cluster import UAVClusterEnv, evaluate_cluster
 

@@ -32,6 +32,10 @@ def observation_space(config: ClusterConfig) -> spaces.Box:
     return spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)), dtype=np.float32)
 
 
+#: The info keys that flag an episode, and the name of their rate in a learner's logs (``rollout/exceed_rate``).
+EPISODE_FLAGS = {"exceeded": "exceed_rate"}
+
+
 def declared_chart(config: ClusterConfig) -> str | None:
     """The coordinates of a cluster's Box actions for a learner: ``"spherical"`` in polar mode, else None."""
     return "spherical" if config.action_mode == "polar" else None
@@ -80,6 +84,8 @@ class UAVClusterEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+    #: For a learner's logs: ``info["exceeded"]`` flags an episode in which some UAV tried to leave the cube
+    episode_flags = EPISODE_FLAGS
 
     def __init__(self, render_mode: str | None = None, config: ClusterConfig | None = None, **kwargs: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

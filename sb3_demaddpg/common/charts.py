@@ -27,6 +27,8 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
+from sb3_demaddpg.common.utils import env_declaration
+
 ActionChart = Literal["spherical"]
 ACTION_CHARTS: tuple[str, ...] = ("spherical",)
 
@@ -78,9 +80,7 @@ def declared_action_chart(env: VecEnv | None) -> ActionChart | None:
 
     :param env: the algorithm's vectorised env
     """
-    if env is None or not env.has_attr("action_chart"):
-        return None
-    chart = env.get_attr("action_chart", indices=[0])[0]
+    chart = env_declaration(env, "action_chart")
     if chart is not None and chart not in ACTION_CHARTS:
         raise ValueError(f"the env declares action_chart={chart!r}; known charts: None, {', '.join(ACTION_CHARTS)}")
     return chart

@@ -26,6 +26,7 @@ from sb3_demaddpg.common.buffers import MultiAgentReplayBuffer
 from sb3_demaddpg.common.charts import chart_actions, declared_action_chart
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
 from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, check_joint_spaces
+from sb3_demaddpg.common.utils import declared_episode_flags
 
 if sys.version_info >= (3, 11):
     from typing import NotRequired
@@ -281,14 +282,17 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     ) -> tuple[int, Any]:
         self._check_action_noise(self.action_noise)
         result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-        # Episode accumulators of the decomposed rewards, like ep_info_buffer
+        # Episode accumulators of the decomposed rewards and of the env's declared episode flags, like ep_info_buffer
+        self._episode_flags = declared_episode_flags(self.env)
         if reset_num_timesteps or getattr(self, "ep_global_reward_buffer", None) is None:
             self.ep_global_reward_buffer: deque[float] = deque(maxlen=self._stats_window_size)
             self.ep_local_reward_buffer: deque[float] = deque(maxlen=self._stats_window_size)
-            self.ep_exceed_buffer: deque[bool] = deque(maxlen=self._stats_window_size)
+            self.ep_flag_buffers: dict[str, deque[bool]] = {}
+        for key in self._episode_flags:
+            self.ep_flag_buffers.setdefault(key, deque(maxlen=self._stats_window_size))
         self._ep_global = np.zeros(self.n_envs)
         self._ep_local = np.zeros(self.n_envs)
-        self._ep_exceeded = np.zeros(self.n_envs, dtype=bool)
+        self._ep_flagged = {key: np.zeros(self.n_envs, dtype=bool) for key in self._episode_flags}
         return result
 
     def _excluded_save_params(self) -> list[str]:
@@ -298,10 +302,11 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             "actor_target",
             "ep_global_reward_buffer",
             "ep_local_reward_buffer",
-            "ep_exceed_buffer",
+            "ep_flag_buffers",
             "_ep_global",
             "_ep_local",
-            "_ep_exceeded",
+            "_ep_flagged",
+            "_episode_flags",
         ]
 
     @classmethod
@@ -375,24 +380,29 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         for idx, info in enumerate(infos):
             self._ep_global[idx] += float(info.get("global_reward", 0.0))
             self._ep_local[idx] += float(np.sum(info.get("local_rewards", 0.0)))
-            self._ep_exceeded[idx] |= bool(np.any(info.get("exceeded", False)))
+            for key, flagged in self._ep_flagged.items():
+                flagged[idx] |= bool(np.any(info.get(key, False)))
             if dones[idx]:
                 if "global_reward" in info:
                     self.ep_global_reward_buffer.append(self._ep_global[idx])
                 if "local_rewards" in info:
                     self.ep_local_reward_buffer.append(self._ep_local[idx])
-                if "exceeded" in info:
-                    self.ep_exceed_buffer.append(bool(self._ep_exceeded[idx]))
-                self._ep_global[idx], self._ep_local[idx], self._ep_exceeded[idx] = 0.0, 0.0, False
+                for key, flagged in self._ep_flagged.items():
+                    if key in info:
+                        self.ep_flag_buffers[key].append(bool(flagged[idx]))
+                    flagged[idx] = False
+                self._ep_global[idx], self._ep_local[idx] = 0.0, 0.0
 
     def dump_logs(self) -> None:
-        """SB3's rollout logs, plus the episodes' global reward, local reward (summed over agents) and exceed rate."""
+        """SB3's rollout logs, plus the episodes' global reward, local reward (summed over agents) and the rate of each
+        episode flag the env declares (``rollout/exceed_rate`` on the UAV task)."""
         if getattr(self, "ep_global_reward_buffer", None):
             self.logger.record("rollout/ep_global_reward_mean", safe_mean(self.ep_global_reward_buffer))
         if getattr(self, "ep_local_reward_buffer", None):
             self.logger.record("rollout/ep_local_reward_mean", safe_mean(self.ep_local_reward_buffer))
-        if getattr(self, "ep_exceed_buffer", None):
-            self.logger.record("rollout/exceed_rate", safe_mean(self.ep_exceed_buffer))
+        for key, name in getattr(self, "_episode_flags", {}).items():
+            if self.ep_flag_buffers.get(key):
+                self.logger.record(f"rollout/{name}", safe_mean(self.ep_flag_buffers[key]))
         super().dump_logs()
 
     # ------------------------------------------------------------------ update helpers

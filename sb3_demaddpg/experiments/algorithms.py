@@ -28,11 +28,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 import uav_cluster
+from sb3_demaddpg.cluster.vec_env import make_cluster_vec_env
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs
 from sb3_demaddpg.demaddpg import DEMADDPG
 from sb3_demaddpg.experiments.configs import build_hyperparams
 from sb3_demaddpg.maddpg import MADDPG
-from sb3_demaddpg.vec_env import make_cluster_vec_env
 from uav_cluster import FlyToNavigator, RandomController
 from uav_cluster.config import make_config
 from uav_cluster.evaluation import Predictor

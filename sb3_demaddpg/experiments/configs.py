@@ -52,7 +52,11 @@ _EVAL_NAMESPACE: dict[str, Any] = {
     "OrnsteinUhlenbeckActionNoise": OrnsteinUhlenbeckActionNoise,
 }
 # the one training env class the runner builds for the joint-view algorithms (rl-zoo key vec_env_class)
-_VEC_ENV_CLASSES = ("sb3_demaddpg.ClusterVecEnv", "sb3_demaddpg.vec_env.ClusterVecEnv")
+_VEC_ENV_CLASSES = (
+    "sb3_demaddpg.ClusterVecEnv",
+    "sb3_demaddpg.cluster.ClusterVecEnv",
+    "sb3_demaddpg.cluster.vec_env.ClusterVecEnv",
+)
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_demaddpg.common.callbacks import EVAL_SEED  # the first test episode's seed; training seeds stay below it
+from sb3_demaddpg.cluster.callbacks import EVAL_SEED  # the first test episode's seed; training seeds stay below it
 from sb3_demaddpg.experiments.algorithms import AlgorithmAdapter, EpisodeRecord, get_algorithm
 from sb3_demaddpg.experiments.configs import check_json
 from uav_cluster.config import make_config

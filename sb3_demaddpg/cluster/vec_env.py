@@ -12,7 +12,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from uav_cluster.config import ClusterConfig, make_config
-from uav_cluster.gym_env import action_space, declared_chart, observation_space, step_info
+from uav_cluster.gym_env import EPISODE_FLAGS, action_space, declared_chart, observation_space, step_info
 from uav_cluster.scenario import ObservationLayout
 from uav_cluster.sim import ClusterSim
 
@@ -59,6 +59,9 @@ class ClusterVecEnv(VecEnv):
         self._episode_starts = np.full(self.num_envs, time.time())
         self._t_start = time.time()
         self._tracks: list[np.ndarray] = []
+
+    #: The episode flags of the clusters' infos, as ``UAVClusterEnv.episode_flags``
+    episode_flags = EPISODE_FLAGS
 
     @property
     def action_chart(self) -> str | None:
@@ -150,6 +153,7 @@ class ClusterVecEnv(VecEnv):
         "observation_space",
         "action_space",
         "action_chart",
+        "episode_flags",
         "observation_layout",
     )
 

@@ -1,0 +1,38 @@
+"""Helpers of the generic algorithm code that several modules use."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from stable_baselines3.common.vec_env import VecEnv
+
+
+def env_declaration(env: VecEnv | None, name: str) -> Any:
+    """
+    What an env declares to a learner through its attribute ``name`` (that of the first env of a VecEnv), or None where
+    it declares nothing. ``has_attr`` first, so that a ``SubprocVecEnv`` worker is not asked for a missing attribute.
+
+    :param env: the algorithm's vectorised env, or None
+    :param name: the attribute, e.g. ``"action_chart"`` or ``"episode_flags"``
+    """
+    if env is None or not env.has_attr(name):
+        return None
+    return env.get_attr(name, indices=[0])[0]
+
+
+def declared_episode_flags(env: VecEnv | None) -> dict[str, str]:
+    """
+    The info keys an env declares as episode flags, ``{info key: log name}``: an episode counts when the key's value
+    is true (any of its entries) in any of its steps, and ``rollout/<log name>`` is the fraction of such episodes,
+    as ``VecMonitor(info_keywords=...)`` logs what it is told. ``uav_cluster``'s faces declare
+    ``{"exceeded": "exceed_rate"}``.
+
+    :param env: the algorithm's vectorised env, or None
+    :raises ValueError: a declaration that is not a dict of str to str
+    """
+    flags = env_declaration(env, "episode_flags")
+    if flags is None:
+        return {}
+    if not (isinstance(flags, dict) and all(isinstance(k, str) and isinstance(v, str) and v for k, v in flags.items())):
+        raise ValueError(f"an env's episode_flags must be a dict of info keys to log names (str to str), got {flags!r}")
+    return dict(flags)
