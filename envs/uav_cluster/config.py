@@ -101,25 +101,35 @@ class ClusterConfig:
     observation_units: ObservationUnits = "normalized"
 
     def __post_init__(self) -> None:
-        def fail(name: str, allowed: str) -> None:
-            raise ValueError(f"ClusterConfig.{name} must be {allowed}, got {getattr(self, name)!r}")
+        self._check_geometry()
+        self._check_modes()
+        self._check_rewards()
+        self._check_navigator()
 
+    def _fail(self, name: str, allowed: str) -> None:
+        raise ValueError(f"ClusterConfig.{name} must be {allowed}, got {getattr(self, name)!r}")
+
+    def _check_geometry(self) -> None:
+        """n_uavs, the cube, the step, the link range, l_max and the horizon."""
         if not (isinstance(self.n_uavs, int) and not isinstance(self.n_uavs, bool) and MIN_UAVS <= self.n_uavs <= MAX_UAVS):
-            fail("n_uavs", f"an int in [{MIN_UAVS}, {MAX_UAVS}]")
+            self._fail("n_uavs", f"an int in [{MIN_UAVS}, {MAX_UAVS}]")
         for name in ("cube_size", "v_max", "dt"):
             if not (_is_number(getattr(self, name)) and getattr(self, name) > 0):
-                fail(name, "a finite number > 0")
+                self._fail(name, "a finite number > 0")
         if self.v_max * self.dt > self.half_extent:
             raise ValueError(
                 f"ClusterConfig.v_max * dt ({self.v_max * self.dt}) must be at most half the cube "
                 f"({self.half_extent}), so that one step never crosses more than one wall"
             )
         if not (isinstance(self.comm_range, RadioModel) or (_is_number(self.comm_range) and self.comm_range > 0)):
-            fail("comm_range", "a finite range in metres > 0 or a RadioModel")
+            self._fail("comm_range", "a finite range in metres > 0 or a RadioModel")
         if self.shaping_radius is not None and not (_is_number(self.shaping_radius) and self.shaping_radius > 0):
-            fail("shaping_radius", "None or a finite number > 0")
+            self._fail("shaping_radius", "None or a finite number > 0")
         if not (isinstance(self.max_steps, int) and not isinstance(self.max_steps, bool) and self.max_steps >= 1):
-            fail("max_steps", "an int >= 1")
+            self._fail("max_steps", "an int >= 1")
+
+    def _check_modes(self) -> None:
+        """The Literal fields and link_dropout."""
         for name, mode_type in (
             ("action_mode", ActionMode),
             ("boundary", BoundaryMode),
@@ -128,12 +138,15 @@ class ClusterConfig:
             ("shaping", ShapingMode),
         ):
             if getattr(self, name) not in get_args(mode_type):
-                fail(name, "one of " + ", ".join(repr(m) for m in get_args(mode_type)))
+                self._fail(name, "one of " + ", ".join(repr(m) for m in get_args(mode_type)))
         if not (_is_number(self.link_dropout) and 0.0 <= self.link_dropout < 1.0):
-            fail("link_dropout", "a probability in [0, 1)")
+            self._fail("link_dropout", "a probability in [0, 1)")
+
+    def _check_rewards(self) -> None:
+        """sigma1, sigma2, r2 and r_c (eq. 18-20)."""
         for name in ("sigma1", "sigma2"):
             if not (_is_number(getattr(self, name)) and getattr(self, name) > 0):
-                fail(name, "a finite number > 0")
+                self._fail(name, "a finite number > 0")
         if self.sigma1 > self.sigma2:
             raise ValueError(
                 f"ClusterConfig.sigma1 ({self.sigma1}) must be <= sigma2 ({self.sigma2}): otherwise the "
@@ -141,21 +154,24 @@ class ClusterConfig:
                 "approaching, and a UAV earns shaping reward by flying in and out forever (eq. 18)"
             )
         if self.max_distance / self.sigma1 > 700.0:
-            fail("sigma1", f"large enough that exp(d / sigma1) stays finite for d up to {self.max_distance:.1f} m")
+            self._fail("sigma1", f"large enough that exp(d / sigma1) stays finite for d up to {self.max_distance:.1f} m")
         if not (_is_number(self.r2) and self.r2 >= 0):
-            fail("r2", "a finite number >= 0")
+            self._fail("r2", "a finite number >= 0")
         if not (_is_number(self.r_c) and self.r_c <= 0):
-            fail("r_c", "a finite number <= 0 (a punishment, added as in eq. 20)")
+            self._fail("r_c", "a finite number <= 0 (a punishment, added as in eq. 20)")
+
+    def _check_navigator(self) -> None:
+        """The navigator's velocity and position, stored as tuples of floats."""
         for name in ("navigator_velocity", "navigator_position"):
             if not _is_vector3(getattr(self, name)):
-                fail(name, "a sequence of 3 finite numbers (north, east, down)")
+                self._fail(name, "a sequence of 3 finite numbers (north, east, down)")
         object.__setattr__(self, "navigator_velocity", tuple(float(v) for v in self.navigator_velocity))
         object.__setattr__(self, "navigator_position", tuple(float(v) for v in self.navigator_position))
         speed = math.sqrt(sum(v * v for v in self.navigator_velocity))
         if speed == 0.0:
-            fail("navigator_velocity", "non-zero (the cluster frame's x axis is its direction)")
+            self._fail("navigator_velocity", "non-zero (the cluster frame's x axis is its direction)")
         if math.hypot(self.navigator_velocity[0], self.navigator_velocity[1]) <= 1e-9 * speed:
-            fail("navigator_velocity", "not vertical (|beta| < pi/2), so that the heading is defined")
+            self._fail("navigator_velocity", "not vertical (|beta| < pi/2), so that the heading is defined")
 
     @property
     def half_extent(self) -> float:
