@@ -150,7 +150,6 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
         self.action_spaces: dict[str, spaces.Space[Any]] = {a: self._make_action_space() for a in self.possible_agents}
         self.state_space = spaces.Box(joint.low.reshape(-1), joint.high.reshape(-1), dtype=np.float32)
         self._np_random: np.random.Generator | None = None
-        self._np_random_seed: int | None = None
         self._track: list[np.ndarray] = []
         self._viewer = Viewer(render_mode)
 
@@ -185,7 +184,7 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
     def np_random(self) -> np.random.Generator:
         """The generator of the episodes (initial positions, link dropout), seeded by ``reset(seed=...)``."""
         if self._np_random is None:
-            self._np_random, self._np_random_seed = seeding.np_random()
+            self._np_random, _ = seeding.np_random()
         return self._np_random
 
     @property
@@ -208,7 +207,7 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
         :return: observations and infos (``world_position``) of every agent
         """
         if seed is not None:
-            self._np_random, self._np_random_seed = seeding.np_random(seed)
+            self._np_random, _ = seeding.np_random(seed)
         # Same generators in the same places as UAVClusterEnv: equal seeds give equal episodes.
         self.sim.generators[0] = self.np_random
         if seed is not None:

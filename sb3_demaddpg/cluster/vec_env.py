@@ -56,7 +56,6 @@ class ClusterVecEnv(VecEnv):
         self.render_index = render_index
         self._actions: np.ndarray | None = None
         self._episode_returns = np.zeros(self.num_envs)
-        self._episode_starts = np.full(self.num_envs, time.time())
         self._t_start = time.time()
         self._tracks: list[np.ndarray] = []
 
@@ -84,7 +83,6 @@ class ClusterVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self._episode_returns[:] = 0.0
-        self._episode_starts[:] = time.time()
         world = self.sim.world_positions()
         self.reset_infos = [{"world_positions": world[i]} for i in range(self.num_envs)]
         self._tracks = [self.sim.positions[self.render_index]]
@@ -123,7 +121,6 @@ class ClusterVecEnv(VecEnv):
                     "t": round(now - self._t_start, 6),
                 }
             self._episode_returns[done_idx] = 0.0
-            self._episode_starts[done_idx] = now
             obs = self.sim.reset(indices=done_idx)
             if dones[self.render_index]:
                 self._tracks = [self.sim.positions[self.render_index]]

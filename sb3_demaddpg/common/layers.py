@@ -75,6 +75,13 @@ class BatchedMLP(nn.Module):
                 modules.append(activation_fn())
         self.net = nn.Sequential(*modules)
 
+    @property
+    def first_layer(self) -> BatchedLinear:
+        """The first stacked linear layer, for callers that compute it themselves (see :meth:`forward_hidden`)."""
+        first = self.net[0]
+        assert isinstance(first, BatchedLinear)
+        return first
+
     def forward(self, x: th.Tensor) -> th.Tensor:
         k, batch = x.shape[0], x.shape[1]
         if k == self.n_nets:

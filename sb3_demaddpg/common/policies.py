@@ -12,7 +12,7 @@ from torch import nn
 from sb3_demaddpg.common.buffers import action_dim_per_agent
 from sb3_demaddpg.common.charts import ActionChart, IdentityChart, make_chart
 from sb3_demaddpg.common.distributions import gumbel_softmax, onehot_from_logits
-from sb3_demaddpg.common.layers import BatchedLinear, BatchedMLP
+from sb3_demaddpg.common.layers import BatchedMLP
 
 # Paper, section 5.2: actor and global critic two hidden layers of 64, local critic one of 64, ReLU
 DEFAULT_NET_ARCH: dict[str, list[int]] = {"pi": [64, 64], "qf": [64, 64], "local_qf": [64]}
@@ -110,7 +110,7 @@ class CentralCritics(nn.Module):
         k, batch = actions.shape[0], actions.shape[1]
         if k == 1 and obs.shape[0] == 1 and self.n_nets > 1 and not self.agent_id:
             # One joint input for every critic: the first layer as one broadcast matmul, the input not copied per critic
-            first: BatchedLinear = self.q_net.net[0]  # type: ignore[assignment]
+            first = self.q_net.first_layer
             x = th.cat([obs.reshape(batch, -1), actions.reshape(batch, -1)], dim=-1)  # (batch, joint_dim)
             return self.q_net.forward_hidden(th.matmul(x, first.weight) + first.bias).squeeze(-1)
         x = th.cat([obs.reshape(obs.shape[0], batch, -1).expand(k, -1, -1), actions.reshape(k, batch, -1)], dim=-1)
@@ -130,7 +130,7 @@ class CentralCritics(nn.Module):
             action_dim, hidden)
         """
         batch, n, act_dim = actions.shape
-        first: BatchedLinear = self.q_net.net[0]  # type: ignore[assignment]
+        first = self.q_net.first_layer
         joint_dim = n * (obs.shape[-1] + act_dim)
         with th.no_grad():
             x = th.cat([obs.reshape(batch, -1), actions.reshape(batch, -1)], dim=-1)  # (batch, joint_dim)
@@ -242,7 +242,7 @@ class LocalCritics(nn.Module):
         :return: (batch, n_agents, k): entry (b, i, c) = Q_phi_i(o_i, e_c)
         """
         batch, n, obs_dim = obs.shape
-        first: BatchedLinear = self.q_net.net[0]  # type: ignore[assignment]
+        first = self.q_net.first_layer
         m = self.n_agent_nets  # the first critic of each agent: nets 0..m-1 (critic-major)
         w_obs, w_act, bias = first.weight[:m, :obs_dim], first.weight[:m, obs_dim:], first.bias[:m]
         if m == 1:
