@@ -26,7 +26,7 @@ from sb3_demaddpg.common.buffers import MultiAgentReplayBuffer
 from sb3_demaddpg.common.charts import chart_actions, declared_action_chart
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
 from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, check_joint_spaces
-from sb3_demaddpg.common.utils import declared_episode_flags
+from sb3_demaddpg.common.utils import check_range, declared_episode_flags
 
 if sys.version_info >= (3, 11):
     from typing import NotRequired
@@ -169,13 +169,13 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         seed: int | None = None,
         device: th.device | str = "auto",
     ):
-        _check_range("tau", tau, 0.0, 1.0, low_open=True)
-        _check_range("gamma", gamma, 0.0, 1.0)
-        _check_range("exploration_noise", exploration_noise, 0.0, float("inf"))
-        _check_range("gumbel_temperature", gumbel_temperature, 0.0, float("inf"), low_open=True)
-        _check_range("logit_reg", logit_reg, 0.0, float("inf"))
+        check_range("tau", tau, 0.0, 1.0, low_open=True)
+        check_range("gamma", gamma, 0.0, 1.0)
+        check_range("exploration_noise", exploration_noise, 0.0, float("inf"))
+        check_range("gumbel_temperature", gumbel_temperature, 0.0, float("inf"), low_open=True)
+        check_range("logit_reg", logit_reg, 0.0, float("inf"))
         if max_grad_norm is not None:
-            _check_range("max_grad_norm", max_grad_norm, 0.0, float("inf"), low_open=True)
+            check_range("max_grad_norm", max_grad_norm, 0.0, float("inf"), low_open=True)
         for name, value in (("batch_size", batch_size), ("buffer_size", buffer_size)):
             if not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -240,7 +240,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.discrete = isinstance(self.action_space, spaces.MultiDiscrete)
         if self.discrete:
             self.n_actions = int(self.action_space.nvec.flat[0])  # type: ignore[attr-defined]
-            _check_range("exploration_noise", self.exploration_noise, 0.0, 1.0)
+            check_range("exploration_noise", self.exploration_noise, 0.0, 1.0)
         self._check_action_noise(self.action_noise)
         self.replay_buffer_kwargs.setdefault("require_decomposed_rewards", self.requires_decomposed_rewards)
         self.policy_kwargs = {**self.policy_kwargs, **self._policy_specific_kwargs()}  # the user's dict stays as given
@@ -487,13 +487,6 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         if len(online_params) != len(target_params):
             raise ValueError("polyak: the online and target networks have different numbers of parameters")
         th._foreach_lerp_(target_params, online_params, self.tau)
-
-
-def _check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> None:
-    ok = (value > low if low_open else value >= low) and value <= high
-    if not ok:
-        bracket = "(" if low_open else "["
-        raise ValueError(f"{name} must be in {bracket}{low}, {high}], got {value!r}")
 
 
 def _check_saved_algorithm(cls: type[MultiAgentOffPolicyAlgorithm], path: str | pathlib.Path | io.BufferedIOBase) -> None:

@@ -36,3 +36,19 @@ def declared_episode_flags(env: VecEnv | None) -> dict[str, str]:
     if not (isinstance(flags, dict) and all(isinstance(k, str) and isinstance(v, str) and v for k, v in flags.items())):
         raise ValueError(f"an env's episode_flags must be a dict of info keys to log names (str to str), got {flags!r}")
     return dict(flags)
+
+
+def check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> None:
+    """
+    Raise a ``ValueError`` naming ``name`` unless ``low <= value <= high`` (``low < value`` where ``low_open``).
+
+    :param name: the argument's name, for the message
+    :param value: its value
+    :param low: lowest allowed value
+    :param high: highest allowed value
+    :param low_open: exclude ``low`` itself
+    """
+    ok = (value > low if low_open else value >= low) and value <= high
+    if not ok:
+        bracket = "(" if low_open else "["
+        raise ValueError(f"{name} must be in {bracket}{low}, {high}], got {value!r}")

@@ -8,8 +8,9 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
 from sb3_demaddpg.common.distributions import gumbel_max_onehot
-from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm, _check_range
+from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm
 from sb3_demaddpg.common.policies import CentralCritics, LocalCritics
+from sb3_demaddpg.common.utils import check_range
 from sb3_demaddpg.demaddpg.policies import DEMADDPGPolicy, MlpPolicy
 
 if sys.version_info >= (3, 11):
@@ -71,9 +72,9 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             raise ValueError(f"local_critic must be 'ddpg' or 'td3', got {local_critic!r}")
         if joint_actions not in ("replay", "policy"):
             raise ValueError(f"joint_actions must be 'replay' or 'policy', got {joint_actions!r}")
-        _check_range("local_weight", local_weight, 0.0, float("inf"))
-        _check_range("target_policy_noise", target_policy_noise, 0.0, float("inf"))
-        _check_range("target_noise_clip", target_noise_clip, 0.0, float("inf"))
+        check_range("local_weight", local_weight, 0.0, float("inf"))
+        check_range("target_policy_noise", target_policy_noise, 0.0, float("inf"))
+        check_range("target_noise_clip", target_noise_clip, 0.0, float("inf"))
         super().__init__(policy, env, **kwargs)
         self.local_weight = local_weight
         self.local_critic_mode = local_critic
