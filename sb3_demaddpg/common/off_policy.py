@@ -441,6 +441,22 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         raw = self.actor.raw(obs)
         return raw, self.actor.relaxed(raw, self.gumbel_temperature, self.straight_through)
 
+    def _actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """
+        The actors' loss of one minibatch, summed (or averaged) over agents: exact in expectation over each agent's
+        categories (``discrete_gradient="expected"``) or through relaxed policy actions (Gumbel-softmax or tanh).
+
+        :param obs: (batch, n_agents, obs_dim)
+        :param actions: Replayed joint actions, (batch, n_agents, action_dim)
+        """
+        return self._expected_actor_loss(obs, actions) if self._expected_gradient else self._relaxed_actor_loss(obs, actions)
+
+    def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        raise NotImplementedError
+
+    def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        raise NotImplementedError
+
     @property
     def _expected_gradient(self) -> bool:
         """Whether the actor's update is the exact expectation over its discrete actions."""

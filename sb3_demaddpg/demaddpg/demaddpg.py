@@ -138,10 +138,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             self._optimize(local_loss, self.local_critic, self.local_critic.n_nets)
 
             # eq. (15), Alg. 1 l. 18: -(Q_psi(s, a_1..pi_i(o_i)..a_n) + local_weight * Q_phi_i(o_i, pi_i(o_i)))
-            if self._expected_gradient:
-                actor_loss = self._expected_actor_loss(obs, actions)
-            else:
-                actor_loss = self._relaxed_actor_loss(obs, actions)
+            actor_loss = self._actor_loss(obs, actions)
             self._optimize(actor_loss, self.actor, self.actor.n_nets)
 
             # Alg. 1 l. 12 and 20: soft update of all targets

@@ -76,33 +76,29 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
-            # One minibatch for every critic and actor
+            # One minibatch (s, a, r, s') serves every critic and actor
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            obs, actions = data.observations, data.actions  # (batch, n, obs_dim), (batch, n, act_dim)
+            obs, actions, next_obs = data.observations, data.actions, data.next_observations  # (batch, n, .)
+            not_done = 1.0 - data.dones  # (batch, 1)
             if self.reward == "team":
                 rewards = data.rewards.expand(-1, n)  # (batch, n): every critic learns the team reward
             else:
                 rewards = data.local_rewards + data.global_rewards  # (batch, n): r_i = local_i + global
 
             with th.no_grad():
-                # a'_j = pi'_j(o'_j); one-hot argmax of the target logits for discrete actions
-                next_actions = self.actor_target(data.next_observations)  # (batch, n, act_dim)
-                # eq. (14): y_i = r_i + gamma * Q'_i(s', a'_1..a'_n), masked at termination
-                next_q = self.critic_target(data.next_observations[None], self._for_every_critic(next_actions)).T
-                target_q = rewards + (1.0 - data.dones) * self.gamma * next_q  # (batch, n)
+                # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions
+                next_actions = self.actor_target(next_obs)  # (batch, n, act_dim)
+                # eq. (14): y_i = r_i + gamma * Q'_i(s', a'_1..a'_n)
+                next_q = self.critic_target(next_obs[None], self._for_every_critic(next_actions)).T  # (batch, n)
+                target_q = rewards + not_done * self.gamma * next_q
 
             # eq. (14): L(theta_i) = E[(Q_i(s, a_1..a_n) - y_i)^2], all agents' critics at once
             current_q = self.critic(obs[None], self._for_every_critic(actions)).T  # (batch, n)
             critic_loss = self._agent_reduce((current_q - target_q).pow(2).mean(dim=0))
             self._optimize(critic_loss, self.critic, self.critic.n_nets)
 
-            # eq. (13): agent i ascends Q_i(s, a_1..pi_i(o_i)..a_n), the others' actions replayed
-            if self._expected_gradient:
-                actor_loss = self._expected_actor_loss(obs, actions)
-            else:
-                raw, policy_actions = self._relaxed_policy_actions(obs)
-                q_pi = self.critic.forward_own_action_replaced(obs, actions, policy_actions)  # (n, batch): row i by critic i
-                actor_loss = self._agent_reduce(-q_pi.mean(dim=1) + self._logit_regulariser(raw))
+            # eq. (13): -Q_i(s, a_1..pi_i(o_i)..a_n), the others' actions replayed
+            actor_loss = self._actor_loss(obs, actions)
             self._optimize(actor_loss, self.actor, self.actor.n_nets)
 
             # Soft update of all targets
@@ -121,6 +117,12 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         with one broadcast first layer, or (n, batch, n, act_dim) for a shared critic, one evaluation per agent.
         """
         return actions[None] if self.critic.n_nets > 1 else actions[None].expand(self.n_agents, -1, -1, -1)
+
+    def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """Eq. (13) through relaxed policy actions (Gumbel-softmax or tanh), summed (or averaged) over agents."""
+        raw, policy_actions = self._relaxed_policy_actions(obs)  # (batch, n, act_dim)
+        q_pi = self.critic.forward_own_action_replaced(obs, actions, policy_actions)  # (n, batch): row i by critic i
+        return self._agent_reduce(-q_pi.mean(dim=1) + self._logit_regulariser(raw))
 
     def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """Eq. (13) in expectation over agent i's categories (``discrete_gradient="expected"``): sum_k p_ik Q_i(..e_k..)."""

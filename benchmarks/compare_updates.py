@@ -1,0 +1,99 @@
+"""The algorithms of two revisions side by side: the first updates on a fixed seed are equal bit for bit.
+
+Each revision trains in its own process with its own ``sb3_demaddpg`` and ``uav_cluster`` (``<tree>`` and
+``<tree>/envs`` first on ``PYTHONPATH``), on the same machine, in one job. Every setting trains on 4 clusters of 4 UAVs
+from seed 0 until 50 updates are done (one per vectorised step after ``learning_starts``), then every parameter of
+every network and optimiser state is compared byte for byte, with the replay buffer's rows.
+
+Usage, with the revision before a change checked out beside the working tree::
+
+    git worktree add /tmp/old_rev <commit>
+    python benchmarks/compare_updates.py --old /tmp/old_rev [--new .] [--updates 50]
+
+It prints a row per setting and exits non-zero if any differs. Settings that an old revision does not know are left
+out (the polar action chart).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+SETTINGS = [
+    ("MADDPG", "discrete", {}),
+    ("MADDPG", "discrete", {"discrete_gradient": "gumbel"}),
+    ("MADDPG", "discrete", {"reward": "individual", "share_parameters": True}),
+    ("MADDPG", "cartesian", {}),
+    ("DEMADDPG", "discrete", {}),
+    ("DEMADDPG", "discrete", {"discrete_gradient": "gumbel", "joint_actions": "policy"}),
+    ("DEMADDPG", "discrete", {"local_critic": "ddpg", "share_parameters": True}),
+    ("DEMADDPG", "cartesian", {}),
+    ("DEMADDPG", "cartesian", {"joint_actions": "policy"}),
+]
+
+_WORKER = r"""
+import pickle, sys
+import numpy as np, torch as th
+import sb3_demaddpg
+from sb3_demaddpg import DEMADDPG, MADDPG, make_cluster_vec_env
+th.set_num_threads(1)
+settings, updates, out = pickle.loads(bytes.fromhex(sys.argv[1])), int(sys.argv[2]), sys.argv[3]
+results = []
+for algo, mode, kwargs in settings:
+    env = make_cluster_vec_env(4, n_uavs=4, action_mode=mode, seed=0)
+    cls = {"MADDPG": MADDPG, "DEMADDPG": DEMADDPG}[algo]
+    model = cls("MlpPolicy", env, learning_starts=64, batch_size=32, train_freq=1, gradient_steps=1, seed=0, **kwargs)
+    model.learn(64 + 4 * updates)
+    state = {k: v.detach().cpu().numpy().tobytes() for k, v in model.policy.state_dict().items()}
+    optim = {}
+    for name, module in model.policy.named_modules():
+        if hasattr(module, "optimizer") and isinstance(module.optimizer, th.optim.Optimizer):
+            for i, group in enumerate(module.optimizer.state_dict()["state"].values()):
+                optim.update({f"{name}.{i}.{k}": v.cpu().numpy().tobytes() for k, v in group.items() if th.is_tensor(v)})
+    size = model.replay_buffer.size()
+    rows = (model.replay_buffer.observations[:size].tobytes(), model.replay_buffer.actions[:size].tobytes())
+    results.append({"updates": model._n_updates, "state": state, "optim": optim, "buffer": rows})
+with open(out, "wb") as f:
+    pickle.dump({"file": sb3_demaddpg.__file__, "results": results}, f)
+"""
+
+
+def _run(tree: Path, updates: int, out: Path) -> dict:
+    path = os.pathsep.join([str(tree), str(tree / "envs"), os.environ.get("PYTHONPATH", "")])
+    args = [sys.executable, "-c", _WORKER, pickle.dumps(SETTINGS).hex(), str(updates), str(out)]
+    subprocess.run(args, check=True, env=dict(os.environ, PYTHONPATH=path), cwd=tempfile.gettempdir())
+    with open(out, "rb") as f:
+        result = pickle.load(f)
+    if not result["file"].startswith(str(tree.resolve())):
+        raise RuntimeError(f"{tree} imported sb3_demaddpg from {result['file']}")
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--old", type=Path, required=True, help="work tree of the old revision")
+    parser.add_argument("--new", type=Path, default=Path(__file__).resolve().parents[1], help="work tree of the new one")
+    parser.add_argument("--updates", type=int, default=50, help="updates to compare")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        old = _run(args.old, args.updates, Path(tmp) / "old.pkl")
+        new = _run(args.new, args.updates, Path(tmp) / "new.pkl")
+    print(f"old: {old['file']}\nnew: {new['file']}\n")
+    print("| algorithm | action mode | settings | updates | parameters | optimiser states | replay buffer |")
+    print("|---|---|---|---|---|---|---|")
+    failures = 0
+    for (algo, mode, kwargs), a, b in zip(SETTINGS, old["results"], new["results"]):
+        same = [a["state"] == b["state"], a["optim"] == b["optim"], a["buffer"] == b["buffer"]]
+        failures += a["updates"] != b["updates"] or not all(same)
+        cells = ["equal" if ok else "DIFFER" for ok in same]
+        print(f"| {algo} | {mode} | {kwargs or 'defaults'} | {b['updates']} | " + " | ".join(cells) + " |")
+    sys.exit(1 if failures else 0)
+
+
+if __name__ == "__main__":
+    main()
