@@ -57,11 +57,10 @@ from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv, VecFrameStac
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED, ClusterEvalCallback
 from sb3_demaddpg.cluster.vec_env import ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.common.policies import check_joint_spaces
-from sb3_demaddpg.demaddpg import DEMADDPG
-from sb3_demaddpg.maddpg import MADDPG
+from sb3_demaddpg.experiments.algorithms import joint_algorithms
 from uav_cluster.gym_env import UAVClusterEnv
 
-ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {"demaddpg": DEMADDPG, "maddpg": MADDPG}
+ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = joint_algorithms()  # the experiments' registry: demaddpg, maddpg
 CLUSTER_ENTRY_POINT = "uav_cluster.gym_env:UAVClusterEnv"
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
 COMMANDS = ("train", "enjoy")

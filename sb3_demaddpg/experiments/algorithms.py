@@ -143,6 +143,7 @@ class AlgorithmAdapter(ABC):
     """How the runner builds, trains, saves, loads and evaluates one algorithm (see the module docstring)."""
 
     name: ClassVar[str]
+    display_name: ClassVar[str]  # in figures and tables
     trains: ClassVar[bool] = True
     has_replay_buffer: ClassVar[bool] = False
     default_n_envs: ClassVar[int] = 16
@@ -275,6 +276,7 @@ class DEMADDPGAdapter(JointAdapter):
     """:class:`~sb3_demaddpg.DEMADDPG` with its defaults."""
 
     name = "demaddpg"
+    display_name = "DE-MADDPG"
     algorithm_class = DEMADDPG
 
 
@@ -282,6 +284,7 @@ class MADDPGAdapter(JointAdapter):
     """:class:`~sb3_demaddpg.MADDPG` with its defaults."""
 
     name = "maddpg"
+    display_name = "MADDPG"
     algorithm_class = MADDPG
 
 
@@ -357,6 +360,7 @@ class SharedPPOAdapter(SB3Adapter):
     """
 
     name = "ppo"
+    display_name = "shared PPO"
     algorithm_class = PPO
     default_n_envs = 8
     default_hyperparams: ClassVar[Mapping[str, Any]] = {"n_steps": 256, "batch_size": 1024, "ent_coef": 0.01}
@@ -404,6 +408,7 @@ class FlyToNavigatorAdapter(ScriptedAdapter):
     """:class:`~uav_cluster.FlyToNavigator`: every UAV flies straight at the navigator."""
 
     name = "fly_to_navigator"
+    display_name = "FlyToNavigator"
     controller = _fly_to_navigator
 
 
@@ -411,6 +416,7 @@ class RandomAdapter(ScriptedAdapter):
     """:class:`~uav_cluster.RandomController` seeded with the run's seed."""
 
     name = "random"
+    display_name = "random"
     controller = _random
 
 
@@ -432,6 +438,11 @@ def register_algorithm(adapter: AlgorithmAdapter, overwrite: bool = False) -> No
     if adapter.name in ALGORITHMS and not overwrite:
         raise ValueError(f"algorithm {adapter.name!r} is already registered (pass overwrite=True to replace it)")
     ALGORITHMS[adapter.name] = adapter
+
+
+def joint_algorithms() -> dict[str, type[BaseAlgorithm]]:
+    """The registered algorithms of this package on the joint view, name -> class: what the zoo adds to rl-zoo3."""
+    return {name: adapter.algorithm_class for name, adapter in ALGORITHMS.items() if isinstance(adapter, JointAdapter)}
 
 
 def get_algorithm(name: str) -> AlgorithmAdapter:

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from sb3_demaddpg.experiments.algorithms import ALGORITHMS
 from sb3_demaddpg.experiments.stats import t_interval
 from uav_cluster.config import ClusterConfig
 
@@ -53,7 +54,6 @@ SUMMARY_COLUMNS = (
 """Columns of ``summary.csv``: the final evaluation of each run, mean and 95% t-interval over seeds."""
 
 GROUP = ["algo", "label", "n_uavs", "connectivity"]
-_NAMES = {"demaddpg": "DE-MADDPG", "maddpg": "MADDPG", "ppo": "shared PPO", "fly_to_navigator": "FlyToNavigator"}
 
 
 class Method(NamedTuple):
@@ -74,7 +74,7 @@ def method_name(algo: str, label: str, connectivity: str = "connected", n_uavs: 
     :param connectivity: the connectivity target
     :param n_uavs: added as ``", n = 8"`` when given
     """
-    name = _NAMES.get(algo, algo)
+    name = ALGORITHMS[algo].display_name if algo in ALGORITHMS else algo
     tags = [] if label in ("defaults", "default") and algo in ("fly_to_navigator", "random") else [label]
     if connectivity != "connected" and connectivity not in label:
         tags.append(connectivity)
