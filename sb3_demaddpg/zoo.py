@@ -48,16 +48,16 @@ import yaml
 from rl_zoo3.callbacks import SaveVecNormalizeCallback
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
-from rl_zoo3.utils import ALGOS, SimpleLinearSchedule, get_callback_list, get_class_by_name
+from rl_zoo3.utils import ALGOS, get_callback_list, get_class_by_name
 from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv, VecFrameStack, VecMonitor
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED, ClusterEvalCallback
 from sb3_demaddpg.cluster.vec_env import ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.common.policies import check_joint_spaces
 from sb3_demaddpg.experiments.algorithms import joint_algorithms
+from sb3_demaddpg.experiments.configs import eval_config_string, parse_schedule
 from uav_cluster.gym_env import UAVClusterEnv
 
 ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = joint_algorithms()  # the experiments' registry: demaddpg, maddpg
@@ -200,13 +200,6 @@ def _default_config(algo: str) -> str:
     return str(path)
 
 
-_NOISE_NAMESPACE = {
-    "np": np,
-    "NormalActionNoise": NormalActionNoise,
-    "OrnsteinUhlenbeckActionNoise": OrnsteinUhlenbeckActionNoise,
-}
-
-
 class ClusterTrialEvalCallback(ClusterEvalCallback):
     """
     :class:`ClusterEvalCallback` that reports :func:`success_score` to an Optuna trial and prunes it when told to.
@@ -270,12 +263,8 @@ class ClusterExperimentManager(ExperimentManager):
     @staticmethod
     def _preprocess_schedules(hyperparams: dict[str, Any]) -> dict[str, Any]:
         hyperparams = ExperimentManager._preprocess_schedules(hyperparams)
-        value = hyperparams.get("critic_learning_rate")
-        if isinstance(value, str):
-            schedule, _, initial_value = value.partition("_")
-            if schedule != "lin":
-                raise ValueError(f"critic_learning_rate must be a number or 'lin_<initial value>', got {value!r}")
-            hyperparams["critic_learning_rate"] = SimpleLinearSchedule(initial_value)
+        if "critic_learning_rate" in hyperparams:
+            hyperparams["critic_learning_rate"] = parse_schedule("critic_learning_rate", hyperparams["critic_learning_rate"])
         return hyperparams
 
     def _preprocess_hyperparams(
@@ -285,8 +274,8 @@ class ClusterExperimentManager(ExperimentManager):
             # refused before the log folder is made; joint-view envs of other algorithms in _preprocess_action_noise
             self._refuse_noise_type(hyperparams["noise_type"], "")
         vec_env_class = hyperparams.pop("vec_env_class", None)
-        if isinstance(hyperparams.get("action_noise"), str):
-            hyperparams["action_noise"] = eval(hyperparams["action_noise"], dict(_NOISE_NAMESPACE))
+        if "action_noise" in hyperparams:
+            hyperparams["action_noise"] = eval_config_string("action_noise", hyperparams["action_noise"])
         result = super()._preprocess_hyperparams(hyperparams)
         self._configure_vec_env(vec_env_class, env_wrapper=result[1])
         return result

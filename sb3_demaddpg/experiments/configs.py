@@ -226,35 +226,57 @@ def check_json(name: str, value: Any) -> Any:
         ) from None
 
 
+def parse_schedule(key: str, value: float | str) -> Any:
+    """
+    A learning rate or clip range as rl-zoo writes it: a number as is, ``"lin_<x>"`` a linear schedule from x to 0.
+    The one parser of schedules, for the runner and the zoo (``critic_learning_rate``).
+
+    :param key: the hyperparameter, for the message
+    :param value: a number or ``"lin_<x>"`` with x > 0
+    """
+    if not isinstance(value, str):
+        return value
+    kind, _, initial = value.partition("_")
+    try:
+        start = float(initial)
+    except ValueError:
+        start = float("nan")
+    if kind != "lin" or not start > 0:
+        raise ValueError(f"{key} must be a number or 'lin_<initial value>', got {value!r}")
+    return LinearSchedule(start, 0.0, 1.0)
+
+
+def eval_config_string(key: str, value: Any) -> Any:
+    """
+    A ``policy_kwargs`` / ``replay_buffer_kwargs`` / ``action_noise`` string of a config, evaluated (names: ``dict``,
+    ``nn``, ``th``, ``np``, ``NormalActionNoise``, ``OrnsteinUhlenbeckActionNoise``; no builtins); anything else as is.
+    The one evaluator of config strings, for the runner and the zoo.
+
+    :param key: the hyperparameter, for the message
+    :param value: its value
+    """
+    if not isinstance(value, str):
+        return value
+    try:
+        return eval(value, dict(_EVAL_NAMESPACE))
+    except Exception as error:
+        raise ValueError(f"{key} {value!r} could not be evaluated: {error}") from None
+
+
 def build_hyperparams(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
     """
-    The constructor keywords of a run's JSON hyperparameters, converted as rl-zoo converts them.
-
-    ``"lin_<x>"`` for a learning rate or clip range becomes a linear schedule from x to 0; a string
-    ``policy_kwargs`` / ``replay_buffer_kwargs`` / ``action_noise`` is evaluated (names: ``dict``, ``nn``, ``th``,
-    ``np``, ``NormalActionNoise``, ``OrnsteinUhlenbeckActionNoise``); a list ``train_freq`` becomes a tuple.
+    The constructor keywords of a run's JSON hyperparameters, converted as rl-zoo converts them
+    (:func:`parse_schedule`, :func:`eval_config_string`); a list ``train_freq`` becomes a tuple.
 
     :param hyperparams: the hyperparameters as stored in the run folder
     """
     out = dict(hyperparams)
     for key in _SCHEDULE_KEYS:
-        value = out.get(key)
-        if isinstance(value, str):
-            kind, _, initial = value.partition("_")
-            try:
-                start = float(initial)
-            except ValueError:
-                start = float("nan")
-            if kind != "lin" or not start > 0:
-                raise ValueError(f"{key} must be a number or 'lin_<initial value>', got {value!r}")
-            out[key] = LinearSchedule(start, 0.0, 1.0)
+        if key in out:
+            out[key] = parse_schedule(key, out[key])
     for key in _EVAL_KEYS:
-        value = out.get(key)
-        if isinstance(value, str):
-            try:
-                out[key] = eval(value, dict(_EVAL_NAMESPACE))
-            except Exception as error:
-                raise ValueError(f"{key} {value!r} could not be evaluated: {error}") from None
+        if key in out:
+            out[key] = eval_config_string(key, out[key])
     if isinstance(out.get("train_freq"), list):
         out["train_freq"] = tuple(out["train_freq"])
     return out
