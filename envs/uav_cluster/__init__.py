@@ -42,12 +42,8 @@ reward forever.
 
 ## Arguments
 
-Every field of :class:`~uav_cluster.config.ClusterConfig` is a keyword of every face:
-``n_uavs=8, cube_size=100.0, v_max=2.0, dt=1.0, comm_range=30.0 (or a RadioModel),
-shaping_radius=None, shaping="progress", max_steps=200, action_mode="discrete", boundary="rebound",
-connectivity="connected", link_dropout=0.0, sigma1=50.0, sigma2=100.0, r2=100.0, r_c=-10.0,
-navigator_velocity=(2.0, 1.0, -0.5), navigator_position=(0.0, 0.0, -100.0),
-observation_units="normalized"``.
+Every field of :class:`~uav_cluster.config.ClusterConfig` is a keyword of every face; its docstring
+is the one list of the fields, their defaults (the task ``UAVCluster-v0``) and what each allows.
 
 ## Scenario hooks
 

@@ -42,6 +42,9 @@ class ClusterConfig:
     """
     One UAV cluster rebuilding its communication network after a failure at t0.
 
+    The one list of the task's fields: every face (``UAVClusterEnv``, ``parallel_env``, ``ClusterVecEnv``) takes them
+    as keywords. The defaults, shown in the signature, are the task ``UAVCluster-v0``.
+
     :param n_uavs: number of UAVs n (2..128; the paper uses 8, 10, 12)
     :param cube_size: edge of the cubic state space S in metres, centred on the virtual navigator
     :param v_max: maximum speed of a UAV relative to the navigator, m/s

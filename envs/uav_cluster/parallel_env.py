@@ -69,14 +69,9 @@ all True). ``agents`` is then empty until the next ``reset``.
 ## Arguments
 
 ``parallel_env(render_mode=None, config=None, **fields)`` and ``env(...)`` take every field of
-:class:`~uav_cluster.config.ClusterConfig` as a keyword (an unknown keyword raises ``TypeError``,
-a bad value ``ValueError``); ``config=`` gives a whole config whose fields the keywords override:
-
-``n_uavs=8, cube_size=100.0, v_max=2.0, dt=1.0, comm_range=30.0 (or a RadioModel),
-shaping_radius=None, max_steps=200, action_mode="discrete", boundary="rebound",
-connectivity="connected", link_dropout=0.0, sigma1=50.0, sigma2=100.0, r2=100.0, r_c=-10.0,
-navigator_velocity=(2.0, 1.0, -0.5), navigator_position=(0.0, 0.0, -100.0),
-observation_units="normalized"``.
+:class:`~uav_cluster.config.ClusterConfig` as a keyword (its docstring lists them, with what each
+allows; an unknown keyword raises ``TypeError``, a bad value ``ValueError``); ``config=`` gives a
+whole config whose fields the keywords override.
 
 The defaults are the training task of ``UAVCluster-v0`` (walls rebound); ``boundary="fail"`` gives
 the test task of ``UAVClusterTest-v0``. ``render_mode``: None, ``"rgb_array"`` (``render()``
