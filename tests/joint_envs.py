@@ -4,6 +4,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch as th
 from gymnasium import spaces
 
 MOVES = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]], dtype=np.float32)
@@ -74,3 +75,13 @@ def make_gather_vec_env(n_envs: int = 1, seed: int = 0, **env_kwargs: Any):
 
 # Small, fast settings for smoke tests
 FAST = {"learning_starts": 40, "batch_size": 32, "buffer_size": 2_000, "seed": 0}
+
+
+def own_action_replaced(actions: th.Tensor, policy_actions: th.Tensor) -> th.Tensor:
+    """
+    A reference of the joint actions of each agent's policy gradient: agent i's row from its policy, the others'
+    replayed; (n_agents, batch, n_agents, action_dim), entry i is (a_1, .., pi_i(o_i), .., a_n).
+    """
+    n = actions.shape[1]
+    own = th.eye(n, dtype=actions.dtype, device=actions.device)[:, None, :, None]  # (n, 1, n, 1)
+    return own * policy_actions.unsqueeze(0) + (1.0 - own) * actions.unsqueeze(0)

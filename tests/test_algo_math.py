@@ -5,7 +5,7 @@ import copy
 import numpy as np
 import pytest
 import torch as th
-from joint_envs import FAST, make_gather_vec_env
+from joint_envs import FAST, make_gather_vec_env, own_action_replaced
 from torch.nn import functional as F
 
 from sb3_demaddpg import DEMADDPG, MADDPG
@@ -77,8 +77,8 @@ def test_centralised_gradient_reaches_every_actor_and_only_its_own(algo, discret
     actions = th.eye(5)[th.randint(0, 5, (16, n))] if discrete else th.rand(16, n, 2) * 2 - 1
     critic = model.global_critic if algo is DEMADDPG else model.critic
     _, pi = model._relaxed_policy_actions(obs)
-    q = critic(obs[None], model._own_action_replaced(actions, pi))  # (n, batch)
-    first = model.actor.mu.net[0].weight
+    q = critic(obs[None], own_action_replaced(actions, pi))  # (n, batch)
+    first = model.actor.mu.first_layer.weight
     for i in range(n):
         grad = th.autograd.grad(q[i].mean(), first, retain_graph=True)[0]
         for j in range(n):
@@ -306,7 +306,7 @@ def test_expected_gradient_global_term_alone_reaches_every_actor():
     actions = F.one_hot(th.randint(0, model.n_actions, (16, model.n_agents)), model.n_actions).float()
     model.actor.zero_grad()
     model._expected_actor_loss(obs, actions).backward()
-    first = model.actor.mu.net[0].weight
+    first = model.actor.mu.first_layer.weight
     assert all(first.grad[i].abs().sum() > 0 for i in range(model.n_agents))
 
 

@@ -479,19 +479,6 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         """(n_agents,) ``logit_reg`` * mean square of each agent's raw actor output."""
         return self.logit_reg * raw.pow(2).mean(dim=(0, 2))
 
-    @staticmethod
-    def _own_action_replaced(actions: th.Tensor, policy_actions: th.Tensor) -> th.Tensor:
-        """
-        Joint actions for each agent's policy gradient: agent i's row from its policy, the others' replayed.
-
-        :param actions: Replayed joint actions, (batch, n_agents, action_dim)
-        :param policy_actions: pi_i(o_i), (batch, n_agents, action_dim)
-        :return: (n_agents, batch, n_agents, action_dim); entry i is (a_1, .., pi_i(o_i), .., a_n)
-        """
-        n = actions.shape[1]
-        own = th.eye(n, dtype=actions.dtype, device=actions.device)[:, None, :, None]  # (n, 1, n, 1)
-        return own * policy_actions.unsqueeze(0) + (1.0 - own) * actions.unsqueeze(0)
-
     @th.no_grad()
     def _polyak(self, pairs: list[tuple[nn.Module, nn.Module]]) -> None:
         """theta' <- (1 - tau) theta' + tau theta for every (online, target) pair, one fused ``lerp`` over all."""

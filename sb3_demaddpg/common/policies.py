@@ -146,8 +146,8 @@ class CentralCritics(nn.Module):
         """
         Critic j on the joint action with agent j's own action from its policy, for every agent j at once.
 
-        Equals ``forward(obs[None], own_action_replaced(actions, policy_actions))`` (up to float rounding), but the
-        first layer is linear, so it is computed once on the replayed joint input (no gradient: neither the input
+        Equals ``forward`` of the n joint actions whose row j is pi_j(o_j) (up to float rounding), but the first
+        layer is linear, so it is computed once on the replayed joint input (no gradient: neither the input
         nor, in the actor's update, the critic needs one) and corrected by agent j's action change only:
         ``h_j = [s, a] W + b + (pi_j(o_j) - a_j) W_{a_j}``. That costs O(n) instead of O(n^2) per sample.
 
