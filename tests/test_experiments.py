@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
+from filelock import FileLock
 
 from sb3_demaddpg.experiments import (
     EPISODE_COLUMNS,
@@ -126,7 +127,7 @@ def test_resume_after_a_crash_drops_rows_past_the_checkpoint(tmp_path, monkeypat
     run_dir = spec().run_dir(tmp_path)
     assert [int(r["steps"]) for r in rows(run_dir / "evaluations.csv")] == [0, 80, 160, 240]
     assert json.loads((run_dir / "state.json").read_text())["steps"] == 160
-    assert not (run_dir / "lock").exists()
+    FileLock(run_dir / "lock", timeout=0).acquire()  # the crashed run holds no lock (raises filelock.Timeout if it did)
     monkeypatch.setattr(runner._Session, "evaluate", original)
     result = run(spec(budget=320), tmp_path)
     assert result.status == "resumed"
@@ -212,7 +213,7 @@ def test_configs(tmp_path):
 
 
 def test_t_interval():
-    assert t_quantile_975(1) == pytest.approx(12.7062) and t_quantile_975(4) == pytest.approx(2.7764)
+    assert t_quantile_975(1) == pytest.approx(12.7062, abs=1e-4) and t_quantile_975(4) == pytest.approx(2.7764, abs=1e-4)
     assert t_quantile_975(31) == pytest.approx(2.0395, abs=1e-4) and t_quantile_975(10_000) == pytest.approx(1.9602, abs=1e-4)
     interval = t_interval([0.9, 1.0, 0.95, 0.85, 0.8])
     half = 2.7764 * np.std([0.9, 1.0, 0.95, 0.85, 0.8], ddof=1) / np.sqrt(5)
@@ -286,3 +287,11 @@ def test_paper_pipeline(tmp_path):
     (out / "fig07_track_points.csv").unlink()
     paper.main([*argv, "--report-only"])  # nothing to draw from: a "no data" panel
     assert len(pd.read_csv(out / "fig07_tracks.csv")) == 0
+
+
+def test_a_run_that_another_process_trains_is_refused(tmp_path):
+    run(spec(budget=80), tmp_path)
+    run_dir = spec().run_dir(tmp_path)
+    with FileLock(run_dir / "lock", timeout=0), pytest.raises(RuntimeError, match="is being trained by another process"):
+        run(spec(budget=160), tmp_path)
+    assert run(spec(budget=160), tmp_path).status == "resumed"  # free again once the holder lets go

@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
 import torch as th
+from filelock import FileLock, Timeout
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -294,39 +295,24 @@ def _check_same_run(stored: Mapping[str, Any], spec: RunSpec, run_dir: Path) -> 
 
 
 class _Lock:
-    """A lock file holding the pid of the process that trains the run; a dead holder's lock is taken over."""
+    """
+    The run folder's lock file, held (an OS lock through ``filelock``) by the process that trains the run; the OS
+    releases it when that process dies, so a crashed run's folder is free again.
+    """
 
     def __init__(self, path: Path) -> None:
         self.path = path
+        self._lock = FileLock(path, timeout=0)
 
     def __enter__(self) -> _Lock:
         try:
-            fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            try:
-                pid = int(self.path.read_text().strip() or 0)
-            except (OSError, ValueError):
-                pid = 0
-            if pid and pid != os.getpid() and _alive(pid):
-                raise RuntimeError(f"{self.path.parent} is being trained by process {pid} (lock file {self.path})") from None
-            self.path.unlink(missing_ok=True)
-            fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        with os.fdopen(fd, "w") as file:
-            file.write(str(os.getpid()))
+            self._lock.acquire()
+        except Timeout:
+            raise RuntimeError(f"{self.path.parent} is being trained by another process (lock file {self.path})") from None
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.path.unlink(missing_ok=True)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        self._lock.release()
 
 
 def _session_seed(seed: int, session: int, n_envs: int) -> int:

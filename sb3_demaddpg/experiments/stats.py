@@ -1,4 +1,4 @@
-"""Confidence intervals over seeds: Student's t-interval (numpy only)."""
+"""Confidence intervals over seeds: Student's t-interval."""
 
 from __future__ import annotations
 
@@ -7,34 +7,18 @@ from collections.abc import Iterable
 from typing import NamedTuple
 
 import numpy as np
-
-# t_{0.975}(df), df = 1..30
-_T975 = (
-    12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
-    2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
-    2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423,
-)  # fmt: skip
-_Z975 = 1.959963984540054
+from scipy import stats
 
 
 def t_quantile_975(df: int) -> float:
     """
-    The 0.975 quantile of Student's t with ``df`` degrees of freedom: a table up to 30, above it the
-    Cornish-Fisher expansion (error below 1e-5).
+    The 0.975 quantile of Student's t with ``df`` degrees of freedom (``scipy.stats.t``).
 
     :param df: degrees of freedom, >= 1
     """
     if not (isinstance(df, (int, np.integer)) and df >= 1):
         raise ValueError(f"df must be an int >= 1, got {df!r}")
-    if df <= len(_T975):
-        return _T975[df - 1]
-    z = _Z975
-    return (
-        z
-        + (z**3 + z) / (4 * df)
-        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
-        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3)
-    )
+    return float(stats.t.ppf(0.975, df))
 
 
 class Interval(NamedTuple):
