@@ -88,36 +88,22 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     :param policy: The policy model to use (``"MlpPolicy"``)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param learning_rate: Actor learning rate (Adam), or a schedule of the progress remaining (from 1 to 0). Slower
-        than the critics' (the paper uses 1e-3 for both): an actor that outpaces its critics exploits their errors
+    :param learning_rate: Actor learning rate (Adam), or a schedule of the progress remaining (from 1 to 0)
     :param critic_learning_rate: Learning rate of every critic, or a schedule
-    :param buffer_size: Size of the replay buffer (transitions, over all envs). The default, SB3's, holds every
-        transition of the first million env steps: a smaller buffer (the paper's 200,000), once full, forgets how
-        clusters that hover unconnected inside l_max fare, the critics lose their ranking of the moves there and
-        the success rate declines
+    :param buffer_size: Size of the replay buffer (transitions, over all envs)
     :param learning_starts: Steps of uniform random actions collected before learning starts
     :param batch_size: Minibatch size of each gradient update; one minibatch serves every network
-    :param tau: Soft (Polyak) update coefficient of all target networks, every update. The paper's 0.1 is for far
-        fewer updates; with one update per vectorised step 0.005 (TD3's value) keeps the targets steady
-    :param gamma: Discount factor. 0.95 (the paper: 0.99): once the UAVs are inside l_max the local reward is 0 and
-        only the global critic ranks their moves, by how much sooner they bring the connection; each step of delay
-        costs 5% of its value at 0.95 and 1% at 0.99, a gap the critic's errors swamp, and clusters then hover
-        unconnected just inside l_max. (Approach-and-retreat farming of eq. 18 pays only below
-        ``ClusterConfig.farming_break_even_gamma``, 0.74 at the defaults.)
-    :param train_freq: Update the model every ``train_freq`` steps (or ``(n, "episode")`` with one env); 2 learns as
-        fast per env step as 1 on the UAV task at half the cost
+    :param tau: Soft (Polyak) update coefficient of all target networks, every update
+    :param gamma: Discount factor
+    :param train_freq: Update the model every ``train_freq`` vectorised steps (or ``(n, "episode")`` with one env)
     :param gradient_steps: Gradient steps per update round (-1: as many as vectorised steps collected)
     :param exploration_noise: Discrete: epsilon of epsilon-greedy. Continuous: std of the Gaussian exploration
         noise (ignored when ``action_noise`` is given)
     :param action_noise: SB3 action noise of shape (n_agents, act_dim), Box action spaces only
     :param gumbel_temperature: Temperature of the Gumbel-softmax in the actor's update (discrete actions)
     :param straight_through: Straight-through (hard, one-hot forward) Gumbel-softmax, else the soft sample
-    :param discrete_gradient: How a discrete actor is differentiated: ``"gumbel"`` (through a Gumbel-softmax
-        sample fed to the critics, as openai/maddpg), or ``"expected"`` (default): agent i ascends the critics' expectation
-        over its softmax(logits / ``gumbel_temperature``), ``sum_k p_ik Q(.., a_i = e_k, ..)``, with every category's
-        value from the critics at one-hot actions (where they were trained; no sampling, no gradient through the
-        critics). The Gumbel estimator is biased: the critic's slope at one one-hot point need not point to a
-        better category, and actors can stall on actions both critics rank lower
+    :param discrete_gradient: How a discrete actor is differentiated: ``"gumbel"`` (a Gumbel-softmax sample fed to
+        the critics) or ``"expected"`` (the critics' exact expectation over the actor's softmax)
     :param logit_reg: Weight of the actor regulariser, the mean square of the actor's raw outputs (logits or
         pre-tanh actions), as openai/maddpg's 1e-3
     :param max_grad_norm: Gradient norm clip of each network of each agent (per agent, as openai/maddpg); None: off
@@ -131,6 +117,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     :param verbose: 0 no output, 1 info, 2 debug
     :param seed: Seed of the pseudo-random generators (numpy, torch, the env)
     :param device: Device of the networks ("auto": CUDA where there is one)
+
+    Why the defaults are what they are, and how each algorithm uses them: ``docs/algorithms/DEMADDPG.md`` and
+    ``docs/algorithms/MADDPG.md``.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {}

@@ -36,14 +36,10 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
     :param env: The environment to learn from (if registered in Gym, can be str); its step infos must carry
         ``info["local_rewards"]`` (n_agents,) and ``info["global_reward"]``
     :param local_weight: Weight of the local critic's term in the actor loss (eq. 15 has 1)
-    :param local_critic: ``"ddpg"`` (eq. 17: one local critic per agent) or ``"td3"`` (default; the DE-MADDPG paper's
-        twin local critics, clipped double-Q target and target policy smoothing: the single local critic of eq. 17
-        overestimates its return while the policy degrades). Smoothing for discrete actions: the
-        target action is a one-hot Gumbel-max sample of the target actor's categorical distribution instead of its
-        argmax
-    :param joint_actions: Agent i's term of the global critic in the actor loss is evaluated at ``"replay"``: the
-        replayed actions of the other agents (eq. 15; one global-critic pass over n_agents * batch), or
-        ``"policy"``: all agents' current policy actions at once (one pass over the batch, cheaper)
+    :param local_critic: ``"ddpg"`` (eq. 17: one local critic per agent) or ``"td3"`` (twin local critics, clipped
+        double-Q target and target policy smoothing, a Gumbel-max sample for discrete actions)
+    :param joint_actions: The other agents' actions in agent i's global term of the actor loss: ``"replay"`` (eq. 15)
+        or ``"policy"`` (every agent's current policy action, one cheaper pass)
     :param target_policy_noise: TD3 target smoothing noise std (continuous actions, ``local_critic="td3"``)
     :param target_noise_clip: TD3 target smoothing noise clip (continuous actions, ``local_critic="td3"``)
     :param kwargs: The shared hyperparameters of ``MultiAgentOffPolicyAlgorithm``

@@ -30,9 +30,8 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
 
     :param policy: The policy model to use (``"MlpPolicy"``)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param reward: What critic i learns: ``"team"`` (the paper's common reward: the env's scalar team total, for
-        every critic) or ``"individual"`` (r_i = info["local_rewards"][i] + info["global_reward"]; the env must
-        provide both keys)
+    :param reward: What critic i learns: ``"team"`` (the env's team total, the paper's common reward) or
+        ``"individual"`` (``info["local_rewards"][i] + info["global_reward"]``)
     :param kwargs: The shared hyperparameters of ``MultiAgentOffPolicyAlgorithm``
     """
 
