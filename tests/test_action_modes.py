@@ -1,30 +1,20 @@
-"""benchmarks/action_modes.py: every action mode's runs side by side, FlyToNavigator beside them."""
+"""sb3_demaddpg.experiments.action_modes: every action mode's runs side by side, FlyToNavigator beside them."""
 
-import importlib.util
 import math
-from pathlib import Path
 
 import pandas as pd
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from sb3_demaddpg.experiments import action_modes, learn
 
 
 def test_steps_to_is_the_first_evaluation_at_the_level() -> None:
-    steps_to = _script("action_modes").steps_to
+    steps_to = action_modes.steps_to
     curve = pd.DataFrame({"steps": [30, 10, 20, 40], "success_rate": [0.96, 0.5, 0.95, 0.9]})
     assert steps_to(curve) == 20
     assert math.isnan(steps_to(curve, level=0.99))  # never reached
 
 
 def test_table_reports_each_mode_with_the_script_beside_it(tmp_path) -> None:
-    learn, action_modes = _script("learn"), _script("action_modes")
     argv = ["--algos", "demaddpg", "--seeds", "0", "1", "--n", "3", "--budget", "64", "--eval-interval", "32"]
     argv += ["--eval-episodes", "5", "--workers", "1", "--out", str(tmp_path), "--set", "n_envs=4"]
     argv += ["--set", "learning_starts=16", "--set", "max_steps=10"]

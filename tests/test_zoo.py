@@ -294,13 +294,7 @@ def test_two_workers_tune_one_journal_study(tmp_path: Path) -> None:
 
 
 def test_tune_benchmark_runs_the_same_candidates_for_both_algorithms(tmp_path: Path) -> None:
-    import importlib.util
-
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "tune.py"
-    module_spec = importlib.util.spec_from_file_location("tune", path)
-    assert module_spec is not None and module_spec.loader is not None
-    tune = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(tune)
+    from sb3_demaddpg.experiments import tune
     second = list(tune.CANDIDATES)[1]
     changes = ", ".join(f"{k}={v}" for k, v in tune.CANDIDATES[second].items())
     argv = ["--budget", "128", "--eval-interval", "64", "--eval-episodes", "4", "--candidates", "defaults", second]

@@ -1,6 +1,6 @@
 """Diagnostics of a trained DEMADDPG / MADDPG model on the UAV task: what its actors and critics believe.
 
-For each model (a ``.zip`` saved by SB3's ``save``, e.g. ``<run folder>/model.zip`` of ``benchmarks/learn.py``) it
+For each model (a ``.zip`` saved by SB3's ``save``, e.g. ``<run folder>/model.zip`` of ``sb3_demaddpg.experiments.learn``) it
 prints one markdown row:
 
 - success rate on the test env (``evaluate_cluster``, 200 episodes);
@@ -11,7 +11,7 @@ prints one markdown row:
 - the critics' value of the start states against the discounted return actually collected from them (Monte Carlo,
   training env), which shows over-estimation.
 
-Usage: ``python benchmarks/diagnose.py MODEL.zip [MODEL.zip ...] [--shaping paper]``
+Usage: ``python -m sb3_demaddpg.experiments.diagnose MODEL.zip [MODEL.zip ...] [--shaping paper]``
 """
 
 from __future__ import annotations

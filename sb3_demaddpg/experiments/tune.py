@@ -9,7 +9,7 @@ before the sweep; its winner is the shared defaults now).
 
 Usage::
 
-    python benchmarks/tune.py --algos demaddpg maddpg --budget 400000 --eval-interval 20000 --seed 105 \\
+    python -m sb3_demaddpg.experiments.tune --algos demaddpg maddpg --budget 400000 --eval-interval 20000 --seed 105 \\
         --workers 2 --out runs/tune
 
 Rerun the same command after an interruption: finished trials are kept, an interrupted one is run again. Prints, per

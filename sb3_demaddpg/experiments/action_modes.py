@@ -1,6 +1,6 @@
 """Every action mode side by side: the learning benchmark's runs of discrete, cartesian and polar actions, with 95% intervals.
 
-Reads the run folders that ``benchmarks/learn.py`` writes (one ``--label`` per action mode, e.g. ``discrete``,
+Reads the run folders that ``sb3_demaddpg.experiments.learn`` writes (one ``--label`` per action mode, e.g. ``discrete``,
 ``cartesian``, ``polar``, ``polar-no-chart``, each run with ``--set action_mode=...``) and prints, per label and
 algorithm:
 
@@ -13,11 +13,11 @@ algorithm:
 
 Usage::
 
-    python benchmarks/learn.py --algos demaddpg maddpg --seeds 300 301 302 303 304 --budget 200000 \\
+    python -m sb3_demaddpg.experiments.learn --algos demaddpg maddpg --seeds 300 301 302 303 304 --budget 200000 \\
         --eval-interval 10000 --eval-episodes 200 --workers 2 --out results/action_modes --label polar \\
         --set action_mode=polar            # and the same with discrete, cartesian; polar-no-chart adds
                                            # --set "policy_kwargs=dict(action_chart=None)"
-    python benchmarks/action_modes.py results/action_modes --episodes 200
+    python -m sb3_demaddpg.experiments.action_modes results/action_modes --episodes 200
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 import pandas as pd
@@ -32,6 +33,7 @@ import pandas as pd
 from sb3_demaddpg.experiments import EVAL_SEED, read_evaluations
 from sb3_demaddpg.experiments.stats import t_interval
 from uav_cluster import FlyToNavigator, UAVClusterEnv, evaluate_cluster
+from uav_cluster.config import ActionMode
 
 MARKS = (50_000, 100_000, 150_000, 200_000)
 
@@ -41,10 +43,13 @@ def _interval(values: pd.Series, digits: int) -> str:
     return f"{ci.mean:.{digits}f} [{ci.low:.{digits}f}, {ci.high:.{digits}f}]"
 
 
-def _action_mode(out: Path, algo: str, label: str) -> str:
+def _action_mode(out: Path, algo: str, label: str) -> ActionMode:
     """The action mode a label's runs trained with, read from a run's spec.json."""
     spec = next((out / algo / label).glob("n*/seed*/spec.json"))
-    return json.loads(spec.read_text()).get("env_kwargs", {}).get("action_mode", "discrete")
+    mode = json.loads(spec.read_text()).get("env_kwargs", {}).get("action_mode", "discrete")
+    if mode not in get_args(ActionMode):
+        raise ValueError(f"{spec}: action_mode must be one of {get_args(ActionMode)}, got {mode!r}")
+    return mode
 
 
 def steps_to(curve: pd.DataFrame, level: float = 0.95) -> float:

@@ -10,7 +10,7 @@ does to a move in each action mode:
 - the noise: the mean angle (degrees) between the moved and the intended direction, and the speed noise gives a UAV
   that means to stop (polar: v = 0 is a0 = -1, an edge of the box; cartesian: the centre).
 
-Part 2, for each model (``model.zip`` of a polar or cartesian run of ``benchmarks/learn.py``):
+Part 2, for each model (``model.zip`` of a polar or cartesian run of ``sb3_demaddpg.experiments.learn``):
 
 - test success (200 episodes of the test env);
 - the actors' direction error against the straight-in move outside l_max, for best moves near the seam
@@ -26,7 +26,7 @@ Part 2, for each model (``model.zip`` of a polar or cartesian run of ``benchmark
 Part 3, with ``--ablate-circle SEED``: DEMADDPG trained with only the heading learnt on the circle (an env wrapper of
 this script: the learner's (c, s) are sent as the heading atan2(s, c)), speed and elevation in the env's coordinates.
 
-Usage: ``python benchmarks/diagnose_polar.py [MODEL.zip ...] [--ablate-circle SEED --steps 120000]``
+Usage: ``python -m sb3_demaddpg.experiments.diagnose_polar [MODEL.zip ...] [--ablate-circle SEED --steps 120000]``
 """
 
 from __future__ import annotations
@@ -36,11 +36,11 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-from diagnose import load_model  # benchmarks/diagnose.py, beside this script
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from sb3_demaddpg import DEMADDPG, make_cluster_vec_env
+from sb3_demaddpg.experiments.diagnose import load_model
 from uav_cluster import ClusterConfig, evaluate_cluster
 from uav_cluster.sim import relative_velocities
 

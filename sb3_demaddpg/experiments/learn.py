@@ -11,9 +11,9 @@ Settings: ``--base defaults`` (the algorithms' defaults), ``zoo`` (the ``UAVClus
 
 Usage::
 
-    python benchmarks/learn.py --algos demaddpg maddpg --seeds 100 101 102 103 104 --n 8 \\
+    python -m sb3_demaddpg.experiments.learn --algos demaddpg maddpg --seeds 100 101 102 103 104 --n 8 \\
         --budget 400000 --eval-interval 20000 --workers 2 --label defaults
-    python benchmarks/learn.py --algos demaddpg --label tau005 --set tau=0.005 --set learning_starts=5000
+    python -m sb3_demaddpg.experiments.learn --algos demaddpg --label tau005 --set tau=0.005 --set learning_starts=5000
 
 Prints: per algorithm / variant / n, the final success rate (mean and min over seeds), mean steps to connect and
 median wall time; then the mean success rate at every evaluation point. ``--plot curves.png`` draws the curves.
