@@ -20,18 +20,10 @@ from sb3_demaddpg.experiments.algorithms import (
     register_algorithm,
 )
 from sb3_demaddpg.experiments.configs import PAPER_TABLE2, Settings, paper_settings, parse_overrides, read_zoo_settings
-from sb3_demaddpg.experiments.runner import (
-    EPISODE_COLUMNS,
-    EVAL_COLUMNS,
-    EVAL_SEED,
-    RunResult,
-    RunSpec,
-    find_runs,
-    read_episodes,
-    read_evaluations,
-    run,
-    run_grid,
-)
+from sb3_demaddpg.experiments.grid import run_grid
+from sb3_demaddpg.experiments.readers import find_runs, read_episodes, read_evaluations
+from sb3_demaddpg.experiments.runner import EVAL_SEED, run
+from sb3_demaddpg.experiments.spec import EPISODE_COLUMNS, EVAL_COLUMNS, RunResult, RunSpec
 
 __all__ = [
     "ALGORITHMS",

@@ -66,14 +66,10 @@ from sb3_demaddpg.experiments import figures
 from sb3_demaddpg.experiments.algorithms import get_algorithm
 from sb3_demaddpg.experiments.configs import ZOO_ENV_ID, Settings, paper_settings, parse_overrides, read_zoo_settings
 from sb3_demaddpg.experiments.figures import Method, method_name
-from sb3_demaddpg.experiments.runner import (
-    EVAL_SEED,
-    RunResult,
-    RunSpec,
-    read_episodes,
-    read_evaluations,
-    run_grid,
-)
+from sb3_demaddpg.experiments.grid import run_grid
+from sb3_demaddpg.experiments.readers import read_episodes, read_evaluations
+from sb3_demaddpg.experiments.runner import EVAL_SEED
+from sb3_demaddpg.experiments.spec import RunResult, RunSpec
 from uav_cluster.config import ClusterConfig, make_config
 from uav_cluster.evaluation import rollout_track
 

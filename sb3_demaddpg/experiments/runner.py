@@ -22,25 +22,17 @@ A folder that holds a run with other settings raises a ``ValueError`` rather tha
 
 Checkpoints are taken after the evaluations (every ``checkpoint_interval`` env steps, default: every evaluation,
 and at the end), at the next point where the model and its buffer are consistent: the start of the next rollout.
-:func:`run_grid` spreads runs over worker processes, one torch thread each.
+Many runs: :mod:`~sb3_demaddpg.experiments.grid`; the settings: :mod:`~sb3_demaddpg.experiments.spec`; the files:
+:mod:`~sb3_demaddpg.experiments.files`; reading results back: :mod:`~sb3_demaddpg.experiments.readers`.
 """
 
 from __future__ import annotations
 
-import csv
-import json
-import math
 import os
-import re
-import sys
 import time
-import traceback
-from collections.abc import Iterable, Mapping, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass, field, fields
-from multiprocessing import get_context
+from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, NamedTuple
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import torch as th
@@ -49,235 +41,14 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED  # the first test episode's seed; training seeds stay below it
-from sb3_demaddpg.experiments.algorithms import AlgorithmAdapter, EpisodeRecord, get_algorithm
-from sb3_demaddpg.experiments.configs import check_json
-from uav_cluster.config import make_config
+from sb3_demaddpg.experiments.algorithms import EpisodeRecord
 from uav_cluster.evaluation import evaluate_cluster
 
 if TYPE_CHECKING:
-    import pandas as pd
+    pass
 
-
-EVAL_COLUMNS = (
-    "steps",  # env steps trained (SB3 num_timesteps of the joint view; one step moves every UAV of a cluster once)
-    "episodes",  # training episodes finished so far, over all clusters
-    "wall_time_s",  # seconds of this run so far (all sessions), when the evaluation point was reached
-    "train_time_s",  # the same without the time spent evaluating, checkpointing and snapshotting
-    "success_rate",  # the metrics of evaluate_cluster on the test env
-    "mean_steps_to_connect",  # over the successful test episodes; nan if none
-    "exceed_rate",
-    "mean_team_return",
-    "std_team_return",
-)
-"""Columns of ``evaluations.csv``."""
-
-EPISODE_COLUMNS = (
-    "episode",  # 1, 2, ... over all clusters, in the order they finished
-    "steps",  # env steps trained when it finished
-    "env",  # index of its cluster in the training VecEnv
-    "length",  # its steps
-    "team_return",  # global + sum of local rewards (the paper's total reward, Figs. 6 and 9)
-    "success",  # 1 if the target was reached without a boundary failure, else 0
-)
-"""Columns of ``episodes.csv``."""
-
-RUN_COLUMNS = ("algo", "label", "n_uavs", "connectivity", "seed", "n_envs", "budget")
-"""Columns that :func:`read_evaluations` / :func:`read_episodes` add to say which run a row is from."""
-
-_LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
-# Parts of a spec that may change between sessions of one run; everything else must match the folder's run
-_MUTABLE = ("budget", "eval_interval", "snapshot_steps")
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """
-    One run of the experiment runner.
-
-    :param algo: algorithm name (see :mod:`sb3_demaddpg.experiments.algorithms`), e.g. ``"demaddpg"``
-    :param seed: the run's seed (model, training env; its clusters start from seeds ``seed .. seed + n_envs - 1``)
-    :param budget: env steps to train (SB3 ``num_timesteps``; one step moves every UAV of a cluster once);
-        a multiple of ``n_envs``. Ignored by scripted algorithms, which are evaluated once at 0 steps
-    :param eval_interval: evaluate every ``eval_interval`` env steps (a multiple of ``n_envs``), and at the end
-    :param label: the variant's name (letters, digits, ``_.+-``), part of the run folder
-    :param hyperparams: keyword arguments of the algorithm (JSON values; rl-zoo strings for Python objects); the
-        algorithm's runner defaults (``default_hyperparams``) are filled in
-    :param env_kwargs: ClusterConfig fields of the training env; the test env is the same with ``boundary="fail"``
-    :param n_envs: clusters trained in parallel; None: the algorithm's default
-    :param eval_episodes: test episodes per evaluation
-    :param snapshot_steps: keep a copy of the model at the first evaluation at or after each of these env steps
-    """
-
-    algo: str
-    seed: int
-    budget: int
-    eval_interval: int
-    label: str = "default"
-    hyperparams: dict[str, Any] = field(default_factory=dict)
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    n_envs: int | None = None
-    eval_episodes: int = 100
-    snapshot_steps: tuple[int, ...] = ()
-
-    def __post_init__(self) -> None:
-        adapter = get_algorithm(self.algo)
-        if not (isinstance(self.label, str) and _LABEL.match(self.label)):
-            raise ValueError(f"label must be letters, digits and '_.+-' (a folder name), got {self.label!r}")
-        if not isinstance(self.hyperparams, Mapping):
-            raise TypeError(f"hyperparams must be a mapping, got {type(self.hyperparams).__name__}")
-        if not isinstance(self.env_kwargs, Mapping):
-            raise TypeError(f"env_kwargs must be a mapping, got {type(self.env_kwargs).__name__}")
-        hyperparams = check_json("hyperparams", {**adapter.default_hyperparams, **self.hyperparams})
-        adapter.check_hyperparams(hyperparams)
-        env_kwargs = check_json("env_kwargs", dict(self.env_kwargs))
-        make_config(**env_kwargs)  # TypeError / ValueError naming a bad field
-        n_envs = adapter.default_n_envs if self.n_envs is None else self.n_envs
-        if not (_is_int(n_envs) and n_envs >= 1):
-            raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
-        if not (_is_int(self.seed) and 0 <= self.seed <= EVAL_SEED - n_envs):
-            raise ValueError(
-                f"seed must be an int in [0, {EVAL_SEED - n_envs}] (test episodes start at {EVAL_SEED}), got {self.seed!r}"
-            )
-        for name in ("budget", "eval_interval"):
-            value = getattr(self, name)
-            low = 0 if name == "budget" else 1
-            if not (_is_int(value) and value >= low):
-                raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
-            if adapter.trains and value % n_envs:
-                raise ValueError(
-                    f"{name} must be a multiple of n_envs={n_envs} (one vectorised step moves every cluster once), got {value}"
-                )
-        if adapter.trains and self.budget < 1:
-            raise ValueError(f"budget must be >= 1 env step for the trained algorithm {self.algo!r}, got {self.budget}")
-        if not (_is_int(self.eval_episodes) and self.eval_episodes >= 1):
-            raise ValueError(f"eval_episodes must be an int >= 1, got {self.eval_episodes!r}")
-        snapshots = tuple(self.snapshot_steps)
-        if not all(_is_int(s) and s >= 1 for s in snapshots):
-            raise ValueError(f"snapshot_steps must be ints >= 1, got {self.snapshot_steps!r}")
-        for name, value in (
-            ("hyperparams", hyperparams),
-            ("env_kwargs", env_kwargs),
-            ("n_envs", int(n_envs)),
-            ("seed", int(self.seed)),
-            ("budget", int(self.budget)),
-            ("eval_interval", int(self.eval_interval)),
-            ("snapshot_steps", tuple(sorted({int(s) for s in snapshots}))),
-        ):
-            object.__setattr__(self, name, value)
-
-    @property
-    def adapter(self) -> AlgorithmAdapter:
-        """The algorithm's adapter."""
-        return get_algorithm(self.algo)
-
-    @property
-    def n_uavs(self) -> int:
-        """UAVs per cluster."""
-        return make_config(**self.env_kwargs).n_uavs
-
-    @property
-    def connectivity(self) -> str:
-        """The connectivity target of the env."""
-        return make_config(**self.env_kwargs).connectivity
-
-    @property
-    def test_env_kwargs(self) -> dict[str, Any]:
-        """ClusterConfig fields of the test env: the training env's with ``boundary="fail"``."""
-        return {**self.env_kwargs, "boundary": "fail"}
-
-    def run_dir(self, out_dir: str | Path) -> Path:
-        """
-        The run's folder, ``<out_dir>/<algo>/<label>/n<n_uavs>/seed<seed>``.
-
-        :param out_dir: the experiment's output folder
-        """
-        return Path(out_dir) / self.algo / self.label / f"n{self.n_uavs}" / f"seed{self.seed}"
-
-    def to_dict(self) -> dict[str, Any]:
-        """The spec as JSON values."""
-        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in fields(self)}
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
-        """
-        A spec from :meth:`to_dict`'s output.
-
-        :param data: the dict
-        """
-        known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown RunSpec field(s) {sorted(unknown)}")
-        values = dict(data)
-        if "snapshot_steps" in values:
-            values["snapshot_steps"] = tuple(values["snapshot_steps"])
-        return cls(**values)
-
-
-class RunResult(NamedTuple):
-    """What :func:`run` did."""
-
-    spec: RunSpec
-    run_dir: Path
-    status: Literal["trained", "resumed", "skipped", "evaluated"]
-    steps: int  # env steps trained
-    episodes: int  # training episodes finished
-    wall_time_s: float  # the run's wall time, all sessions
-    final: dict[str, float]  # the last row of evaluations.csv
-
-
-# ---------------------------------------------------------------------------------------------- files
-
-
-def _read_json(path: Path) -> dict[str, Any] | None:
-    if not path.is_file():
-        return None
-    with path.open() as file:
-        data = json.load(file)
-    if not isinstance(data, dict):
-        raise ValueError(f"{path} must hold a JSON object")
-    return data
-
-
-def _write_json(path: Path, data: Mapping[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w") as file:
-        json.dump(data, file, indent=2, sort_keys=True)
-        file.write("\n")
-    os.replace(tmp, path)
-
-
-def _read_rows(path: Path) -> list[dict[str, str]]:
-    if not path.is_file():
-        return []
-    with path.open(newline="") as file:
-        return list(csv.DictReader(file))
-
-
-def _write_rows(path: Path, columns: Sequence[str], rows: Iterable[Mapping[str, Any]], append: bool) -> None:
-    new = not append or not path.is_file() or path.stat().st_size == 0
-    with path.open("w" if not append else "a", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(columns), lineterminator="\n")
-        if new:
-            writer.writeheader()
-        writer.writerows(rows)
-        file.flush()
-        os.fsync(file.fileno())
-
-
-def _truncate_rows(path: Path, columns: Sequence[str], key: str, last: int) -> list[dict[str, str]]:
-    """Keep the rows of ``path`` whose ``key`` is at most ``last``; return them."""
-    rows = [row for row in _read_rows(path) if int(row[key]) <= last]
-    _write_rows(path, columns, rows, append=False)
-    return rows
-
-
-def _float_row(row: Mapping[str, Any]) -> dict[str, float]:
-    return {key: float(value) for key, value in row.items()}
+from sb3_demaddpg.experiments.files import float_row, read_json, read_rows, truncate_rows, write_json, write_rows
+from sb3_demaddpg.experiments.spec import EPISODE_COLUMNS, EVAL_COLUMNS, MUTABLE_FIELDS, RunResult, RunSpec, is_int
 
 
 def _check_same_run(stored: Mapping[str, Any], spec: RunSpec, run_dir: Path) -> None:
@@ -285,7 +56,7 @@ def _check_same_run(stored: Mapping[str, Any], spec: RunSpec, run_dir: Path) -> 
     diffs = [
         f"{key}: {stored.get(key)!r} there, {new[key]!r} now"
         for key in new
-        if key not in _MUTABLE and stored.get(key) != new[key]
+        if key not in MUTABLE_FIELDS and stored.get(key) != new[key]
     ]
     if diffs:
         raise ValueError(
@@ -322,9 +93,6 @@ def _session_seed(seed: int, session: int, n_envs: int) -> int:
     return int(np.random.SeedSequence([seed, session]).generate_state(1)[0]) % (EVAL_SEED - n_envs)
 
 
-# ---------------------------------------------------------------------------------------------- one run
-
-
 class _Session:
     """One process's share of a run: from a fresh model or a checkpoint to the budget (or a crash)."""
 
@@ -348,8 +116,8 @@ class _Session:
         self._start = time.perf_counter()
         self._overhead = 0.0
         # Rows written after the checkpoint (or, before the first checkpoint, any row) are redone
-        self.eval_rows = _truncate_rows(run_dir / "evaluations.csv", EVAL_COLUMNS, "steps", self.steps if self.steps else -1)
-        _truncate_rows(run_dir / "episodes.csv", EPISODE_COLUMNS, "episode", self.episodes)
+        self.eval_rows = truncate_rows(run_dir / "evaluations.csv", EVAL_COLUMNS, "steps", self.steps if self.steps else -1)
+        truncate_rows(run_dir / "episodes.csv", EPISODE_COLUMNS, "episode", self.episodes)
         last_eval = int(self.eval_rows[-1]["steps"]) if self.eval_rows else 0
         self.next_eval = (last_eval // spec.eval_interval + 1) * spec.eval_interval
         self.last_checkpoint = self.steps
@@ -449,7 +217,7 @@ class _Session:
             "mean_team_return": round(result.mean_team_return, 4),
             "std_team_return": round(result.std_team_return, 4),
         }
-        _write_rows(self.run_dir / "evaluations.csv", EVAL_COLUMNS, [row], append=True)
+        write_rows(self.run_dir / "evaluations.csv", EVAL_COLUMNS, [row], append=True)
         self.eval_rows.append({k: str(v) for k, v in row.items()})
         self.next_eval = (steps // spec.eval_interval + 1) * spec.eval_interval
         if self.model is not None and self.snapshot_targets and steps >= self.snapshot_targets[0]:
@@ -465,11 +233,11 @@ class _Session:
                 flush=True,
             )
         self._overhead += time.perf_counter() - start
-        return _float_row(row)
+        return float_row(row)
 
     def checkpoint(self, steps: int, finished: bool = False) -> None:
         start = time.perf_counter()
-        _write_rows(self.run_dir / "episodes.csv", EPISODE_COLUMNS, self.pending, append=True)
+        write_rows(self.run_dir / "episodes.csv", EPISODE_COLUMNS, self.pending, append=True)
         self.pending = []
         if self.model is not None:
             model_tmp = self.run_dir / "model.tmp.zip"
@@ -486,7 +254,7 @@ class _Session:
             (self.run_dir / "replay_buffer.pkl").unlink(missing_ok=True)
 
     def write_state(self, finished: bool) -> None:
-        _write_json(
+        write_json(
             self.run_dir / "state.json",
             {
                 "steps": self.steps,
@@ -540,23 +308,23 @@ def run(
     """
     if not isinstance(spec, RunSpec):
         raise TypeError(f"spec must be a RunSpec, got {type(spec).__name__}")
-    if checkpoint_interval is not None and not (_is_int(checkpoint_interval) and checkpoint_interval >= 1):
+    if checkpoint_interval is not None and not (is_int(checkpoint_interval) and checkpoint_interval >= 1):
         raise ValueError(f"checkpoint_interval must be None or an int >= 1, got {checkpoint_interval!r}")
     if torch_threads is not None:
         th.set_num_threads(torch_threads)
     run_dir = spec.run_dir(out_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     with _Lock(run_dir / "lock"):
-        stored = _read_json(run_dir / "spec.json")
+        stored = read_json(run_dir / "spec.json")
         if stored is not None:
             _check_same_run(stored, spec, run_dir)
-        state = {**_FRESH_STATE, **(_read_json(run_dir / "state.json") or {})}
+        state = {**_FRESH_STATE, **(read_json(run_dir / "state.json") or {})}
         trains = spec.adapter.trains
         if (state["finished"] and not trains) or (trains and 0 < spec.budget <= state["steps"]):
-            rows = _read_rows(run_dir / "evaluations.csv")
-            final = _float_row(rows[-1]) if rows else {}
+            rows = read_rows(run_dir / "evaluations.csv")
+            final = float_row(rows[-1]) if rows else {}
             return RunResult(spec, run_dir, "skipped", state["steps"], state["episodes"], state["wall_time_s"], final)
-        _write_json(run_dir / "spec.json", spec.to_dict())
+        write_json(run_dir / "spec.json", spec.to_dict())
         status: Literal["trained", "resumed", "evaluated"] = "resumed" if state["steps"] > 0 else "trained"
         session = _Session(spec, run_dir, state, keep_buffer, checkpoint_interval, verbose)
         if not trains:
@@ -576,156 +344,7 @@ def run(
         )
         steps = spec.adapter.env_steps(model, session.n)
         last = int(session.eval_rows[-1]["steps"]) if session.eval_rows else -1
-        final = session.evaluate(steps) if last < steps else _float_row(session.eval_rows[-1])
+        final = session.evaluate(steps) if last < steps else float_row(session.eval_rows[-1])
         session.checkpoint(steps, finished=steps >= spec.budget)
         model.env.close()  # type: ignore[union-attr]
         return RunResult(spec, run_dir, status, steps, session.episodes, session.wall(), final)
-
-
-# ---------------------------------------------------------------------------------------------- many runs
-
-
-def _init_worker(torch_threads: int | None) -> None:
-    if torch_threads is not None:
-        th.set_num_threads(torch_threads)
-
-
-def run_grid(
-    specs: Sequence[RunSpec],
-    out_dir: str | Path,
-    workers: int = 1,
-    keep_buffer: bool = True,
-    checkpoint_interval: int | None = None,
-    torch_threads: int | None = 1,
-    verbose: int = 0,
-) -> list[RunResult]:
-    """
-    :func:`run` every spec (finished runs are skipped, unfinished ones resumed), over ``workers`` processes.
-
-    A failing run does not stop the others; once all are done, a ``RuntimeError`` lists the failures.
-
-    :param specs: the runs; no two may share a run folder
-    :param out_dir: the experiment's output folder
-    :param workers: worker processes (1: in this process)
-    :param keep_buffer: see :func:`run`
-    :param checkpoint_interval: see :func:`run`
-    :param torch_threads: torch threads of each worker
-    :param verbose: 1: a line per evaluation and per finished run
-    :return: the results, in the order of ``specs``
-    """
-    if not (_is_int(workers) and workers >= 1):
-        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
-    specs = list(specs)
-    folders: dict[Path, RunSpec] = {}
-    for spec in specs:
-        if not isinstance(spec, RunSpec):
-            raise TypeError(f"specs must be RunSpecs, got {type(spec).__name__}")
-        folder = spec.run_dir(out_dir)
-        if folder in folders:
-            raise ValueError(f"two specs share the run folder {folder}: {folders[folder]} and {spec}")
-        folders[folder] = spec
-    kwargs: dict[str, Any] = {
-        "keep_buffer": keep_buffer,
-        "checkpoint_interval": checkpoint_interval,
-        "torch_threads": torch_threads,
-        "verbose": verbose,
-    }
-    results: list[RunResult | None] = [None] * len(specs)
-    failures: list[str] = []
-
-    def report(i: int, result: RunResult) -> None:
-        results[i] = result
-        if verbose:
-            s = result.spec
-            print(
-                f"[{s.algo}/{s.label}/n{s.n_uavs}/seed{s.seed}] {result.status}: {result.steps} steps, "
-                f"success {result.final.get('success_rate', math.nan):.2f}, {result.wall_time_s:.0f} s",
-                flush=True,
-            )
-
-    if workers == 1:
-        for i, spec in enumerate(specs):
-            try:
-                report(i, run(spec, out_dir, **kwargs))
-            except Exception:
-                failures.append(f"{spec.run_dir(out_dir)}:\n{traceback.format_exc()}")
-                print(failures[-1], file=sys.stderr, flush=True)
-    else:
-        with ProcessPoolExecutor(
-            workers, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(torch_threads,)
-        ) as pool:
-            futures: dict[Future[RunResult], int] = {
-                pool.submit(run, spec, out_dir, **kwargs): i for i, spec in enumerate(specs)
-            }
-            for future, i in futures.items():
-                try:
-                    report(i, future.result())
-                except Exception as error:
-                    failures.append(f"{specs[i].run_dir(out_dir)}: {type(error).__name__}: {error}")
-                    print(failures[-1], file=sys.stderr, flush=True)
-    if failures:
-        raise RuntimeError(f"{len(failures)} of {len(specs)} run(s) failed:\n" + "\n".join(failures))
-    return [r for r in results if r is not None]
-
-
-# ---------------------------------------------------------------------------------------------- reading results
-
-
-def find_runs(out_dir: str | Path) -> list[tuple[RunSpec, Path]]:
-    """
-    Every run under ``out_dir`` (the folders with a ``spec.json``), sorted by folder.
-
-    :param out_dir: the experiment's output folder
-    """
-    runs = []
-    for path in sorted(Path(out_dir).glob("*/*/n*/seed*/spec.json")):
-        data = _read_json(path)
-        assert data is not None
-        runs.append((RunSpec.from_dict(data), path.parent))
-    return runs
-
-
-def _read_table(out_dir: str | Path, name: str, columns: Sequence[str]) -> pd.DataFrame:
-    try:
-        import pandas as pd
-    except ImportError as error:  # pragma: no cover - pandas comes with the zoo extra
-        raise ImportError("reading the experiment CSVs needs pandas: pip install 'sb3-demaddpg[zoo]'") from error
-    frames = []
-    for spec, folder in find_runs(out_dir):
-        path = folder / name
-        if not path.is_file() or path.stat().st_size == 0:
-            continue
-        frame = pd.read_csv(path)
-        info = {
-            "algo": spec.algo,
-            "label": spec.label,
-            "n_uavs": spec.n_uavs,
-            "connectivity": spec.connectivity,
-            "seed": spec.seed,
-            "n_envs": spec.n_envs,
-            "budget": spec.budget,
-        }
-        for i, (key, value) in enumerate(info.items()):
-            frame.insert(i, key, value)
-        frames.append(frame)
-    if not frames:
-        return pd.DataFrame(columns=[*RUN_COLUMNS, *columns])
-    return pd.concat(frames, ignore_index=True)
-
-
-def read_evaluations(out_dir: str | Path) -> pd.DataFrame:
-    """
-    Every run's ``evaluations.csv`` under ``out_dir`` in one table: :data:`RUN_COLUMNS` + :data:`EVAL_COLUMNS`.
-
-    :param out_dir: the experiment's output folder
-    """
-    return _read_table(out_dir, "evaluations.csv", EVAL_COLUMNS)
-
-
-def read_episodes(out_dir: str | Path) -> pd.DataFrame:
-    """
-    Every run's ``episodes.csv`` under ``out_dir`` in one table: :data:`RUN_COLUMNS` + :data:`EPISODE_COLUMNS`.
-
-    :param out_dir: the experiment's output folder
-    """
-    return _read_table(out_dir, "episodes.csv", EPISODE_COLUMNS)

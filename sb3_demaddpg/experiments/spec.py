@@ -1,0 +1,191 @@
+"""A run of the experiment runner: its settings (:class:`RunSpec`), validated at construction, and the columns of its CSVs."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
+
+import numpy as np
+
+from sb3_demaddpg.cluster.callbacks import EVAL_SEED  # the first test episode's seed; training seeds stay below it
+from sb3_demaddpg.experiments.algorithms import AlgorithmAdapter, get_algorithm
+from sb3_demaddpg.experiments.configs import check_json
+from uav_cluster.config import make_config
+
+if TYPE_CHECKING:
+    pass
+
+
+EVAL_COLUMNS = (
+    "steps",  # env steps trained (SB3 num_timesteps of the joint view; one step moves every UAV of a cluster once)
+    "episodes",  # training episodes finished so far, over all clusters
+    "wall_time_s",  # seconds of this run so far (all sessions), when the evaluation point was reached
+    "train_time_s",  # the same without the time spent evaluating, checkpointing and snapshotting
+    "success_rate",  # the metrics of evaluate_cluster on the test env
+    "mean_steps_to_connect",  # over the successful test episodes; nan if none
+    "exceed_rate",
+    "mean_team_return",
+    "std_team_return",
+)
+"""Columns of ``evaluations.csv``."""
+
+EPISODE_COLUMNS = (
+    "episode",  # 1, 2, ... over all clusters, in the order they finished
+    "steps",  # env steps trained when it finished
+    "env",  # index of its cluster in the training VecEnv
+    "length",  # its steps
+    "team_return",  # global + sum of local rewards (the paper's total reward, Figs. 6 and 9)
+    "success",  # 1 if the target was reached without a boundary failure, else 0
+)
+"""Columns of ``episodes.csv``."""
+
+RUN_COLUMNS = ("algo", "label", "n_uavs", "connectivity", "seed", "n_envs", "budget")
+"""Columns that :func:`read_evaluations` / :func:`read_episodes` add to say which run a row is from."""
+
+_LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+# Parts of a spec that may change between sessions of one run; everything else must match the folder's run
+MUTABLE_FIELDS = ("budget", "eval_interval", "snapshot_steps")
+
+
+def is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """
+    One run of the experiment runner.
+
+    :param algo: algorithm name (see :mod:`sb3_demaddpg.experiments.algorithms`), e.g. ``"demaddpg"``
+    :param seed: the run's seed (model, training env; its clusters start from seeds ``seed .. seed + n_envs - 1``)
+    :param budget: env steps to train (SB3 ``num_timesteps``; one step moves every UAV of a cluster once);
+        a multiple of ``n_envs``. Ignored by scripted algorithms, which are evaluated once at 0 steps
+    :param eval_interval: evaluate every ``eval_interval`` env steps (a multiple of ``n_envs``), and at the end
+    :param label: the variant's name (letters, digits, ``_.+-``), part of the run folder
+    :param hyperparams: keyword arguments of the algorithm (JSON values; rl-zoo strings for Python objects); the
+        algorithm's runner defaults (``default_hyperparams``) are filled in
+    :param env_kwargs: ClusterConfig fields of the training env; the test env is the same with ``boundary="fail"``
+    :param n_envs: clusters trained in parallel; None: the algorithm's default
+    :param eval_episodes: test episodes per evaluation
+    :param snapshot_steps: keep a copy of the model at the first evaluation at or after each of these env steps
+    """
+
+    algo: str
+    seed: int
+    budget: int
+    eval_interval: int
+    label: str = "default"
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    n_envs: int | None = None
+    eval_episodes: int = 100
+    snapshot_steps: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        adapter = get_algorithm(self.algo)
+        if not (isinstance(self.label, str) and _LABEL.match(self.label)):
+            raise ValueError(f"label must be letters, digits and '_.+-' (a folder name), got {self.label!r}")
+        if not isinstance(self.hyperparams, Mapping):
+            raise TypeError(f"hyperparams must be a mapping, got {type(self.hyperparams).__name__}")
+        if not isinstance(self.env_kwargs, Mapping):
+            raise TypeError(f"env_kwargs must be a mapping, got {type(self.env_kwargs).__name__}")
+        hyperparams = check_json("hyperparams", {**adapter.default_hyperparams, **self.hyperparams})
+        adapter.check_hyperparams(hyperparams)
+        env_kwargs = check_json("env_kwargs", dict(self.env_kwargs))
+        make_config(**env_kwargs)  # TypeError / ValueError naming a bad field
+        n_envs = adapter.default_n_envs if self.n_envs is None else self.n_envs
+        if not (is_int(n_envs) and n_envs >= 1):
+            raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
+        if not (is_int(self.seed) and 0 <= self.seed <= EVAL_SEED - n_envs):
+            raise ValueError(
+                f"seed must be an int in [0, {EVAL_SEED - n_envs}] (test episodes start at {EVAL_SEED}), got {self.seed!r}"
+            )
+        for name in ("budget", "eval_interval"):
+            value = getattr(self, name)
+            low = 0 if name == "budget" else 1
+            if not (is_int(value) and value >= low):
+                raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
+            if adapter.trains and value % n_envs:
+                raise ValueError(
+                    f"{name} must be a multiple of n_envs={n_envs} (one vectorised step moves every cluster once), got {value}"
+                )
+        if adapter.trains and self.budget < 1:
+            raise ValueError(f"budget must be >= 1 env step for the trained algorithm {self.algo!r}, got {self.budget}")
+        if not (is_int(self.eval_episodes) and self.eval_episodes >= 1):
+            raise ValueError(f"eval_episodes must be an int >= 1, got {self.eval_episodes!r}")
+        snapshots = tuple(self.snapshot_steps)
+        if not all(is_int(s) and s >= 1 for s in snapshots):
+            raise ValueError(f"snapshot_steps must be ints >= 1, got {self.snapshot_steps!r}")
+        for name, value in (
+            ("hyperparams", hyperparams),
+            ("env_kwargs", env_kwargs),
+            ("n_envs", int(n_envs)),
+            ("seed", int(self.seed)),
+            ("budget", int(self.budget)),
+            ("eval_interval", int(self.eval_interval)),
+            ("snapshot_steps", tuple(sorted({int(s) for s in snapshots}))),
+        ):
+            object.__setattr__(self, name, value)
+
+    @property
+    def adapter(self) -> AlgorithmAdapter:
+        """The algorithm's adapter."""
+        return get_algorithm(self.algo)
+
+    @property
+    def n_uavs(self) -> int:
+        """UAVs per cluster."""
+        return make_config(**self.env_kwargs).n_uavs
+
+    @property
+    def connectivity(self) -> str:
+        """The connectivity target of the env."""
+        return make_config(**self.env_kwargs).connectivity
+
+    @property
+    def test_env_kwargs(self) -> dict[str, Any]:
+        """ClusterConfig fields of the test env: the training env's with ``boundary="fail"``."""
+        return {**self.env_kwargs, "boundary": "fail"}
+
+    def run_dir(self, out_dir: str | Path) -> Path:
+        """
+        The run's folder, ``<out_dir>/<algo>/<label>/n<n_uavs>/seed<seed>``.
+
+        :param out_dir: the experiment's output folder
+        """
+        return Path(out_dir) / self.algo / self.label / f"n{self.n_uavs}" / f"seed{self.seed}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The spec as JSON values."""
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
+        """
+        A spec from :meth:`to_dict`'s output.
+
+        :param data: the dict
+        """
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown RunSpec field(s) {sorted(unknown)}")
+        values = dict(data)
+        if "snapshot_steps" in values:
+            values["snapshot_steps"] = tuple(values["snapshot_steps"])
+        return cls(**values)
+
+
+class RunResult(NamedTuple):
+    """What :func:`run` did."""
+
+    spec: RunSpec
+    run_dir: Path
+    status: Literal["trained", "resumed", "skipped", "evaluated"]
+    steps: int  # env steps trained
+    episodes: int  # training episodes finished
+    wall_time_s: float  # the run's wall time, all sessions
+    final: dict[str, float]  # the last row of evaluations.csv
