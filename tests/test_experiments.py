@@ -252,9 +252,10 @@ def test_paper_pipeline(tmp_path):
     }  # fmt: skip
     for name, columns in expected.items():
         assert header(out / name) == columns, name
-    for name in paper._FIGURES:
+    pngs = [figure.png for figure in paper.FIGURES]
+    for name in pngs:
         assert (out / name).stat().st_size > 10_000, name
-    assert set(written) >= {*expected, *paper._FIGURES, "RESULTS.md", "settings.json"} - {"grid_log.csv"}
+    assert set(written) >= {*expected, *pngs, "RESULTS.md", "settings.json"} - {"grid_log.csv"}
     summary = pd.read_csv(out / "summary.csv")
     methods = set(zip(summary["algo"], summary["label"], summary["n_uavs"], summary["connectivity"]))
     for algo in ("demaddpg", "maddpg", "ppo", "fly_to_navigator", "random"):
