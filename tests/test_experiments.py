@@ -15,6 +15,9 @@ from sb3_demaddpg.experiments import (
     EVAL_SEED,
     RunSpec,
     paper,
+    paper_grid,
+    paper_report,
+    paper_results,
     parse_overrides,
     read_evaluations,
     read_zoo_settings,
@@ -248,11 +251,11 @@ def test_paper_pipeline(tmp_path):
         "fig07_track_points.csv": ["steps", "t", "uav", "x", "y", "z"],
         "fig09_rewards.csv": ["algo", "label", "n_uavs", "connectivity", "steps", "n_seeds", "moving_average_mean",
                               "moving_average_std", "episodes_mean"],
-        "grid_log.csv": list(paper.GRID_LOG_COLUMNS),
+        "grid_log.csv": list(paper_grid.GRID_LOG_COLUMNS),
     }  # fmt: skip
     for name, columns in expected.items():
         assert header(out / name) == columns, name
-    pngs = [figure.png for figure in paper.FIGURES]
+    pngs = [figure.png for figure in paper_report.FIGURES]
     for name in pngs:
         assert (out / name).stat().st_size > 10_000, name
     assert set(written) >= {*expected, *pngs, "RESULTS.md", "settings.json"} - {"grid_log.csv"}
@@ -266,11 +269,11 @@ def test_paper_pipeline(tmp_path):
     assert len(pd.read_csv(out / "fig07_tracks.csv")) == 3  # snapshots at 64, 128, 192 steps
     assert pd.read_csv(out / "fig06_rewards.csv")["seed"].eq(0).all()
     text = md.read_text()
-    assert paper.NOTES_BEGIN in text and "python -m sb3_demaddpg.experiments.paper --seeds 0 1" in text
+    assert paper_results.NOTES_BEGIN in text and "python -m sb3_demaddpg.experiments.paper --seeds 0 1" in text
     assert "![Fig. 11" in text and "| DE-MADDPG (defaults) | 3 | 192 | 2 |" in text
-    md.write_text(text.replace(paper._NOTES_PLACEHOLDER, "Our notes."))
+    md.write_text(text.replace(paper_results.NOTES_PLACEHOLDER, "Our notes."))
     paper.main([*argv, "--report-only"])
-    assert "Our notes." in md.read_text() and paper._NOTES_PLACEHOLDER not in md.read_text()
+    assert "Our notes." in md.read_text() and paper_results.NOTES_PLACEHOLDER not in md.read_text()
     assert len(pd.read_csv(out / "grid_log.csv")) == 1  # --report-only runs nothing
 
     # A clone keeps the CSVs, not the models: Fig. 7 is drawn again from its tracks
