@@ -347,7 +347,8 @@ class ClusterSim:
         # Communication graph (eq. 11) of the alive UAVs, the links the disturbances take down, the target.
         adj = graph.adjacency_bl(pos, self._range)  # (n, n, B)
         for disturbance in disturbances:
-            up = disturbance.links_up(view)  # type: ignore[arg-type]
+            assert view is not None  # made above whenever there are disturbances
+            up = disturbance.links_up(view)
             if up is not None:
                 adj &= up.transpose(1, 2, 0)
         alive_bl = None if alive is None else alive.T  # (n, B)
