@@ -436,22 +436,8 @@ class ClusterSim:
             mode = self.config.action_mode
             raise ValueError(f"{mode} action must have shape {names} = {self.action_shape[1:]}, got {a.shape}")
         r = self.step(a[None], compute_metrics)
-        return ClusterStep(
-            r.observations[0],
-            r.local_rewards[0],
-            float(r.global_reward[0]),
-            bool(r.terminated[0]),
-            bool(r.truncated[0]),
-            bool(r.success[0]),
-            bool(r.connected[0]),
-            int(r.n_components[0]),
-            r.exceeded[0],
-            bool(r.boundary_failure[0]),
-            int(r.steps[0]),
-            bool(r.metrics_computed[0]),
-            float(r.algebraic_connectivity[0]),
-            bool(r.biconnected[0]),
-        )
+        # per-cluster fields as Python scalars (.item()), per-UAV ones as arrays
+        return ClusterStep._make(field[0].item() if field.ndim == 1 else field[0] for field in r)
 
     def _target_met_bl(self, adj_bl: np.ndarray) -> np.ndarray:
         if self.config.connectivity == "biconnected":
