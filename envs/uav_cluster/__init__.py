@@ -45,6 +45,14 @@ reward forever.
 Every field of :class:`~uav_cluster.config.ClusterConfig` is a keyword of every face; its docstring
 is the one list of the fields, their defaults (the task ``UAVCluster-v0``) and what each allows.
 
+## The planner
+
+``uav_cluster.CentralPlanner()`` is a near-optimal centralised planner with full information
+(:mod:`uav_cluster.planner`; Clarabel from the extra ``[planner]``): the reference every
+results table measures an optimality gap against. It is a
+:class:`~uav_cluster.evaluation.PrivilegedController`, which
+:func:`~uav_cluster.evaluation.evaluate_cluster` shows the simulator instead of observations.
+
 ## Scenario hooks
 
 One step (:meth:`ClusterSim.step`) serves every task; disturbances (what an episode draws at reset,
@@ -60,12 +68,14 @@ import gymnasium as gym
 
 from uav_cluster.config import ClusterConfig, RadioModel, make_config
 from uav_cluster.controllers import FlyToNavigator, RandomController
-from uav_cluster.evaluation import ClusterEvaluation, evaluate_cluster
+from uav_cluster.evaluation import ClusterEvaluation, PrivilegedController, evaluate_cluster
 from uav_cluster.gym_env import UAVClusterEnv
+from uav_cluster.planner import CentralPlanner
 from uav_cluster.scenario import ConnectOnce, Disturbance, LinkDropout, Observation, ObservationLayout, OwnPosition, Task
 from uav_cluster.sim import ClusterSim, ClusterStep, StepResult
 
 __all__ = [
+    "CentralPlanner",
     "ClusterConfig",
     "ClusterEvaluation",
     "ClusterSim",
@@ -77,6 +87,7 @@ __all__ = [
     "Observation",
     "ObservationLayout",
     "OwnPosition",
+    "PrivilegedController",
     "RadioModel",
     "RandomController",
     "StepResult",

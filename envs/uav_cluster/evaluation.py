@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -21,6 +22,40 @@ class Predictor(Protocol):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, Any]: ...
+
+
+class PrivilegedController(ABC):
+    """
+    A controller that reads the simulator's full state: every position, alive flag and disturbance.
+
+    :func:`evaluate_cluster` drives it through this hook instead of ``predict``: it calls
+    :meth:`begin` with the simulator when the episodes it records start, then :meth:`act` once
+    per step. A learned policy never sees the simulator: it has only ``predict(obs)``, and a
+    privileged controller refuses ``predict``, so SB3's ``evaluate_policy``, callbacks and
+    training cannot use one by mistake. A controller must not change the simulator it is shown.
+    :class:`uav_cluster.planner.CentralPlanner` is one.
+    """
+
+    @abstractmethod
+    def begin(self, sim: ClusterSim, indices: np.ndarray) -> None:
+        """
+        Recorded episodes have started.
+
+        :param sim: the simulator, to read
+        :param indices: the clusters whose recorded episodes start now; other clusters restart
+            with throw-away episodes that are not scored, whose actions need only be valid
+        """
+
+    @abstractmethod
+    def act(self, sim: ClusterSim) -> np.ndarray:
+        """The actions of every cluster of ``sim`` for this step, in its action mode (:attr:`ClusterSim.action_shape`)."""
+
+    def predict(self, *args: object, **kwargs: object) -> tuple[np.ndarray, Any]:
+        """Refused: a privileged controller acts on the simulator's state, not on observations."""
+        raise TypeError(
+            f"{type(self).__name__} reads the simulator's full state and has no predict(obs); "
+            "evaluate it with uav_cluster.evaluate_cluster"
+        )
 
 
 class ClusterEvaluation(NamedTuple):
@@ -50,7 +85,7 @@ class ClusterEvaluation(NamedTuple):
 
 
 def evaluate_cluster(
-    policy: Predictor,
+    policy: Predictor | PrivilegedController,
     n_episodes: int = 100,
     seed: int = 0,
     deterministic: bool = True,
@@ -65,9 +100,10 @@ def evaluate_cluster(
     given. Episode k starts from seed ``seed + k``, so two policies evaluated with the same seed
     face the same initial placements. The policy is called as
     ``policy.predict(obs, state=..., episode_start=..., deterministic=...)`` with ``obs`` of
-    shape (batch, n, 3) and must return actions of shape (batch, n) or (batch, n, 3).
+    shape (batch, n, 3) and must return actions of shape (batch, n) or (batch, n, 3). A
+    :class:`PrivilegedController` is shown the simulator instead (its ``begin`` and ``act``).
 
-    :param policy: a model, policy or controller with SB3's ``predict``
+    :param policy: a model, policy or controller with SB3's ``predict``, or a privileged controller
     :param n_episodes: number of episodes
     :param seed: seed of the first episode
     :param deterministic: passed to ``predict``
@@ -93,13 +129,18 @@ def evaluate_cluster(
         episodes = slice(start, start + count)
         sim = ClusterSim(cfg, count)
         obs = sim.reset(seed=seed + start)
+        if isinstance(policy, PrivilegedController):
+            policy.begin(sim, np.arange(count))
         running = np.ones(count, dtype=bool)  # episodes still being recorded
         episode_start = np.ones(count, dtype=bool)
         state = None
         ret = np.zeros(count)
         hit = np.zeros(count, dtype=bool)
         while running.any():
-            actions, state = policy.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+            if isinstance(policy, PrivilegedController):
+                actions = policy.act(sim)
+            else:
+                actions, state = policy.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
             result = sim.step(np.asarray(actions).reshape(sim.action_shape))
             ret += np.where(running, result.global_reward + result.local_rewards.sum(axis=1), 0.0)
             hit |= running & result.exceeded.any(axis=1)
