@@ -232,6 +232,21 @@ def test_learn_benchmark_prints_tables(tmp_path, capsys):
     assert (tmp_path / "c.png").stat().st_size > 10_000
     assert (tmp_path / "maddpg" / "tiny" / "n3" / "seed1" / "evaluations.csv").is_file()
 
+    # The optimality gaps of those runs: from their stored evaluations, and from their saved models evaluated again
+    from sb3_demaddpg.experiments import optimality
+
+    planned, _ = optimality.plan_test_episodes(3, "discrete", 5)
+    assert list(planned.columns) == list(optimality.EPISODE_COLUMNS)
+    assert (planned["planner_steps"] > 0).all() and (planned["lower_bound_steps"] <= planned["planner_steps"]).all()
+    stored = optimality.stored_gaps(tmp_path, planned, [64])
+    assert stored.count("| tiny | maddpg | 64 | 2 |") == 1
+    gaps = optimality.model_gaps([tmp_path], planned)
+    assert len(gaps) == 2 and set(gaps["algo"]) == {"maddpg"}
+    connected = gaps[gaps["success_rate"] > 0]
+    assert (connected["optimality_gap"] >= 1.0).all()  # never faster than the planner on the episodes both connect
+    with pytest.raises(KeyError, match="10 needed"):
+        optimality.planner_steps(planned, 3, "discrete", 10)
+
 
 def test_paper_pipeline(tmp_path):
     out, md = tmp_path / "paper", tmp_path / "docs" / "RESULTS.md"
@@ -275,6 +290,19 @@ def test_paper_pipeline(tmp_path):
     paper.main([*argv, "--report-only"])
     assert "Our notes." in md.read_text() and paper_results.NOTES_PLACEHOLDER not in md.read_text()
     assert len(pd.read_csv(out / "grid_log.csv")) == 1  # --report-only runs nothing
+    assert "optimality gap" not in md.read_text()  # no planner's episodes beside the results
+
+    # With the planner's steps on the same test episodes the table gets an optimality-gap column
+    from sb3_demaddpg.experiments import optimality
+
+    planned = pd.concat([optimality.plan_test_episodes(n, "discrete", 5)[0] for n in (3, 4)])
+    planned.to_csv(tmp_path / "planner.csv", index=False)
+    paper_results.write_results_md(out, md, planner_episodes=tmp_path / "planner.csv")
+    text = md.read_text()
+    assert "| optimality gap |" in text and "Optimality gap: steps to connect divided by" in text
+    fly_to = next(line for line in text.splitlines() if line.startswith("| FlyToNavigator | 3 |"))
+    assert fly_to.split("|")[7].strip() == "n/a"  # 10 steps are too few for it to connect
+    assert next(line for line in text.splitlines() if "(defaults-biconnected) | 3 |" in line).split("|")[7].strip() == "-"
 
     # A clone keeps the CSVs, not the models: Fig. 7 is drawn again from its tracks
     tracks, points = pd.read_csv(out / "fig07_tracks.csv"), pd.read_csv(out / "fig07_track_points.csv")
@@ -288,6 +316,22 @@ def test_paper_pipeline(tmp_path):
     (out / "fig07_track_points.csv").unlink()
     paper.main([*argv, "--report-only"])  # nothing to draw from: a "no data" panel
     assert len(pd.read_csv(out / "fig07_tracks.csv")) == 0
+
+
+def test_optimality_gaps_are_exact_only_where_every_episode_connected():
+    import pandas as pd
+
+    rows = [("demaddpg", "zoo", 8, "connected", seed, 100, 100, 1.0, 22.0 + seed) for seed in range(3)]
+    rows += [("maddpg", "zoo", 8, "connected", seed, 100, 100, rate, 30.0) for seed, rate in enumerate((1.0, 0.9, 0.0))]
+    rows += [("maddpg", "zoo-biconnected", 8, "biconnected", 0, 100, 100, 1.0, 30.0)]
+    columns = ["algo", "label", "n_uavs", "connectivity", "seed", "budget", "steps", "success_rate", "mean_steps_to_connect"]
+    evaluations = pd.DataFrame(rows, columns=columns)
+    planner = pd.DataFrame({"n_uavs": 8, "action_mode": "discrete", "episode": range(4), "planner_steps": [10, 10, 12, 8]})
+    cells = paper_results.optimality_gaps(evaluations, planner, 4)
+    assert cells[("demaddpg", "zoo", 8, "connected")].startswith("2.30 [")  # (22, 23, 24) / 10, every seed at 1.0
+    assert cells[("maddpg", "zoo", 8, "connected")] == "~3.00 [3.00, 3.00]"  # the seed at 0.0 has no steps; one at 0.9
+    assert ("maddpg", "zoo-biconnected", 8, "biconnected") not in cells
+    assert paper_results.optimality_gaps(evaluations, planner, 5) == {}  # the planner has too few episodes
 
 
 def test_a_run_that_another_process_trains_is_refused(tmp_path):

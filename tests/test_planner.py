@@ -132,7 +132,7 @@ def test_planner_reaches_the_exhaustive_optimum_at_n5():
         optimum, formation = exhaustive_formation(p, tight)
         assert is_connected(adjacency(formation, tight.link_range + 1e-6))
         assert planned.planned_time[k] >= optimum - 1e-6
-        assert planned.planned_time[k] == pytest.approx(optimum, rel=0.05)
+        assert planned.planned_time[k] == pytest.approx(optimum, rel=1e-6)
         assert bottleneck_lower_bound(p, cfg.link_range, cfg.v_max) <= optimum + 1e-9
 
 

@@ -9,6 +9,8 @@ episodes where both it and the planner connect, divided by the planner's over th
 
     python -m sb3_demaddpg.experiments.optimality --out results/planner --n 8 10 12 --episodes 200 \\
         --models results/action_modes
+    python -m sb3_demaddpg.experiments.optimality --out results/planner --reuse --stored results/defaults \\
+        --marks 200000 400000
 """
 
 from __future__ import annotations
@@ -117,6 +119,39 @@ def model_gaps(folders: list[Path], episodes: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def stored_gaps(folder: Path, episodes: pd.DataFrame, marks: list[int]) -> str:
+    """
+    Optimality gaps from the stored evaluations of the runs under ``folder`` (no models needed), at each mark of env
+    steps: per seed, the mean steps to connect over its successful test episodes divided by the planner's mean on
+    the same episodes; exact where the seed connected every episode the planner did, marked ~ otherwise.
+    """
+    from sb3_demaddpg.experiments.readers import read_evaluations
+
+    evaluations = read_evaluations(folder)
+    lines = [
+        "| label | algorithm | env steps | seeds | success | steps to connect | optimality gap |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (label, algo), runs in evaluations.groupby(["label", "algo"]):
+        spec = json.loads(next((folder / algo / label).rglob("spec.json")).read_text())
+        env_kwargs = spec.get("env_kwargs", {})
+        planned = planner_steps(
+            episodes, int(env_kwargs.get("n_uavs", 8)), env_kwargs.get("action_mode", "discrete"), int(spec["eval_episodes"])
+        )
+        for mark in marks:
+            at = runs[runs["steps"] == mark]
+            if at.empty:
+                continue
+            connected = at[at["success_rate"] > 0]
+            ratios = connected["mean_steps_to_connect"] / planned[planned > 0].mean()
+            exact = bool((at["success_rate"] == 1.0).all() and (planned > 0).all())
+            lines.append(
+                f"| {label} | {algo} | {mark:,} | {len(at)} | {_interval(at['success_rate'], 3)} | "
+                f"{_interval(at['mean_steps_to_connect'], 1)} | {'' if exact else '~'}{_interval(ratios, 2)} |"
+            )
+    return "\n".join(lines)
+
+
 def _interval(values: pd.Series, digits: int) -> str:
     ci = t_interval(values)
     return f"{ci.mean:.{digits}f} [{ci.low:.{digits}f}, {ci.high:.{digits}f}]" if ci.n > 1 else f"{ci.mean:.{digits}f}"
@@ -169,24 +204,35 @@ def main() -> None:
     parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES, help="action modes")
     parser.add_argument("--episodes", type=int, default=200, help="test episodes per n and mode, from EVAL_SEED")
     parser.add_argument("--models", type=Path, nargs="*", default=[], help="run folders whose saved models get an exact gap")
+    parser.add_argument("--stored", type=Path, nargs="*", default=[], help="learn.py --out folders: gaps from their CSVs")
+    parser.add_argument("--marks", type=int, nargs="+", default=[200_000], help="env steps at which --stored is read")
+    parser.add_argument("--reuse", action="store_true", help="read <out>/episodes.csv instead of planning again")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
 
     frames, timings = [], {}
-    for n in args.n:
-        for mode in args.modes:
-            frame, seconds = plan_test_episodes(n, mode, args.episodes)
-            frames.append(frame)
-            timings[(n, mode)] = seconds
-            print(f"n={n} {mode}: {args.episodes} episodes planned and flown in {seconds:.1f} s", flush=True)
-    episodes = pd.concat(frames, ignore_index=True)
-    episodes.to_csv(args.out / "episodes.csv", index=False, columns=list(EPISODE_COLUMNS))
+    if args.reuse:
+        episodes = pd.read_csv(args.out / "episodes.csv")
+    else:
+        for n in args.n:
+            for mode in args.modes:
+                frame, seconds = plan_test_episodes(n, mode, args.episodes)
+                frames.append(frame)
+                timings[(n, mode)] = seconds
+                print(f"n={n} {mode}: {args.episodes} episodes planned and flown in {seconds:.1f} s", flush=True)
+        episodes = pd.concat(frames, ignore_index=True)
+        episodes.to_csv(args.out / "episodes.csv", index=False, columns=list(EPISODE_COLUMNS))
     text = ["## The planner on the test episodes", "", bracket_table(episodes, timings)]
     if args.models:
         gaps = model_gaps(args.models, episodes)
         gaps.to_csv(args.out / "model_gaps.csv", index=False)
         text += ["", "## Saved models, evaluated again: exact optimality gaps", "", gap_table(gaps)]
-    (args.out / "tables.md").write_text("\n".join(text) + "\n")
+    if not args.reuse:
+        (args.out / "tables.md").write_text("\n".join(text) + "\n")
+    stored = [f"## Stored evaluations of {f.as_posix()}\n\n{stored_gaps(f, episodes, args.marks)}\n" for f in args.stored]
+    if stored:
+        (args.out / "stored_gaps.md").write_text("\n".join(stored))
+        text += ["", *stored]
     print("\n".join(text))
 
 

@@ -33,15 +33,51 @@ def _ci(mean: float, low: float, high: float, digits: int) -> str:
     return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-def markdown_summary(summary: pd.DataFrame) -> str:
+def optimality_gaps(evaluations: pd.DataFrame, planner: pd.DataFrame, episodes: int) -> dict[tuple[Any, ...], str]:
+    """
+    Each method's optimality gap on the paper's task, as a table cell, keyed by (algo, label, n_uavs, connectivity).
+
+    A seed's gap is its mean steps to connect divided by the planner's mean on the same test episodes (discrete
+    moves; ``planner``: :mod:`~sb3_demaddpg.experiments.optimality`'s ``episodes.csv``); the cell is the mean and
+    95% t-interval over the seeds that connected. Where every seed connected every episode that the planner did,
+    this is the ratio over the episodes where both connect, exactly; otherwise (marked ~) the method's mean is
+    over its own successful episodes, which the stored means allow. Bi-connected targets have no planner (-).
+    """
+    from sb3_demaddpg.experiments.optimality import planner_steps
+    from sb3_demaddpg.experiments.stats import t_interval
+
+    cells: dict[tuple[Any, ...], str] = {}
+    for key, group in figures.final_evaluations(evaluations).groupby(figures.GROUP, sort=True):
+        row = dict(zip(figures.GROUP, key))
+        if row["connectivity"] != "connected":
+            continue
+        try:
+            steps = planner_steps(planner, int(row["n_uavs"]), "discrete", episodes)
+        except KeyError:
+            continue
+        connected = group[group["success_rate"] > 0]
+        if connected.empty:
+            cells[key] = "n/a"
+            continue
+        ratios = connected["mean_steps_to_connect"] / steps[steps > 0].mean()
+        exact = bool((group["success_rate"] == 1.0).all() and (steps > 0).all())
+        cells[key] = ("" if exact else "~") + _ci(*t_interval(ratios)[:3], 2)
+    return cells
+
+
+def markdown_summary(summary: pd.DataFrame, gaps: dict[tuple[Any, ...], str] | None = None) -> str:
     """
     ``summary.csv`` as a markdown table.
 
     :param summary: :func:`figures.summary_table`'s output
+    :param gaps: :func:`optimality_gaps`'s cells: a column of them where given
     """
+    gap_head, gap_rule = (" optimality gap |", "---|") if gaps is not None else ("", "")
     lines = [
-        "| method | n | env steps | seeds | success rate | steps to connect | exceed rate | median wall time (s) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| method | n | env steps | seeds | success rate | steps to connect |"
+        + gap_head
+        + " exceed rate | median wall time (s) |",
+        "|---|---|---|---|---|---|" + gap_rule + "---|---|",
     ]
 
     def order(row: dict[str, Any]) -> tuple[Any, ...]:
@@ -52,14 +88,39 @@ def markdown_summary(summary: pd.DataFrame) -> str:
         wall = "-" if int(r["steps"]) == 0 else f"{r['wall_time_s_median']:.0f}"
         steps_seeds = int(r["n_seeds_with_success"])
         steps_note = "" if steps_seeds == int(r["n_seeds"]) else f" ({steps_seeds} seeds)"
+        gap = "" if gaps is None else f" {gaps.get(tuple(r[k] for k in figures.GROUP), '-')} |"
         lines.append(
             f"| {method_name(r['algo'], r['label'], r['connectivity'])} | {r['n_uavs']} | {int(r['steps']):,} | "
             f"{r['n_seeds']} | "
             f"{_ci(r['success_rate_mean'], r['success_rate_ci_low'], r['success_rate_ci_high'], 3)} | "
             f"{_ci(r['mean_steps_to_connect_mean'], r['mean_steps_to_connect_ci_low'], r['mean_steps_to_connect_ci_high'], 1)}"
-            f"{steps_note} | {_ci(r['exceed_rate_mean'], r['exceed_rate_ci_low'], r['exceed_rate_ci_high'], 3)} | {wall} |"
+            f"{steps_note} |{gap} {_ci(r['exceed_rate_mean'], r['exceed_rate_ci_low'], r['exceed_rate_ci_high'], 3)} | "
+            f"{wall} |"
         )
     return "\n".join(lines)
+
+
+def _gap_bullet(planner: pd.DataFrame | None, episodes: int, planner_path: Path, target: Path) -> list[str]:
+    if planner is None:
+        return []
+    from sb3_demaddpg.experiments.optimality import planner_steps
+
+    means = []
+    for n in sorted(planner["n_uavs"].unique()):
+        try:
+            steps = planner_steps(planner, int(n), "discrete", episodes)
+        except KeyError:
+            continue
+        means.append(f"{steps[steps > 0].mean():.2f} (n = {n})")
+    rel = Path(os.path.relpath(planner_path.resolve(), target.resolve().parent)).as_posix()
+    return [
+        "- Optimality gap: steps to connect divided by those of `uav_cluster.CentralPlanner`, a centralised planner "
+        "with full information, on the same test episodes (discrete moves), mean and 95% t-interval over seeds. The "
+        f"planner's mean steps to connect on them: {', '.join(means)} ([{rel}]({rel}), written by "
+        "`python -m sb3_demaddpg.experiments.optimality`). A gap without ~ is the ratio over the episodes where both "
+        "connect, exactly (every seed connected every episode); with ~ the method's mean is over its own successful "
+        "episodes, as the stored means allow.",
+    ]
 
 
 def _read_notes(path: Path) -> str:
@@ -69,14 +130,19 @@ def _read_notes(path: Path) -> str:
     return match.group(1).strip("\n") if match else NOTES_PLACEHOLDER
 
 
-def write_results_md(out_dir: str | Path, path: str | Path = "docs/RESULTS.md") -> Path:
+def write_results_md(
+    out_dir: str | Path, path: str | Path = "docs/RESULTS.md", planner_episodes: str | Path | None = None
+) -> Path:
     """
     Write ``path`` from the CSVs and figures in ``out_dir``: how they were made (commands, hyperparameters, wall
-    time), the summary table with 95% confidence intervals, the figures; the text between :data:`NOTES_BEGIN` and
-    :data:`NOTES_END` of an existing file is kept.
+    time), the summary table with 95% confidence intervals and optimality gaps, the figures; the text between
+    :data:`NOTES_BEGIN` and :data:`NOTES_END` of an existing file is kept.
 
     :param out_dir: the paper pipeline's output folder
     :param path: the markdown file
+    :param planner_episodes: the planner's steps on the test episodes (``episodes.csv`` of
+        :mod:`~sb3_demaddpg.experiments.optimality`); default ``planner/episodes.csv`` beside ``out_dir``; without
+        it the table has no optimality gaps
     """
     import pandas as pd
 
@@ -95,6 +161,9 @@ def write_results_md(out_dir: str | Path, path: str | Path = "docs/RESULTS.md") 
     interval = f"{int(grid['eval_interval']):,}" if "eval_interval" in grid else "?"
     notes = _read_notes(target)
     rel = Path(os.path.relpath(out.resolve(), target.resolve().parent))
+    planner_path = Path(planner_episodes) if planner_episodes is not None else out.parent / "planner" / "episodes.csv"
+    planner = pd.read_csv(planner_path) if planner_path.is_file() and not evaluations.empty else None
+    gaps = optimality_gaps(evaluations, planner, episodes) if planner is not None else None
 
     total = float(log["elapsed_s"].sum()) if len(log) else 0.0
     finals = figures.final_evaluations(evaluations) if not evaluations.empty else evaluations
@@ -123,6 +192,7 @@ def write_results_md(out_dir: str | Path, path: str | Path = "docs/RESULTS.md") 
         "- Intervals: 95% Student t-intervals over seeds, mean +- t(0.975, k-1) s / sqrt(k) of the final evaluations "
         "(k seeds). Steps to connect averages the seeds with at least one successful test episode. A cell without an "
         "interval has one seed.",
+        *_gap_bullet(planner, episodes, planner_path, target),
         f"- Wall time: the grid took {total / 3600:.2f} h over {len(log)} invocation(s) ({workers}); its runs' own "
         f"wall times add up to {run_wall / 3600:.2f} h (the median per run is in the table).",
         "",
@@ -142,7 +212,7 @@ def write_results_md(out_dir: str | Path, path: str | Path = "docs/RESULTS.md") 
         values = {**entry["hyperparams"], **entry["env_kwargs"]}
         text = ", ".join(f"`{k}={v!r}`" for k, v in sorted(values.items())) or "(defaults)"
         lines.append(f"| {method_name(algo, label)} | {entry['source']} | n_envs={entry['n_envs']}; {text} |")
-    lines += ["", "## Final evaluation", "", markdown_summary(summary), "", "## Figures", ""]
+    lines += ["", "## Final evaluation", "", markdown_summary(summary, gaps), "", "## Figures", ""]
     for fig, caption, _ in FIGURES:
         if (out / fig).is_file():
             lines += [f"### {caption}", "", f"![{caption}]({(rel / fig).as_posix()})", ""]
