@@ -19,6 +19,7 @@ from uav_cluster.planner import (
     exhaustive_formation,
     goal_actions,
     minimum_spanning_tree_edges,
+    moves_lower_bound,
     plan_episodes,
     round_to_lattice,
     solve_tree_formations,
@@ -211,6 +212,19 @@ def test_lower_bound_never_exceeds_achieved_steps():
             obs = sim.set_positions(sim.positions[done], np.flatnonzero(done))
     assert (first > 0).sum() >= 20
     assert np.all(planned.lower_bound_steps[first > 0] <= first[first > 0])
+
+
+def test_moves_bound_counts_the_l1_length_of_a_gap():
+    """Along an axis the moves bound is the Euclidean one; across a diagonal the six moves need sqrt(3) times longer."""
+    axis = np.array([[[0.0, 0.0, 0.0], [50.0, 0.0, 0.0]]])
+    assert moves_lower_bound(axis, 30.0, 2.0)[0] == 5  # (50 - 30) / (2 * 2)
+    side = 60.0 / math.sqrt(3.0)  # a 60 m diagonal gap: the closest point of the 30 m ball to 0 in L1 is the diagonal
+    diagonal = np.array([[[0.0, 0.0, 0.0], [side, side, side]]])
+    assert bottleneck_lower_bound(diagonal, 30.0, 2.0)[0] == pytest.approx(7.5)
+    assert moves_lower_bound(diagonal, 30.0, 2.0)[0] == math.ceil(math.sqrt(3.0) * 30.0 / 4.0)  # 13 moves, not 8
+    starts = _starts(8, 50, seed=51)
+    euclidean = np.maximum(1, np.ceil(bottleneck_lower_bound(starts, 30.0, 2.0) - 1e-9))
+    assert np.all(moves_lower_bound(starts, 30.0, 2.0) >= euclidean)
 
 
 def test_lower_bound_is_tight_for_two_uavs():

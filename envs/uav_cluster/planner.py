@@ -36,12 +36,13 @@ episode, the one that connects first; :class:`FlyToNavigator`'s own flight is on
 the planner is never slower than it. Without disturbances the simulator is deterministic, so
 the evaluation flies exactly what the planner chose.
 
-**Lower bound.** In every connected formation some link crosses every cut of the UAVs, and each
+**Lower bounds.** In every connected formation some link crosses every cut of the UAVs, and each
 end of it moved at most ``v_max t``; so ``t >= (lambda - d) / (2 v_max)``, with ``lambda`` the
 longest edge of the start's minimum spanning tree (the largest cut distance). This holds for
-every policy in every action mode, since one step moves a UAV at most ``v_max dt``. It is cheap
-and can be loose by up to a factor of about two (three UAVs on a line); with the planner's own
-steps it brackets each episode's optimum.
+every policy in every action mode, since one step moves a UAV at most ``v_max dt``. For discrete
+moves a UAV's displacement lies in an L1 ball, which makes a diagonal gap up to sqrt(3) times
+longer to close: :func:`moves_lower_bound` is the same cut argument with that length. With the
+planner's own steps the bound brackets each episode's optimum.
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ __all__ = [
     "bottleneck_lower_bound",
     "exhaustive_formation",
     "minimum_spanning_tree_edges",
+    "moves_lower_bound",
     "plan_episodes",
     "round_to_lattice",
     "solve_tree_formations",
@@ -157,6 +159,64 @@ def bottleneck_lower_bound(positions: np.ndarray, link_range: float, speed: floa
     :return: seconds, (...,)
     """
     return np.maximum(0.0, (_longest_mst_edge(positions) - link_range) / (2.0 * speed))
+
+
+def _l1_ball_distance(vectors: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Euclidean distance of each vector (..., 3) from the L1 ball of ``radius`` (...,), by projecting onto it."""
+    a = np.abs(vectors)
+    inside = a.sum(axis=-1) <= radius
+    # The projection of a onto {x >= 0, sum x = r} is max(a - theta, 0) for the theta that makes it sum to r.
+    ranked = -np.sort(-a, axis=-1)
+    cumulative = np.cumsum(ranked, axis=-1)
+    k = np.arange(1, 4)
+    thetas = (cumulative - radius[..., None]) / k
+    valid = ranked > thetas
+    count = valid.sum(axis=-1, keepdims=True)  # the largest k with ranked_k > theta_k
+    theta = np.take_along_axis(thetas, np.maximum(count - 1, 0), axis=-1)
+    projected = np.maximum(a - theta, 0.0)
+    distance = np.sqrt(((a - projected) ** 2).sum(axis=-1))
+    return np.where(inside, 0.0, distance)
+
+
+def moves_lower_bound(positions: np.ndarray, link_range: float, step_length: float) -> np.ndarray:
+    """
+    A lower bound on the steps any policy of discrete moves needs to connect UAVs that start at ``positions``.
+
+    In k moves of length ``step_length`` along the axes a UAV's displacement lies in the L1 ball of radius
+    ``k * step_length``, so the ends of a link (i, j) need ``k >= r_ij / (2 step_length)``, where r_ij is the least
+    L1 length of a change of ``p_i - p_j`` that brings it within ``link_range`` (a diagonal gap costs up to sqrt(3)
+    times its Euclidean length). Every cut must be crossed by a link, so the bound is the longest edge of the
+    minimum spanning tree under r, in whole steps (at least 1). It is never below :func:`bottleneck_lower_bound`.
+
+    :param positions: start positions, (E, n, 3), metres
+    :param link_range: d in metres
+    :param step_length: v_max dt in metres
+    :return: steps, (E,) int
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    n = p.shape[-2]
+    gaps = p[..., :, None, :] - p[..., None, :, :]  # (E, n, n, 3)
+    low = np.zeros(gaps.shape[:-1])
+    high = np.abs(gaps).sum(axis=-1)  # moving the whole gap always suffices
+    for _ in range(60):  # bisection on r: the distance from the L1 ball of radius r falls as r grows
+        middle = 0.5 * (low + high)
+        reached = _l1_ball_distance(gaps, middle) <= link_range
+        high = np.where(reached, middle, high)
+        low = np.where(reached, low, middle)
+    # The bottleneck of a minimum spanning tree under r (Prim's algorithm on the weights).
+    m = high.reshape(-1, n, n)
+    rows = np.arange(m.shape[0])
+    in_tree = np.zeros((m.shape[0], n), dtype=bool)
+    in_tree[:, 0] = True
+    best = m[:, 0].copy()
+    bottleneck = np.zeros(m.shape[0])
+    for _ in range(n - 1):
+        node = np.where(in_tree, np.inf, best).argmin(axis=1)
+        bottleneck = np.maximum(bottleneck, best[rows, node])
+        in_tree[rows, node] = True
+        best = np.minimum(best, m[rows, node])
+    steps = np.ceil(bottleneck / (2.0 * step_length) - _STEP_TOLERANCE)
+    return np.maximum(1, steps).astype(np.int64).reshape(p.shape[:-2])
 
 
 # ------------------------------------------------------------------------------------ the SOCP
@@ -542,6 +602,8 @@ def plan_episodes(
 
     candidates = _candidate_trees(p, fly_trees)
     lower = _steps_of(bottleneck_lower_bound(p, d, v), dt)
+    if cfg.action_mode == "discrete":
+        lower = np.maximum(lower, moves_lower_bound(p, d, v * dt))
     if cfg.action_mode == "discrete":
         step_length = v * dt
         time, formation, tree = _best_trees(
