@@ -95,34 +95,43 @@ def _require_clarabel() -> ModuleType:
 
 def minimum_spanning_tree_edges(positions: np.ndarray) -> np.ndarray:
     """
-    The edges of the Euclidean minimum spanning tree of each set of points (Prim's algorithm,
-    vectorised over the sets; ties go to the lower index).
+    The edges of the Euclidean minimum spanning tree of each set of points (ties go to the lower index).
 
     :param positions: (..., n, 3)
     :return: (..., n - 1, 2) int64, each edge (i, j) with i < j, in lexicographic order
     """
     p = np.asarray(positions, dtype=np.float64)
     lead, n = p.shape[:-2], p.shape[-2]
-    flat = p.reshape(-1, n, 3)
-    m = flat.shape[0]
-    distances = np.sqrt(((flat[:, :, None, :] - flat[:, None, :, :]) ** 2).sum(axis=-1))  # (m, n, n)
-    rows = np.arange(m)
-    in_tree = np.zeros((m, n), dtype=bool)
-    in_tree[:, 0] = True
-    best = distances[:, 0].copy()  # distance of each node to the tree
-    parent = np.zeros((m, n), dtype=np.int64)
-    edges = np.empty((m, n - 1, 2), dtype=np.int64)
-    for k in range(n - 1):
-        node = np.where(in_tree, np.inf, best).argmin(axis=1)  # (m,)
-        edges[:, k, 0], edges[:, k, 1] = parent[rows, node], node
-        in_tree[rows, node] = True
-        closer = distances[rows, node] < best
-        best = np.where(closer, distances[rows, node], best)
-        parent = np.where(closer, node[:, None], parent)
+    edges, _ = _prim(_distances(p))
     edges.sort(axis=-1)
     order = np.lexsort((edges[..., 1], edges[..., 0]), axis=-1)
     edges = np.take_along_axis(edges, order[..., None], axis=1)
     return edges.reshape(*lead, n - 1, 2)
+
+
+def _prim(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Prim's algorithm on m symmetric weight matrices at once, (m, n, n).
+
+    :return: the tree edges (m, n - 1, 2) as (parent, child) in the order they join, and the heaviest edge (m,)
+    """
+    m, n = weights.shape[:2]
+    rows = np.arange(m)
+    in_tree = np.zeros((m, n), dtype=bool)
+    in_tree[:, 0] = True
+    best = weights[:, 0].copy()  # weight of each node's lightest edge to the tree
+    parent = np.zeros((m, n), dtype=np.int64)
+    edges = np.empty((m, n - 1, 2), dtype=np.int64)
+    heaviest = np.zeros(m)
+    for k in range(n - 1):
+        node = np.where(in_tree, np.inf, best).argmin(axis=1)  # (m,)
+        edges[:, k, 0], edges[:, k, 1] = parent[rows, node], node
+        heaviest = np.maximum(heaviest, best[rows, node])
+        in_tree[rows, node] = True
+        closer = weights[rows, node] < best
+        best = np.where(closer, weights[rows, node], best)
+        parent = np.where(closer, node[:, None], parent)
+    return edges, heaviest
 
 
 def _canonical(edges: np.ndarray) -> np.ndarray:
@@ -136,13 +145,11 @@ def _star(n: int, centre: int) -> np.ndarray:
     return _canonical(np.stack([np.full(n - 1, centre), others], axis=-1))
 
 
-def _longest_mst_edge(positions: np.ndarray) -> np.ndarray:
-    """Length of the longest edge of each set's minimum spanning tree, (...,)."""
+def _distances(positions: np.ndarray) -> np.ndarray:
+    """Pairwise Euclidean distances of each set of points, (..., n, 3) -> (m, n, n) with the sets flattened."""
     p = np.asarray(positions, dtype=np.float64)
-    edges = minimum_spanning_tree_edges(p)
-    ends_i = np.take_along_axis(p, edges[..., 0:1].repeat(3, axis=-1), axis=-2)
-    ends_j = np.take_along_axis(p, edges[..., 1:2].repeat(3, axis=-1), axis=-2)
-    return np.sqrt(((ends_i - ends_j) ** 2).sum(axis=-1)).max(axis=-1)
+    flat = p.reshape(-1, *p.shape[-2:])
+    return np.sqrt(((flat[:, :, None, :] - flat[:, None, :, :]) ** 2).sum(axis=-1))
 
 
 def bottleneck_lower_bound(positions: np.ndarray, link_range: float, speed: float) -> np.ndarray:
@@ -158,7 +165,9 @@ def bottleneck_lower_bound(positions: np.ndarray, link_range: float, speed: floa
     :param speed: v_max in m/s
     :return: seconds, (...,)
     """
-    return np.maximum(0.0, (_longest_mst_edge(positions) - link_range) / (2.0 * speed))
+    p = np.asarray(positions, dtype=np.float64)
+    _, longest = _prim(_distances(p))
+    return np.maximum(0.0, (longest.reshape(p.shape[:-2]) - link_range) / (2.0 * speed))
 
 
 def _l1_ball_distance(vectors: np.ndarray, radius: np.ndarray) -> np.ndarray:
@@ -203,18 +212,7 @@ def moves_lower_bound(positions: np.ndarray, link_range: float, step_length: flo
         reached = _l1_ball_distance(gaps, middle) <= link_range
         high = np.where(reached, middle, high)
         low = np.where(reached, low, middle)
-    # The bottleneck of a minimum spanning tree under r (Prim's algorithm on the weights).
-    m = high.reshape(-1, n, n)
-    rows = np.arange(m.shape[0])
-    in_tree = np.zeros((m.shape[0], n), dtype=bool)
-    in_tree[:, 0] = True
-    best = m[:, 0].copy()
-    bottleneck = np.zeros(m.shape[0])
-    for _ in range(n - 1):
-        node = np.where(in_tree, np.inf, best).argmin(axis=1)
-        bottleneck = np.maximum(bottleneck, best[rows, node])
-        in_tree[rows, node] = True
-        best = np.minimum(best, m[rows, node])
+    _, bottleneck = _prim(high.reshape(-1, n, n))  # the longest edge of the minimum spanning tree under r
     steps = np.ceil(bottleneck / (2.0 * step_length) - _STEP_TOLERANCE)
     return np.maximum(1, steps).astype(np.int64).reshape(p.shape[:-2])
 
