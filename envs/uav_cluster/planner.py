@@ -48,16 +48,17 @@ planner's own steps the bound brackets each episode's optimum.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from itertools import product
 from types import ModuleType
 from typing import Literal, NamedTuple
 
 import numpy as np
-from gymnasium import spaces
 
-from uav_cluster.config import N_DISCRETE_ACTIONS, ClusterConfig
+from uav_cluster.config import ClusterConfig
 from uav_cluster.controllers import FlyToNavigator
 from uav_cluster.evaluation import PrivilegedController
+from uav_cluster.gym_env import action_space
 from uav_cluster.sim import ClusterSim
 
 __all__ = [
@@ -516,7 +517,7 @@ class PlannedEpisodes(NamedTuple):
     planned_time: np.ndarray  # (E,) seconds: the best formation's time, plain or with margins (see plan_episodes)
     guaranteed_steps: np.ndarray  # (E,) int: the step by which the planned formation is reached
     relaxed_steps: np.ndarray  # (E,) int: discrete moves: the L1 relaxation on the chosen tree; else = guaranteed
-    lower_bound_steps: np.ndarray  # (E,) int: no policy connects earlier (bottleneck bound)
+    lower_bound_steps: np.ndarray  # (E,) int: no policy connects earlier (bottleneck bound; for discrete moves, the L1 one)
     fly_to_steps: np.ndarray  # (E,) int: FlyToNavigator's steps, -1 where it does not connect
     fly_to_actions: np.ndarray  # (max_steps, E, n) or (max_steps, E, n, 3): FlyToNavigator's flight, to replay
     trees: np.ndarray  # (E, n - 1, 2): the tree of the best formation
@@ -576,34 +577,15 @@ def plan_episodes(
     v, dt, d, h = config.v_max, config.dt, config.link_range, config.half_extent
 
     # FlyToNavigator's flight: its steps, actions and the formation it first connects in.
-    sim = ClusterSim(cfg, n_episodes)
-    obs = sim.set_positions(p)
-    fly_to = FlyToNavigator(_joint_action_space(cfg), action_mode=None if cfg.action_mode == "discrete" else cfg.action_mode)
-    fly_steps = np.full(n_episodes, -1, dtype=np.int64)
-    fly_formation = p.copy()
-    actions_log = []
-    running = np.ones(n_episodes, dtype=bool)
-    for _ in range(cfg.max_steps):
-        actions, _ = fly_to.predict(obs)
-        actions_log.append(actions)
-        result = sim.step(actions)
-        done = result.terminated | result.truncated
-        hit = running & done & result.success
-        fly_steps[hit] = result.steps[hit]
-        fly_formation[hit] = sim.positions[hit]
-        running &= ~done
-        if not running.any():
-            break
-        obs = _restart(sim, done) if done.any() else result.observations
-    fly_actions = np.stack(actions_log)
+    fly_to = FlyToNavigator(action_space(cfg), action_mode=None if cfg.action_mode == "discrete" else cfg.action_mode)
+    fly_steps, fly_formation, fly_actions = _fly(cfg, p, lambda sim, obs: fly_to.predict(obs)[0])
     fly_trees = minimum_spanning_tree_edges(fly_formation)
 
     candidates = _candidate_trees(p, fly_trees)
     lower = _steps_of(bottleneck_lower_bound(p, d, v), dt)
     if cfg.action_mode == "discrete":
-        lower = np.maximum(lower, moves_lower_bound(p, d, v * dt))
-    if cfg.action_mode == "discrete":
         step_length = v * dt
+        lower = np.maximum(lower, moves_lower_bound(p, d, step_length))
         time, formation, tree = _best_trees(
             p, candidates, v, d - 2 * step_length, h - step_length, "l1", improve_from, max_rounds
         )
@@ -624,7 +606,7 @@ def plan_episodes(
         goal_sets = [formation]
         kind = "formation"
 
-    flown = [_fly(cfg, p, goals) for goals in goal_sets]
+    flown = [_fly(cfg, p, _towards(goals))[0] for goals in goal_sets]
     best_steps = np.full(n_episodes, -1, dtype=np.int64)
     chosen_kind = np.full(n_episodes, "fly_to", dtype=object)
     goals_out = fly_formation.copy()
@@ -645,12 +627,6 @@ def plan_episodes(
         fly_to_actions=fly_actions,
         trees=tree,
     )
-
-
-def _joint_action_space(config: ClusterConfig) -> spaces.Space:
-    if config.action_mode == "discrete":
-        return spaces.MultiDiscrete([N_DISCRETE_ACTIONS] * config.n_uavs)
-    return spaces.Box(-1.0, 1.0, (config.n_uavs, 3), dtype=np.float32)
 
 
 def goal_actions(positions: np.ndarray, goals: np.ndarray, config: ClusterConfig) -> np.ndarray:
@@ -686,21 +662,37 @@ def goal_actions(positions: np.ndarray, goals: np.ndarray, config: ClusterConfig
     return np.clip(polar, -1.0, 1.0).astype(np.float32)
 
 
-def _fly(config: ClusterConfig, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
-    """Steps to connect of each episode flown to its goals (-1 where it does not connect)."""
+def _fly(
+    config: ClusterConfig, starts: np.ndarray, act: Callable[[ClusterSim, np.ndarray], np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Fly every episode from its start with ``act(sim, observations) -> actions`` until each has ended once.
+
+    :return: each episode's steps to connect (-1 where it does not), its positions when it connected (its start
+        where it did not), and the actions of every step, (steps, E, ...)
+    """
     sim = ClusterSim(config, starts.shape[0])
-    sim.set_positions(starts)
+    obs = sim.set_positions(starts)
     steps = np.full(starts.shape[0], -1, dtype=np.int64)
+    formations = starts.copy()
+    log = []
     running = np.ones(starts.shape[0], dtype=bool)
     while running.any():
-        result = sim.step(goal_actions(sim.positions, goals, config))
+        actions = act(sim, obs)
+        log.append(actions)
+        result = sim.step(actions)
         done = result.terminated | result.truncated
         hit = running & done & result.success
         steps[hit] = result.steps[hit]
+        formations[hit] = sim.positions[hit]
         running &= ~done
-        if done.any() and running.any():
-            _restart(sim, done)
-    return steps
+        obs = _restart(sim, done) if done.any() and running.any() else result.observations
+    return steps, formations, np.stack(log)
+
+
+def _towards(goals: np.ndarray) -> Callable[[ClusterSim, np.ndarray], np.ndarray]:
+    """The actions of :func:`goal_actions` for :func:`_fly`."""
+    return lambda sim, obs: goal_actions(sim.positions, goals, sim.config)
 
 
 def _restart(sim: ClusterSim, done: np.ndarray) -> np.ndarray:
