@@ -225,6 +225,7 @@ def test_t_interval():
 
 def test_learn_benchmark_prints_tables(tmp_path, capsys):
     from sb3_demaddpg.experiments import learn
+
     argv = ["--algos", "maddpg", "--seeds", "0", "1", "--n", "3", "--budget", "64", "--eval-interval", "32"]
     argv += ["--eval-episodes", "5", "--workers", "1", "--out", str(tmp_path), "--label", "tiny", "--set", "n_envs=4"]
     text = learn.main([*argv, "--set", "learning_starts=16", "--set", "max_steps=10", "--plot", str(tmp_path / "c.png")])

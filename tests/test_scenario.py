@@ -39,7 +39,7 @@ class DrawAtReset(Disturbance):
     def __init__(self, num_clusters: int) -> None:
         self.draws = np.full(num_clusters, np.nan)
 
-    def reset(self, indices: np.ndarray, generators) -> None:
+    def reset(self, indices: np.ndarray, generators, positions: np.ndarray) -> None:
         self.draws[indices] = [rng.random() for rng in generators]
 
 

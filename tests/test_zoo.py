@@ -295,6 +295,7 @@ def test_two_workers_tune_one_journal_study(tmp_path: Path) -> None:
 
 def test_tune_benchmark_runs_the_same_candidates_for_both_algorithms(tmp_path: Path) -> None:
     from sb3_demaddpg.experiments import tune
+
     second = list(tune.CANDIDATES)[1]
     changes = ", ".join(f"{k}={v}" for k, v in tune.CANDIDATES[second].items())
     argv = ["--budget", "128", "--eval-interval", "64", "--eval-episodes", "4", "--candidates", "defaults", second]

@@ -71,10 +71,24 @@ from uav_cluster.controllers import FlyToNavigator, RandomController
 from uav_cluster.evaluation import ClusterEvaluation, PrivilegedController, evaluate_cluster
 from uav_cluster.gym_env import UAVClusterEnv
 from uav_cluster.planner import CentralPlanner
-from uav_cluster.scenario import ConnectOnce, Disturbance, LinkDropout, Observation, ObservationLayout, OwnPosition, Task
+from uav_cluster.scenario import (
+    ConnectOnce,
+    Disturbance,
+    HoldNetwork,
+    Jammer,
+    LinkDropout,
+    NeighbourSensing,
+    Observation,
+    ObservationLayout,
+    OwnPosition,
+    Task,
+    UAVLoss,
+)
 from uav_cluster.sim import ClusterSim, ClusterStep, StepResult
+from uav_cluster.tasks import TASKS, task_config
 
 __all__ = [
+    "TASKS",
     "CentralPlanner",
     "ClusterConfig",
     "ClusterEvaluation",
@@ -83,7 +97,10 @@ __all__ = [
     "ConnectOnce",
     "Disturbance",
     "FlyToNavigator",
+    "HoldNetwork",
+    "Jammer",
     "LinkDropout",
+    "NeighbourSensing",
     "Observation",
     "ObservationLayout",
     "OwnPosition",
@@ -93,12 +110,13 @@ __all__ = [
     "StepResult",
     "Task",
     "UAVClusterEnv",
+    "UAVLoss",
     "evaluate_cluster",
     "make_config",
+    "task_config",
 ]
 
-_IDS = {"UAVCluster-v0": {"boundary": "rebound"}, "UAVClusterTest-v0": {"boundary": "fail"}}
-for _env_id, _kwargs in _IDS.items():
+for _env_id, _kwargs in TASKS.items():
     if _env_id not in gym.registry:
         # No max_episode_steps: ClusterConfig.max_steps alone truncates.
         gym.register(id=_env_id, entry_point="uav_cluster.gym_env:UAVClusterEnv", kwargs=_kwargs)

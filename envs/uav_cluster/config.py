@@ -9,6 +9,8 @@ import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal, get_args
 
+import numpy as np
+
 from uav_cluster.radio import RadioModel
 
 __all__ = ["ClusterConfig", "RadioModel", "make_config"]
@@ -18,6 +20,8 @@ BoundaryMode = Literal["rebound", "fail"]
 ConnectivityTarget = Literal["connected", "biconnected"]
 ObservationUnits = Literal["normalized", "metres"]
 ShapingMode = Literal["progress", "paper"]
+TaskKind = Literal["connect", "hold"]
+ObservationKind = Literal["own", "neighbours"]
 
 #: Number of discrete moves: +x, -x, +y, -y, +z, -z of the cluster frame at v_max.
 N_DISCRETE_ACTIONS = 6
@@ -28,6 +32,10 @@ MIN_UAVS, MAX_UAVS = 2, 128
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 def _is_vector3(value: Any) -> bool:
@@ -81,6 +89,31 @@ class ClusterConfig:
     :param navigator_position: the navigator's world (NED) position p_o(t0) in metres
     :param observation_units: ``"normalized"`` (positions divided by half the cube, in [-1, 1])
         or ``"metres"``
+    :param task: ``"connect"``: the paper's, reach the target once (the episode ends there);
+        ``"hold"``: keep the alive UAVs' network at the target until the horizon ``max_steps``
+        (a truncation), ``r_hold`` per step held; success is the target met at the horizon
+    :param observation: ``"own"``: the paper's, a UAV's own position; ``"neighbours"``: also its
+        received interference, its alive flag and up to ``neighbour_slots`` neighbours it has a
+        link to, nearest first, as relative positions with a presence mask
+        (:class:`uav_cluster.scenario.NeighbourSensing`)
+    :param neighbour_slots: K, the neighbour slots of ``observation="neighbours"`` (an int >= 0)
+    :param separation: minimum separation in metres (0: none), below the link range. Two alive
+        UAVs closer than it after a step collide: ``r_sep`` each in the training env
+        (``boundary="rebound"``), the end of the episode as a failure in the test env
+        (``boundary="fail"``). A pair that starts closer is exempt until it first separates
+    :param r_sep: added to the local reward of a UAV that collides (<= 0)
+    :param r_hold: global reward of each step in which the target is met, ``task="hold"`` (>= 0)
+    :param jammer_power_w: transmit power of a jammer in watts (0: no jammer). It interferes
+        through the Friis loss of ``comm_range``'s radio (a RadioModel, or the default radio with
+        the noise power that gives that range); a link is up where the SINR clears the
+        threshold at both ends
+    :param jammer_window: (first, last) step: the jammer is placed per episode at
+        ``p_o(t0) + v_o t_j + o``, t_j = ``dt`` times a step drawn uniformly in the window,
+        ``|o| <= jammer_offset``; in the cluster frame it drifts along -x at ``|v_o|``
+    :param jammer_offset: r, the radius of the offset o in metres (>= 0)
+    :param losses: UAVs lost per episode (0 .. n_uavs - 2), drawn from the disturbance stream
+        with their steps uniform in ``loss_window``; a loss applies at the start of its step
+    :param loss_window: (first, last) step of the losses, 1 <= first <= last <= max_steps
     """
 
     n_uavs: int = 8
@@ -102,12 +135,24 @@ class ClusterConfig:
     navigator_velocity: tuple[float, float, float] = (2.0, 1.0, -0.5)
     navigator_position: tuple[float, float, float] = (0.0, 0.0, -100.0)
     observation_units: ObservationUnits = "normalized"
+    task: TaskKind = "connect"
+    observation: ObservationKind = "own"
+    neighbour_slots: int = 4
+    separation: float = 0.0
+    r_sep: float = -10.0
+    r_hold: float = 1.0
+    jammer_power_w: float = 0.0
+    jammer_window: tuple[int, int] = (10, 40)
+    jammer_offset: float = 10.0
+    losses: int = 0
+    loss_window: tuple[int, int] = (40, 120)
 
     def __post_init__(self) -> None:
         self._check_geometry()
         self._check_modes()
         self._check_rewards()
         self._check_navigator()
+        self._check_disturbances()
 
     def _fail(self, name: str, allowed: str) -> None:
         raise ValueError(f"ClusterConfig.{name} must be {allowed}, got {getattr(self, name)!r}")
@@ -139,6 +184,8 @@ class ClusterConfig:
             ("connectivity", ConnectivityTarget),
             ("observation_units", ObservationUnits),
             ("shaping", ShapingMode),
+            ("task", TaskKind),
+            ("observation", ObservationKind),
         ):
             if getattr(self, name) not in get_args(mode_type):
                 self._fail(name, "one of " + ", ".join(repr(m) for m in get_args(mode_type)))
@@ -162,6 +209,10 @@ class ClusterConfig:
             self._fail("r2", "a finite number >= 0")
         if not (_is_number(self.r_c) and self.r_c <= 0):
             self._fail("r_c", "a finite number <= 0 (a punishment, added as in eq. 20)")
+        if not (_is_number(self.r_sep) and self.r_sep <= 0):
+            self._fail("r_sep", "a finite number <= 0 (a punishment for a collision)")
+        if not (_is_number(self.r_hold) and self.r_hold >= 0):
+            self._fail("r_hold", "a finite number >= 0")
 
     def _check_navigator(self) -> None:
         """The navigator's velocity and position, stored as tuples of floats."""
@@ -175,6 +226,46 @@ class ClusterConfig:
             self._fail("navigator_velocity", "non-zero (the cluster frame's x axis is its direction)")
         if math.hypot(self.navigator_velocity[0], self.navigator_velocity[1]) <= 1e-9 * speed:
             self._fail("navigator_velocity", "not vertical (|beta| < pi/2), so that the heading is defined")
+
+    def _check_disturbances(self) -> None:
+        """Neighbour slots, separation, the jammer and the losses."""
+        if not (_is_int(self.neighbour_slots) and self.neighbour_slots >= 0):
+            self._fail("neighbour_slots", "an int >= 0 (K, the neighbour slots of observation='neighbours')")
+        if not (_is_number(self.separation) and 0.0 <= self.separation < self.link_range):
+            self._fail("separation", f"a finite number in [0, {self.link_range:.6g}) m, below the link range")
+        if not (_is_number(self.jammer_power_w) and self.jammer_power_w >= 0):
+            self._fail("jammer_power_w", "a finite number >= 0 (watts; 0: no jammer)")
+        if not (_is_number(self.jammer_offset) and self.jammer_offset >= 0):
+            self._fail("jammer_offset", "a finite number >= 0 (metres)")
+        for name in ("jammer_window", "loss_window"):
+            object.__setattr__(self, name, self._window(name))
+        if not (_is_int(self.losses) and 0 <= self.losses <= self.n_uavs - 2):
+            self._fail("losses", f"an int in [0, n_uavs - 2] = [0, {self.n_uavs - 2}], so that two UAVs survive")
+        first, last = self.loss_window
+        if self.losses and first < 1:
+            self._fail("loss_window", "a (first, last) step window with first >= 1 (a loss applies at the start of a step)")
+        if self.losses and last > self.max_steps:
+            raise ValueError(
+                f"ClusterConfig.max_steps ({self.max_steps}), the horizon, must be at least the last step of "
+                f"loss_window {self.loss_window}"
+            )
+
+    def _window(self, name: str) -> tuple[int, int]:
+        value = getattr(self, name)
+        try:
+            first, last = value
+        except (TypeError, ValueError):
+            self._fail(name, "a pair (first, last) of ints with 0 <= first <= last")
+        if not (_is_int(first) and _is_int(last) and 0 <= first <= last):
+            self._fail(name, "a pair (first, last) of ints with 0 <= first <= last")
+        return int(first), int(last)
+
+    @property
+    def radio(self) -> RadioModel:
+        """The radio of the SINR links: ``comm_range`` if it is a RadioModel, else the default radio with that range."""
+        if isinstance(self.comm_range, RadioModel):
+            return self.comm_range
+        return RadioModel.with_range(float(self.comm_range))
 
     @property
     def half_extent(self) -> float:

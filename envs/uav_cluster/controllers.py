@@ -1,7 +1,9 @@
 """Scripted reference policies with SB3's ``predict`` signature.
 
-Both work on one joint observation ``(n, 3)`` or a batch ``(B, n, 3)``, so SB3's
-``evaluate_policy`` and :func:`uav_cluster.evaluation.evaluate_cluster` run them unchanged.
+Both work on one joint observation ``(n, obs_dim)`` or a batch ``(B, n, obs_dim)``, so SB3's
+``evaluate_policy`` and :func:`uav_cluster.evaluation.evaluate_cluster` run them unchanged. They read
+the first three features of a row, the UAV's position relative to the navigator, with which every
+observation of the cluster starts.
 """
 
 from __future__ import annotations
@@ -39,9 +41,12 @@ class _Controller:
         single = obs.ndim == 2
         if single:
             obs = obs[None]
-        if obs.ndim != 3 or obs.shape[1:] != (self.n_uavs, 3):
-            raise ValueError(f"observation must have shape ({self.n_uavs}, 3) or (batch, {self.n_uavs}, 3), got {obs.shape}")
-        return obs, single
+        if obs.ndim != 3 or obs.shape[1] != self.n_uavs or obs.shape[2] < 3:
+            raise ValueError(
+                f"observation must have shape ({self.n_uavs}, obs_dim) or (batch, {self.n_uavs}, obs_dim) with obs_dim >= 3, "
+                f"got {obs.shape}"
+            )
+        return obs[:, :, :3], single
 
     def _actions(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         raise NotImplementedError

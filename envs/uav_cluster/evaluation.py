@@ -62,8 +62,8 @@ class ClusterEvaluation(NamedTuple):
     """Metrics of a set of test episodes (per-episode arrays have one entry per episode)."""
 
     n_episodes: int
-    success_rate: float  # fraction of episodes that reached the target without a boundary failure
-    mean_steps_to_connect: float  # mean length of the successful episodes (paper Fig. 8); NaN if none
+    success_rate: float  # fraction of successful episodes (the task's success: target reached, or held at the horizon)
+    mean_steps_to_connect: float  # mean first step at which the target was met, over successful episodes (Fig. 8)
     exceed_rate: float  # fraction of episodes in which some UAV tried to leave the state space
     mean_team_return: float  # mean undiscounted team return (global + sum of local rewards)
     std_team_return: float
@@ -71,6 +71,13 @@ class ClusterEvaluation(NamedTuple):
     steps: np.ndarray  # (episodes,) int: episode lengths
     exceeded: np.ndarray  # (episodes,) bool
     team_return: np.ndarray  # (episodes,) float
+    collision_rate: float = 0.0  # fraction of episodes in which two UAVs came closer than the separation
+    mean_held_fraction: float = 0.0  # mean of held_fraction
+    mean_distance_flown: float = 0.0  # mean of distance_flown, metres
+    connect_steps: np.ndarray = np.zeros(0, dtype=np.int64)  # (episodes,) first step the target was met, -1 never
+    held_fraction: np.ndarray = np.zeros(0)  # (episodes,) steps at the target from the first one on, over those steps
+    distance_flown: np.ndarray = np.zeros(0)  # (episodes,) world-frame distance per UAV, metres
+    collided: np.ndarray = np.zeros(0, dtype=bool)  # (episodes,)
 
     def summary(self) -> dict[str, float]:
         """The scalar metrics as a dict."""
@@ -81,6 +88,9 @@ class ClusterEvaluation(NamedTuple):
             "exceed_rate": self.exceed_rate,
             "mean_team_return": self.mean_team_return,
             "std_team_return": self.std_team_return,
+            "collision_rate": self.collision_rate,
+            "mean_held_fraction": self.mean_held_fraction,
+            "mean_distance_flown": self.mean_distance_flown,
         }
 
 
@@ -98,10 +108,15 @@ def evaluate_cluster(
 
     The episodes are the paper's test environment (``boundary="fail"``) unless ``boundary`` is
     given. Episode k starts from seed ``seed + k``, so two policies evaluated with the same seed
-    face the same initial placements. The policy is called as
+    face the same initial placements (and the same jammers and losses). The policy is called as
     ``policy.predict(obs, state=..., episode_start=..., deterministic=...)`` with ``obs`` of
-    shape (batch, n, 3) and must return actions of shape (batch, n) or (batch, n, 3). A
+    shape (batch, n, obs_dim) and must return actions of shape (batch, n) or (batch, n, 3). A
     :class:`PrivilegedController` is shown the simulator instead (its ``begin`` and ``act``).
+
+    Besides success and steps to connect: the fraction of steps held at the target from the first
+    step it was met (0 where it never was), the world-frame distance each UAV flew (mean per UAV;
+    informative for continuous actions only, as discrete moves always fly at v_max), and the
+    collision rate.
 
     :param policy: a model, policy or controller with SB3's ``predict``, or a privileged controller
     :param n_episodes: number of episodes
@@ -124,6 +139,10 @@ def evaluate_cluster(
     steps = np.zeros(n_episodes, dtype=np.int64)
     exceeded = np.zeros(n_episodes, dtype=bool)
     team_return = np.zeros(n_episodes)
+    connect_steps = np.full(n_episodes, -1, dtype=np.int64)
+    held_steps = np.zeros(n_episodes, dtype=np.int64)
+    distance = np.zeros(n_episodes)
+    collided = np.zeros(n_episodes, dtype=bool)
     for start in range(0, n_episodes, batch):
         count = min(batch, n_episodes - start)
         episodes = slice(start, start + count)
@@ -136,6 +155,10 @@ def evaluate_cluster(
         state = None
         ret = np.zeros(count)
         hit = np.zeros(count, dtype=bool)
+        first = np.full(count, -1, dtype=np.int64)
+        held = np.zeros(count, dtype=np.int64)
+        flown = np.zeros(count)
+        crash = np.zeros(count, dtype=bool)
         while running.any():
             if isinstance(policy, PrivilegedController):
                 actions = policy.act(sim)
@@ -144,6 +167,11 @@ def evaluate_cluster(
             result = sim.step(np.asarray(actions).reshape(sim.action_shape))
             ret += np.where(running, result.global_reward + result.local_rewards.sum(axis=1), 0.0)
             hit |= running & result.exceeded.any(axis=1)
+            crash |= running & result.collided.any(axis=1)
+            flown += np.where(running, sim.distance_flown().sum(axis=1), 0.0)
+            met = running & result.target_met & ~result.boundary_failure & ~result.collision_failure
+            first = np.where(met & (first < 0), result.steps, first)
+            held += met
             done = result.terminated | result.truncated
             finished = running & done
             success[episodes][finished] = result.success[finished]
@@ -156,12 +184,18 @@ def evaluate_cluster(
                 obs = sim.reset(indices=np.flatnonzero(done))
         team_return[episodes] = ret
         exceeded[episodes] = hit
+        connect_steps[episodes] = first
+        held_steps[episodes] = held
+        distance[episodes] = flown / cfg.n_uavs
+        collided[episodes] = crash
 
     n_success = int(success.sum())
+    connected_for = steps - connect_steps + 1  # steps from the first at the target to the end, inclusive
+    held_fraction = np.where(connect_steps > 0, held_steps / np.maximum(connected_for, 1), 0.0)
     return ClusterEvaluation(
         n_episodes=n_episodes,
         success_rate=float(success.mean()),
-        mean_steps_to_connect=float(steps[success].mean()) if n_success else math.nan,
+        mean_steps_to_connect=float(connect_steps[success].mean()) if n_success else math.nan,
         exceed_rate=float(exceeded.mean()),
         mean_team_return=float(team_return.mean()),
         std_team_return=float(team_return.std()),
@@ -169,6 +203,13 @@ def evaluate_cluster(
         steps=steps,
         exceeded=exceeded,
         team_return=team_return,
+        collision_rate=float(collided.mean()),
+        mean_held_fraction=float(held_fraction.mean()),
+        mean_distance_flown=float(distance.mean()),
+        connect_steps=connect_steps,
+        held_fraction=held_fraction,
+        distance_flown=distance,
+        collided=collided,
     )
 
 

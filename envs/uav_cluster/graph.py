@@ -90,9 +90,19 @@ def squared_distances_bl(positions_bl: np.ndarray) -> np.ndarray:
 
 def adjacency_bl(positions_bl: np.ndarray, link_range: float) -> np.ndarray:
     """Adjacency (eq. 11) of batch-last positions (3, n, M), shape (n, n, M)."""
-    adj = squared_distances_bl(positions_bl) <= link_range * link_range
-    adj &= _off_diagonal(positions_bl.shape[1])
+    return adjacency_from_squared_bl(squared_distances_bl(positions_bl), link_range)
+
+
+def adjacency_from_squared_bl(squared_bl: np.ndarray, link_range: float) -> np.ndarray:
+    """Adjacency (eq. 11) from batch-last squared distances (n, n, M)."""
+    adj = squared_bl <= link_range * link_range
+    adj &= _off_diagonal(squared_bl.shape[0])
     return adj
+
+
+def off_diagonal(n: int) -> np.ndarray:
+    """(n, n, 1) read-only mask that is False on the diagonal, for batch-last pair arrays."""
+    return _off_diagonal(n)
 
 
 def closure_bl(adj_bl: np.ndarray) -> np.ndarray:

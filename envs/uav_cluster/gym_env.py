@@ -6,14 +6,15 @@
 - action: ``MultiDiscrete([6] * n)`` (``action_mode="discrete"``) or ``Box(-1, 1, (n, 3))``;
 - reward: the team total, global reward (eq. 19) + sum of the local rewards (eq. 20);
 - info: ``local_rewards`` (n,), ``global_reward``, ``is_success``, ``connected``,
-  ``n_components``, ``exceeded`` (n,), ``boundary_failure``, ``world_positions`` (n, 3),
-  ``world_velocity_commands`` (n, 3) and, on the last step of an episode,
-  ``algebraic_connectivity`` and ``biconnected``.
+  ``target_met``, ``n_components``, ``exceeded`` (n,), ``boundary_failure``, ``collided`` (n,),
+  ``collision_failure``, ``alive`` (n,), ``world_positions`` (n, 3), ``world_velocity_commands``
+  (n, 3), ``distance_flown`` (n,, metres in the world frame in this step), ``interference_db``
+  (n,) and, on the last step of an episode, ``algebraic_connectivity`` and ``biconnected``.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -36,6 +37,11 @@ def observation_space(config: ClusterConfig) -> spaces.Box:
 EPISODE_FLAGS = {"exceeded": "exceed_rate"}
 
 
+def episode_flags(config: ClusterConfig) -> dict[str, str]:
+    """The episode flags of a task: :data:`EPISODE_FLAGS`, and ``collided`` where it has a minimum separation."""
+    return {**EPISODE_FLAGS, "collided": "collision_rate"} if config.separation > 0.0 else dict(EPISODE_FLAGS)
+
+
 def declared_chart(config: ClusterConfig) -> str | None:
     """The coordinates of a cluster's Box actions for a learner: ``"spherical"`` in polar mode, else None."""
     return "spherical" if config.action_mode == "polar" else None
@@ -48,18 +54,42 @@ def action_space(config: ClusterConfig) -> spaces.MultiDiscrete | spaces.Box:
     return spaces.Box(-1.0, 1.0, shape=(config.n_uavs, 3), dtype=np.float32)
 
 
-def cluster_step_info(step: ClusterStep, world_positions: np.ndarray, world_velocities: np.ndarray) -> dict[str, Any]:
+class StepExtras(NamedTuple):
+    """What a face reads of the simulator after a step for one cluster's info."""
+
+    world_positions: np.ndarray  # (n, 3)
+    world_velocities: np.ndarray  # (n, 3)
+    distance_flown: np.ndarray  # (n,)
+    interference_db: np.ndarray  # (n,)
+
+
+def step_extras(sim: ClusterSim) -> list[StepExtras]:
+    """Every cluster's :class:`StepExtras` after a step."""
+    world_velocities = sim.world_velocity_commands()
+    return [
+        StepExtras(*row)
+        for row in zip(sim.world_positions(), world_velocities, sim.distance_flown(world_velocities), sim.interference_db)
+    ]
+
+
+def cluster_step_info(step: ClusterStep, extras: StepExtras) -> dict[str, Any]:
     """The info dict of one cluster's step."""
     info: dict[str, Any] = {
         "local_rewards": step.local_rewards,
         "global_reward": float(step.global_reward),
         "is_success": bool(step.success),
         "connected": bool(step.connected),
+        "target_met": bool(step.target_met),
         "n_components": int(step.n_components),
         "exceeded": step.exceeded,
         "boundary_failure": bool(step.boundary_failure),
-        "world_positions": world_positions,
-        "world_velocity_commands": world_velocities,
+        "collided": step.collided,
+        "collision_failure": bool(step.collision_failure),
+        "alive": step.alive,
+        "world_positions": extras.world_positions,
+        "world_velocity_commands": extras.world_velocities,
+        "distance_flown": extras.distance_flown,
+        "interference_db": extras.interference_db,
     }
     if step.metrics_computed:
         info["algebraic_connectivity"] = float(step.algebraic_connectivity)
@@ -67,9 +97,9 @@ def cluster_step_info(step: ClusterStep, world_positions: np.ndarray, world_velo
     return info
 
 
-def step_info(result: StepResult, index: int, world_positions: np.ndarray, world_velocities: np.ndarray) -> dict[str, Any]:
+def step_info(result: StepResult, index: int, extras: StepExtras) -> dict[str, Any]:
     """The info dict of cluster ``index`` of a batched step."""
-    return cluster_step_info(ClusterStep._make(field[index] for field in result), world_positions, world_velocities)
+    return cluster_step_info(ClusterStep._make(field[index] for field in result), extras)
 
 
 class UAVClusterEnv(gym.Env):
@@ -84,8 +114,6 @@ class UAVClusterEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
-    #: For a learner's logs: ``info["exceeded"]`` flags an episode in which some UAV tried to leave the cube
-    episode_flags = EPISODE_FLAGS
 
     def __init__(self, render_mode: str | None = None, config: ClusterConfig | None = None, **kwargs: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -101,6 +129,12 @@ class UAVClusterEnv(gym.Env):
     @property
     def n_uavs(self) -> int:
         return self.config.n_uavs
+
+    @property
+    def episode_flags(self) -> dict[str, str]:
+        """For a learner's logs: ``info["exceeded"]`` flags an episode in which some UAV tried to leave the cube, and
+        ``info["collided"]`` (with a minimum separation) one in which two UAVs collided."""
+        return episode_flags(self.config)
 
     @property
     def action_chart(self) -> str | None:
@@ -134,7 +168,7 @@ class UAVClusterEnv(gym.Env):
             )
         sim = self.sim
         result = sim.step_single(action)
-        info = cluster_step_info(result, sim.world_positions()[0], sim.world_velocity_commands()[0])
+        info = cluster_step_info(result, step_extras(sim)[0])
         reward = float(result.global_reward + np.add.reduce(result.local_rewards))
         self._track.append(sim.positions[0])
         if self.render_mode == "human":

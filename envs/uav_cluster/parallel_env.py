@@ -27,9 +27,9 @@ with the same seed and the same actions both produce the same transitions.
 | Number of agents | ``n_uavs`` (default 8; 2..128) |
 | Action shape | ``()`` discrete, ``(3,)`` continuous |
 | Action values | ``Discrete(6)`` / ``Box(-1, 1, (3,), float32)`` |
-| Observation shape | ``(3,)`` |
+| Observation shape | ``(3,)``; ``(5 + 4 K,)`` with ``observation="neighbours"`` (``observation_layout``) |
 | Observation values | ``Box(-1, 1, (3,), float32)`` (``observation_units="metres"``: ``Box(-h, h)``, h = half the cube) |
-| State shape | ``(3 n,)`` |
+| State shape | ``(obs_dim n,)`` |
 | State values | the joint observation (rows of all agents) flattened, same bounds |
 
 ## Observation, action, reward
@@ -54,17 +54,21 @@ Gymnasium view, global + sum of local, is ``g + sum(infos[a]["local_reward"] for
 global reward n times).
 
 ``infos[uav_i]`` after a step: ``local_reward`` (float), ``global_reward`` (float),
-``is_success`` (the target was reached without a boundary failure), ``connected``,
+``is_success`` (the target was reached without a failure), ``connected``, ``target_met``,
 ``n_components``, ``exceeded`` (this UAV tried to leave the cube in this step),
-``boundary_failure``, ``world_position`` and ``world_velocity_command`` (NED, (3,) each) and, on
+``boundary_failure``, ``collided`` (closer than ``separation`` to another UAV),
+``collision_failure``, ``alive``, ``world_position`` and ``world_velocity_command`` (NED, (3,)
+each), ``distance_flown`` (metres in the world frame in this step), ``interference_db`` and, on
 the last step of an episode, ``algebraic_connectivity`` and ``biconnected``. After ``reset``:
 ``world_position``.
 
 ## Episode end
 
-All agents leave together: when the target is reached, or a UAV hits the wall with
-``boundary="fail"`` (``terminations`` all True), or after ``max_steps`` steps (``truncations``
-all True). ``agents`` is then empty until the next ``reset``.
+All agents leave together: when the target is reached (``task="connect"``), or a UAV hits the
+wall or collides with ``boundary="fail"`` (``terminations`` all True), or after ``max_steps``
+steps (``truncations`` all True). ``agents`` is then empty until the next ``reset``. With
+``losses``, a UAV lost in a step gets reward 0 and ``terminated=True`` in that step's dicts (its
+observation is zeros with alive flag 0), and then leaves ``agents``; the others go on.
 
 ## Arguments
 
@@ -97,7 +101,7 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
 
 from uav_cluster.config import N_DISCRETE_ACTIONS, ClusterConfig, make_config
-from uav_cluster.gym_env import observation_space, step_info
+from uav_cluster.gym_env import observation_space, step_extras, step_info
 from uav_cluster.render import Viewer
 from uav_cluster.scenario import ObservationLayout
 from uav_cluster.sim import ClusterSim, disturbance_stream
@@ -106,7 +110,15 @@ __all__ = ["UAVClusterParallelEnv", "env", "parallel_env"]
 
 AgentAction = int | np.integer | np.ndarray
 # Keys of the info dict of a step that are the same for every agent.
-_SHARED_INFO_KEYS = ("global_reward", "is_success", "connected", "n_components", "boundary_failure")
+_SHARED_INFO_KEYS = (
+    "global_reward",
+    "is_success",
+    "connected",
+    "target_met",
+    "n_components",
+    "boundary_failure",
+    "collision_failure",
+)
 _TERMINAL_INFO_KEYS = ("algebraic_connectivity", "biconnected")
 
 
@@ -137,6 +149,7 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
         self.sim = ClusterSim(self.config, num_clusters=1)
         n = self.config.n_uavs
         self.possible_agents: list[str] = [f"uav_{i}" for i in range(n)]
+        self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         joint = observation_space(self.config)
         low, high = joint.low[0], joint.high[0]
@@ -155,7 +168,7 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
 
     def observation_space(self, agent: str) -> spaces.Box:
         """
-        The observation space of one agent, ``Box(3)`` float32.
+        The observation space of one agent, ``Box(obs_dim)`` float32 (``observation_layout.size``; 3 for the paper's).
 
         :param agent: an agent id, ``"uav_<i>"``
         """
@@ -224,16 +237,21 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
         extra = [a for a in actions if a not in self.agents]
         if missing or extra:
             raise ValueError(f"actions must have one entry per live agent; missing {missing}, not live {extra}")
-        per_agent = [np.asarray(actions[a]) for a in self.agents]
         discrete = self.config.action_mode == "discrete"
         shape: tuple[int, ...] = () if discrete else (3,)
-        for agent, a in zip(self.agents, per_agent):
+        per_agent = {agent: np.asarray(actions[agent]) for agent in self.agents}
+        for agent, a in per_agent.items():
             if a.shape != shape:
                 raise ValueError(f"action of {agent} must have shape {shape} ({self.config.action_mode} mode), got {a.shape}")
             if discrete and not np.issubdtype(a.dtype, np.integer):
                 raise ValueError(f"action of {agent} must be an integer in [0, {N_DISCRETE_ACTIONS}), got {a!r}")
+        # An agent that has left moves no more; the core ignores its (valid) placeholder action, 0.
+        dtype = np.result_type(*per_agent.values()) if per_agent else np.int64
+        joint = np.zeros((self.config.n_uavs, *shape), dtype=dtype)
+        for agent, a in per_agent.items():
+            joint[self._index[agent]] = a
         # Ranges, dtypes and NaN of the joint action are the core's to check.
-        return np.stack(per_agent)[None]
+        return joint[None]
 
     def step(
         self, actions: dict[str, AgentAction]
@@ -247,39 +265,47 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
         if not self.agents:
             raise RuntimeError("the episode is over (or never started): call reset() before step()")
         result = self.sim.step(self._joint_action(actions))
-        world = self.sim.world_positions()[0]
-        velocities = self.sim.world_velocity_commands()[0]
-        info = step_info(result, 0, world, velocities)
+        extras = step_extras(self.sim)[0]
+        info = step_info(result, 0, extras)
         shared = {key: info[key] for key in (*_SHARED_INFO_KEYS, *_TERMINAL_INFO_KEYS) if key in info}
         local = info["local_rewards"]
-        exceeded = info["exceeded"]
         global_reward = info["global_reward"]
+        alive = info["alive"]
         terminated = bool(result.terminated[0])
         truncated = bool(result.truncated[0])
         agents = self.agents
-        observations = dict(zip(agents, result.observations[0]))
-        rewards = {agent: float(local[i] + global_reward) for i, agent in enumerate(agents)}
+        rows = [self._index[agent] for agent in agents]
+        obs = result.observations[0]
+        observations = {agent: obs[i] for agent, i in zip(agents, rows)}
+        # An agent lost in this step gets reward 0 and terminated=True, then leaves `agents`.
+        rewards = {agent: float(local[i] + global_reward) if alive[i] else 0.0 for agent, i in zip(agents, rows)}
         infos = {
             agent: {
                 "local_reward": float(local[i]),
                 **shared,
-                "exceeded": bool(exceeded[i]),
-                "world_position": world[i],
-                "world_velocity_command": velocities[i],
+                "exceeded": bool(info["exceeded"][i]),
+                "collided": bool(info["collided"][i]),
+                "alive": bool(alive[i]),
+                "world_position": extras.world_positions[i],
+                "world_velocity_command": extras.world_velocities[i],
+                "distance_flown": float(extras.distance_flown[i]),
+                "interference_db": float(extras.interference_db[i]),
             }
-            for i, agent in enumerate(agents)
+            for agent, i in zip(agents, rows)
         }
-        terminations = dict.fromkeys(agents, terminated)
-        truncations = dict.fromkeys(agents, truncated)
+        terminations = {agent: terminated or not alive[i] for agent, i in zip(agents, rows)}
+        truncations = {agent: truncated and bool(alive[i]) for agent, i in zip(agents, rows)}
         self._track.append(self.sim.positions[0])
         if terminated or truncated:
             self.agents = []
+        else:
+            self.agents = [agent for agent, i in zip(agents, rows) if alive[i]]
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        """The joint observation of all agents flattened, (3 n,) float32 (``state_space``)."""
+        """The joint observation of all agents flattened, (obs_dim n,) float32 (``state_space``)."""
         return self.sim.observations()[0].reshape(-1)
 
     @property

@@ -36,6 +36,19 @@ episode, the one that connects first; :class:`FlyToNavigator`'s own flight is on
 the planner is never slower than it. Without disturbances the simulator is deterministic, so
 the evaluation flies exactly what the planner chose.
 
+**Tasks with jamming, losses, a separation or a horizon.** The planner also flies the rally
+formation of :func:`uav_cluster.formations.rally_certificate` for the episode's own jammer: a
+compact lattice formation with the separation, reached by assignment, that waits where needed
+until the jammer is far enough for all its links to be up. Every plan is flown in the private
+simulator with the episode's own jammer and losses (copied from the evaluated simulator), so a
+chosen plan's outcome is the evaluation's. Each episode keeps a plan that succeeds (reaches the
+target, or holds it at the horizon, without a wall or a collision), the one that first meets the
+target. **Guarantee:** on a jamming task every episode has a certified rally formation (the env
+redraws a jammer until it has one), so the planner's plan connects unless the rally flight
+collides on the way; its success rate is measured, not assumed. The lower bounds below hold with
+a jammer (it only takes links down), not with losses (fewer UAVs may connect sooner), and are -1
+there.
+
 **Lower bounds.** In every connected formation some link crosses every cut of the UAVs, and each
 end of it moved at most ``v_max t``; so ``t >= (lambda - d) / (2 v_max)``, with ``lambda`` the
 longest edge of the start's minimum spanning tree (the largest cut distance). This holds for
@@ -58,7 +71,9 @@ import numpy as np
 from uav_cluster.config import ClusterConfig
 from uav_cluster.controllers import FlyToNavigator
 from uav_cluster.evaluation import PrivilegedController
+from uav_cluster.formations import rally_certificate
 from uav_cluster.gym_env import action_space
+from uav_cluster.scenario import Jammer
 from uav_cluster.sim import ClusterSim
 
 __all__ = [
@@ -511,9 +526,10 @@ def round_to_lattice(starts: np.ndarray, formations: np.ndarray, step_length: fl
 class PlannedEpisodes(NamedTuple):
     """The planner's choice for a batch of episodes, with its bounds (one entry per episode)."""
 
-    kind: np.ndarray  # (E,) str: "formation" (continuous), "lattice" (discrete) or "fly_to"
+    kind: np.ndarray  # (E,) str: "formation" (continuous), "lattice" (discrete), "rally" or "fly_to"
     goals: np.ndarray  # (E, n, 3) metres: the points flown to ("fly_to": the formation it connects in)
-    steps: np.ndarray  # (E,) int: steps to connect of the chosen plan, as flown; -1 where none connects
+    steps: np.ndarray  # (E,) int: the first step the chosen plan meets the target, as flown; -1 where none succeeds
+    success: np.ndarray  # (E,) bool: the chosen plan succeeds as flown
     planned_time: np.ndarray  # (E,) seconds: the best formation's time, plain or with margins (see plan_episodes)
     guaranteed_steps: np.ndarray  # (E,) int: the step by which the planned formation is reached
     relaxed_steps: np.ndarray  # (E,) int: discrete moves: the L1 relaxation on the chosen tree; else = guaranteed
@@ -524,6 +540,8 @@ class PlannedEpisodes(NamedTuple):
 
 
 def _check_config(config: ClusterConfig) -> None:
+    if not isinstance(config, ClusterConfig):
+        raise TypeError(f"config must be a ClusterConfig, got {type(config).__name__}")
     if config.link_dropout != 0.0:
         raise ValueError(
             f"the planner plans for links that are up whenever in range: ClusterConfig.link_dropout must be 0, "
@@ -550,6 +568,7 @@ def plan_episodes(
     config: ClusterConfig,
     improve_from: int = 3,
     max_rounds: int = 10,
+    episodes: tuple[ClusterSim, np.ndarray] | None = None,
 ) -> PlannedEpisodes:
     """
     Plan and verify a batch of episodes that start from ``starts``.
@@ -560,13 +579,17 @@ def plan_episodes(
     (``guaranteed_steps``). Discrete moves: the L1 SOCP with the margins of the module docstring,
     rounded to moves; the same is also tried with half the link margin and with none, and
     ``relaxed_steps`` is the L1 relaxation without margins on the chosen tree, the least steps of
-    any discrete plan through that tree. Every plan, and FlyToNavigator, is flown in a private
-    simulator from the same start; each episode keeps the one that connects first.
+    any discrete plan through that tree. With a jammer, losses, a separation or the hold task, the
+    rally formation is one more plan. Every plan, and FlyToNavigator, is flown in a private
+    simulator from the same start, with the same jammer and losses; each episode keeps the plan
+    that succeeds and first meets the target.
 
     :param starts: (E, n, 3) positions at t0 in the cluster frame, metres, inside the cube
     :param config: the task; ``link_dropout`` must be 0 and the target ``"connected"``
     :param improve_from: formations of each episode improved on their own minimum spanning trees
     :param max_rounds: rounds of that improvement at most
+    :param episodes: the simulator and clusters whose episodes these are, to copy their jammers and losses from;
+        None: no disturbances
     """
     _check_config(config)
     p = np.asarray(starts, dtype=np.float64)
@@ -575,11 +598,15 @@ def plan_episodes(
     n_episodes = p.shape[0]
     cfg = config.replace(boundary="fail")
     v, dt, d, h = config.v_max, config.dt, config.link_range, config.half_extent
+    disturbed = config.jammer_power_w > 0 or config.losses > 0
+    if disturbed and episodes is None:
+        raise ValueError("a task with a jammer or losses needs episodes=(sim, indices) to plan its episodes as drawn")
+    source = episodes if disturbed else None
 
     # FlyToNavigator's flight: its steps, actions and the formation it first connects in.
     fly_to = FlyToNavigator(action_space(cfg), action_mode=None if cfg.action_mode == "discrete" else cfg.action_mode)
-    fly_steps, fly_formation, fly_actions = _fly(cfg, p, lambda sim, obs: fly_to.predict(obs)[0])
-    fly_trees = minimum_spanning_tree_edges(fly_formation)
+    fly = _fly(cfg, p, lambda sim, obs: fly_to.predict(obs)[0], source)
+    fly_trees = minimum_spanning_tree_edges(fly.formations)
 
     candidates = _candidate_trees(p, fly_trees)
     lower = _steps_of(bottleneck_lower_bound(p, d, v), dt)
@@ -595,38 +622,64 @@ def plan_episodes(
             plans.append(round_to_lattice(p, loose.formations, step_length))
         relaxed = _steps_of(solve_tree_formations(p, tree, v, d, h, "l1").times, dt)
         guaranteed = plans[0][1]
-        goal_sets = [p + step_length * z for z, _ in plans]
-        kind = "lattice"
+        goal_sets = [(p + step_length * z, "lattice") for z, _ in plans]
     else:
         time, formation, tree = _best_trees(
             p, candidates, v, d - CONTINUOUS_SLACK, h - CONTINUOUS_SLACK, "l2", improve_from, max_rounds
         )
         guaranteed = _steps_of(time, dt)
         relaxed = guaranteed
-        goal_sets = [formation]
-        kind = "formation"
+        goal_sets = [(formation, "formation")]
+    if disturbed or config.separation > 0 or config.task != "connect":
+        jammer = None if source is None else source[0].disturbance(Jammer)
+        jammers = None if jammer is None or source is None else jammer.start[np.asarray(source[1])][:, None, :]
+        goal_sets.append((rally_certificate(p, cfg, jammers).goals[:, 0], "rally"))
+    if config.losses > 0:
+        lower = np.full(n_episodes, -1, dtype=np.int64)
 
-    flown = [_fly(cfg, p, _towards(goals))[0] for goals in goal_sets]
-    best_steps = np.full(n_episodes, -1, dtype=np.int64)
+    # Each plan in turn, FlyToNavigator's flight last; a later one is kept only where it is strictly better.
+    best = Flight(np.zeros(n_episodes, dtype=bool), np.full(n_episodes, -1, dtype=np.int64), fly.formations.copy(), None)
     chosen_kind = np.full(n_episodes, "fly_to", dtype=object)
-    goals_out = fly_formation.copy()
-    for steps, goals in zip(flown, goal_sets):
-        better = (steps > 0) & ((best_steps < 0) | (steps < best_steps))
-        best_steps[better], goals_out[better], chosen_kind[better] = steps[better], goals[better], kind
-    take_fly = (fly_steps > 0) & ((best_steps < 0) | (fly_steps < best_steps))
-    best_steps[take_fly], goals_out[take_fly], chosen_kind[take_fly] = fly_steps[take_fly], fly_formation[take_fly], "fly_to"
+    goals_out = fly.formations.copy()
+    flights = [(_fly(cfg, p, _towards(goals), source), goals, kind) for goals, kind in goal_sets]
+    for flown, goals, kind in [*flights, (fly, fly.formations, "fly_to")]:
+        better = _better(flown, best)
+        keep = better[:, None, None]
+        best = Flight(
+            np.where(better, flown.success, best.success),
+            np.where(better, flown.first_steps, best.first_steps),
+            np.where(keep, flown.formations, best.formations),
+            None,
+        )
+        goals_out[better], chosen_kind[better] = goals[better], kind
     return PlannedEpisodes(
         kind=chosen_kind.astype(str),
         goals=goals_out,
-        steps=best_steps,
+        steps=np.where(best.success, best.first_steps, -1),
+        success=best.success,
         planned_time=time,
         guaranteed_steps=guaranteed,
         relaxed_steps=relaxed,
         lower_bound_steps=lower,
-        fly_to_steps=fly_steps,
-        fly_to_actions=fly_actions,
+        fly_to_steps=np.where(fly.success, fly.first_steps, -1),
+        fly_to_actions=fly.actions if fly.actions is not None else np.zeros(0),
         trees=tree,
     )
+
+
+class Flight(NamedTuple):
+    """What :func:`_fly` saw of each episode."""
+
+    success: np.ndarray  # (E,) bool
+    first_steps: np.ndarray  # (E,) int: the first step the target was met without a failure, -1 never
+    formations: np.ndarray  # (E, n, 3): the positions then (the start where never)
+    actions: np.ndarray | None  # (steps, E, ...) the actions of every step
+
+
+def _better(flight: Flight, best: Flight) -> np.ndarray:
+    """Episodes where ``flight`` beats ``best``: it succeeds where best does not, or meets the target earlier."""
+    earlier = (flight.first_steps > 0) & ((best.first_steps < 0) | (flight.first_steps < best.first_steps))
+    return (flight.success & ~best.success) | (flight.success & best.success & earlier)
 
 
 def goal_actions(positions: np.ndarray, goals: np.ndarray, config: ClusterConfig) -> np.ndarray:
@@ -663,17 +716,20 @@ def goal_actions(positions: np.ndarray, goals: np.ndarray, config: ClusterConfig
 
 
 def _fly(
-    config: ClusterConfig, starts: np.ndarray, act: Callable[[ClusterSim, np.ndarray], np.ndarray]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    config: ClusterConfig,
+    starts: np.ndarray,
+    act: Callable[[ClusterSim, np.ndarray], np.ndarray],
+    source: tuple[ClusterSim, np.ndarray] | None = None,
+) -> Flight:
     """
     Fly every episode from its start with ``act(sim, observations) -> actions`` until each has ended once.
 
-    :return: each episode's steps to connect (-1 where it does not), its positions when it connected (its start
-        where it did not), and the actions of every step, (steps, E, ...)
+    :param source: the simulator and clusters to copy each episode's disturbances (jammer, losses) from
     """
     sim = ClusterSim(config, starts.shape[0])
-    obs = sim.set_positions(starts)
-    steps = np.full(starts.shape[0], -1, dtype=np.int64)
+    obs = sim.set_positions(starts, copy_from=source)
+    success = np.zeros(starts.shape[0], dtype=bool)
+    first = np.full(starts.shape[0], -1, dtype=np.int64)
     formations = starts.copy()
     log = []
     running = np.ones(starts.shape[0], dtype=bool)
@@ -681,13 +737,14 @@ def _fly(
         actions = act(sim, obs)
         log.append(actions)
         result = sim.step(actions)
+        met = running & result.target_met & ~result.boundary_failure & ~result.collision_failure & (first < 0)
+        first[met] = result.steps[met]
+        formations[met] = sim.positions[met]
         done = result.terminated | result.truncated
-        hit = running & done & result.success
-        steps[hit] = result.steps[hit]
-        formations[hit] = sim.positions[hit]
+        success |= running & done & result.success
         running &= ~done
         obs = _restart(sim, done) if done.any() and running.any() else result.observations
-    return steps, formations, np.stack(log)
+    return Flight(success, first, formations, np.stack(log))
 
 
 def _towards(goals: np.ndarray) -> Callable[[ClusterSim, np.ndarray], np.ndarray]:
@@ -787,7 +844,7 @@ class CentralPlanner(PrivilegedController):
         assert self._replay is not None
         if idx.size == 0:
             return
-        planned = plan_episodes(sim.positions[idx], sim.config, self.improve_from, self.max_rounds)
+        planned = plan_episodes(sim.positions[idx], sim.config, self.improve_from, self.max_rounds, episodes=(sim, idx))
         self.history.append(planned)
         self._goals[idx] = planned.goals
         self._replay[idx] = planned.kind == "fly_to"

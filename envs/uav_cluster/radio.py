@@ -1,8 +1,13 @@
-"""Free-space radio link model (paper eq. 7-10).
+"""Free-space radio link model (paper eq. 7-10), with interference from jammers.
 
 A link between two UAVs is up when the receiver's signal-to-noise ratio is at least the
 threshold. With the Friis equation the received power falls with the square of the distance,
 so the condition is a distance: ``d <= max_range()`` (eq. 10).
+
+A jammer adds interference power I at a receiver, through the same Friis loss. The link is then
+up where the signal-to-interference-plus-noise ratio P_r / (P_n + I) clears the threshold at both
+ends, again a distance: ``d <= max_range() * sqrt(P_n / (P_n + I))`` at each end
+(:meth:`RadioModel.jammed_range_sq`). With I = 0 it is eq. 10.
 """
 
 from __future__ import annotations
@@ -60,6 +65,45 @@ class RadioModel:
     def link_up(self, distance_m: np.ndarray | float) -> np.ndarray:
         """Whether the signal is detectable at the given distance (eq. 9)."""
         return self.snr_db(distance_m) >= self.snr_threshold_db
+
+    @classmethod
+    def with_range(cls, range_m: float, **fields: float) -> RadioModel:
+        """
+        The radio whose noise power makes ``max_range()`` equal to ``range_m`` (the other fields as given or default).
+
+        :param range_m: the link range d_max in metres (> 0)
+        :param fields: other RadioModel fields, e.g. ``tx_power_w=0.2``
+        """
+        if not (isinstance(range_m, (int, float)) and math.isfinite(range_m) and range_m > 0):
+            raise ValueError(f"range_m must be a finite number > 0, got {range_m!r}")
+        base = cls(**fields)
+        return cls(**{**fields, "noise_power_w": base.noise_power_w * (base.max_range() / range_m) ** 2})
+
+    def interference_w(self, jammer_power_w: float, distance_sq_m2: np.ndarray) -> np.ndarray:
+        """
+        Interference a receiver gets from an isotropic jammer of power ``jammer_power_w`` (eq. 7 with the jammer as
+        transmitter, gain 1, and this radio's receiving gain).
+
+        :param jammer_power_w: the jammer's transmit power in watts
+        :param distance_sq_m2: squared distances from the jammer to the receivers, m^2 (0 gives infinite power)
+        """
+        d2 = np.asarray(distance_sq_m2, dtype=np.float64)
+        scale = jammer_power_w * self.gain_rx * (self.wavelength_m / (4.0 * math.pi)) ** 2
+        with np.errstate(divide="ignore"):
+            return scale / d2
+
+    def jammed_range_sq(self, interference_w: np.ndarray) -> np.ndarray:
+        """
+        Squared range of each receiver under interference I (watts): ``max_range()**2 * P_n / (P_n + I)``, m^2.
+
+        A link i-j is up where ``d_ij**2`` is at most this at both ends (SINR >= SNR_th, eq. 9 with P_n + I).
+        """
+        noise = self.noise_power_w
+        return self.max_range() ** 2 * (noise / (noise + np.asarray(interference_w, dtype=np.float64)))
+
+    def sinr_db(self, distance_m: np.ndarray | float, interference_w: np.ndarray | float) -> np.ndarray:
+        """Signal-to-interference-plus-noise ratio in dB at the given distance and interference (eq. 8 with P_n + I)."""
+        return 10.0 * np.log10(self.received_power_w(distance_m) / (self.noise_power_w + np.asarray(interference_w)))
 
     def max_range(self) -> float:
         """Maximum transmission distance d_max in metres (eq. 10)."""

@@ -5,14 +5,15 @@ scenario does through ``BaseScenario`` and an MPE2 scenario through its ``Scenar
 
 - :class:`Disturbance`: what an episode draws at reset (:meth:`Disturbance.reset`, from a random stream of its own,
   so that one seed gives the same initial positions on every task), what takes links down in a step
-  (:meth:`Disturbance.links_up`), and which UAVs are alive (:meth:`Disturbance.alive`). :class:`LinkDropout`
-  (``ClusterConfig.link_dropout``) is the first one.
+  (:meth:`Disturbance.links_up`), the interference each UAV receives (:meth:`Disturbance.interference`), and which
+  UAVs are alive (:meth:`Disturbance.alive`). :class:`LinkDropout` (``ClusterConfig.link_dropout``),
+  :class:`UAVLoss` (``losses``) and :class:`Jammer` (``jammer_power_w``) are the ones there are.
 - :class:`Observation`: what a UAV observes, with its published :class:`ObservationLayout` (own part, neighbour
   slots, masks), so that an algorithm can tell a set observation from a flat one. :class:`OwnPosition` is the
-  paper's.
+  paper's; :class:`NeighbourSensing` adds the interference, the alive flag and the linked neighbours.
 - :class:`Task`: the reward, termination and success of a step. :class:`ConnectOnce` is the paper's (eq. 18-20, the
-  episode ends at the first connection); a task that runs to a horizon terminates only on failure, and the
-  simulator truncates it at ``max_steps``.
+  episode ends at the first connection); :class:`HoldNetwork` runs to the horizon, terminates only on failure, and
+  the simulator truncates it at ``max_steps``.
 
 Every hook is batch-first: positions ``(B, n, 3)``, masks ``(B, n)`` and ``(B, n, n)``, flags ``(B,)``. The alive
 mask is respected by the graph (a dead UAV has no link and is no part of the target), the rewards (0), the
@@ -24,6 +25,7 @@ in :data:`DISTURBANCES`; the step is not edited.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar, NamedTuple
@@ -31,16 +33,22 @@ from typing import TYPE_CHECKING, ClassVar, NamedTuple
 import numpy as np
 
 from uav_cluster import rewards
+from uav_cluster.formations import rally_certificate
 
 if TYPE_CHECKING:
     from uav_cluster.config import ClusterConfig
 
 __all__ = [
     "DISTURBANCES",
+    "INTERFERENCE_DB_MAX",
     "ConnectOnce",
     "Disturbance",
+    "HoldNetwork",
+    "Jammer",
     "LinkDropout",
+    "NeighbourSensing",
     "Observation",
+    "ObservationInputs",
     "ObservationLayout",
     "OwnPosition",
     "Scenario",
@@ -48,6 +56,7 @@ __all__ = [
     "Task",
     "TaskInputs",
     "TaskOutcome",
+    "UAVLoss",
     "build_scenario",
 ]
 
@@ -77,16 +86,32 @@ class Disturbance:
         """The disturbance a config asks for, or None where its field leaves it off."""
         raise NotImplementedError
 
-    def reset(self, indices: np.ndarray, generators: Sequence[np.random.Generator]) -> None:
+    def reset(self, indices: np.ndarray, generators: Sequence[np.random.Generator], positions: np.ndarray) -> None:
         """
         Draw what the new episodes of the listed clusters need (jammer placements, loss schedules, ...).
 
         :param indices: the clusters that start an episode
         :param generators: their disturbance streams, one per listed cluster
+        :param positions: their initial positions, ``(len(indices), n, 3)`` metres, cluster frame
+        """
+
+    def copy_episodes(self, source: Disturbance, source_indices: np.ndarray, indices: np.ndarray) -> None:
+        """
+        Give the listed clusters the episodes ``source`` (the same disturbance of another simulator) drew for its
+        clusters ``source_indices``: a planner replays an episode in a private simulator this way.
         """
 
     def links_up(self, view: StepView) -> np.ndarray | None:
         """Links that stay up in this step, ``(B, n, n)`` bool and symmetric; None: every link in range is up."""
+        return None
+
+    def interference(self, positions: np.ndarray, steps: np.ndarray) -> np.ndarray | None:
+        """
+        Interference power each UAV receives, ``(B, n)`` watts; None: none.
+
+        :param positions: ``(B, n, 3)`` metres, cluster frame, at ``steps``
+        :param steps: ``(B,)`` the step of the episode the positions are at (0 at reset)
+        """
         return None
 
     def alive(self, view: StepView) -> np.ndarray | None:
@@ -126,8 +151,135 @@ class LinkDropout(Disturbance):
         return mask
 
 
-#: Every disturbance the simulator knows, in the order its hooks are called.
-DISTURBANCES: tuple[type[Disturbance], ...] = (LinkDropout,)
+def _copy_rows(target: np.ndarray, source: np.ndarray, source_indices: np.ndarray, indices: np.ndarray) -> None:
+    target[np.asarray(indices, dtype=np.int64)] = source[np.asarray(source_indices, dtype=np.int64)]
+
+
+class UAVLoss(Disturbance):
+    """
+    ``count`` distinct UAVs of each episode are lost, each at a step drawn uniformly in ``window`` from the
+    disturbance stream. A loss applies at the start of its step: from then on the UAV has no link, no reward, no part
+    in the target, and does not move.
+
+    :param count: UAVs lost per episode
+    :param window: (first, last) step of the losses
+    :param n_uavs: UAVs per cluster
+    :param num_clusters: clusters per simulator
+    """
+
+    config_field = "losses"
+    #: the loss step of a UAV that survives the episode
+    NEVER = np.iinfo(np.int64).max
+
+    def __init__(self, count: int, window: tuple[int, int], n_uavs: int, num_clusters: int) -> None:
+        self.count, self.window, self.n_uavs = count, window, n_uavs
+        #: (B, n): the step at which each UAV is lost, :attr:`NEVER` for survivors
+        self.loss_steps = np.full((num_clusters, n_uavs), self.NEVER, dtype=np.int64)
+
+    @classmethod
+    def from_config(cls, config: ClusterConfig, num_clusters: int) -> UAVLoss | None:
+        return cls(config.losses, config.loss_window, config.n_uavs, num_clusters) if config.losses else None
+
+    def reset(self, indices: np.ndarray, generators: Sequence[np.random.Generator], positions: np.ndarray) -> None:
+        first, last = self.window
+        for i, rng in zip(indices, generators):
+            lost = rng.choice(self.n_uavs, size=self.count, replace=False)
+            self.loss_steps[i] = self.NEVER
+            self.loss_steps[i, lost] = rng.integers(first, last + 1, size=self.count)
+
+    def copy_episodes(self, source: Disturbance, source_indices: np.ndarray, indices: np.ndarray) -> None:
+        assert isinstance(source, UAVLoss)
+        _copy_rows(self.loss_steps, source.loss_steps, source_indices, indices)
+
+    def alive(self, view: StepView) -> np.ndarray:
+        return self.loss_steps > (view.steps + 1)[:, None]  # the step being taken is steps + 1
+
+
+#: Jammer placements drawn at once per cluster while looking for a solvable one.
+JAMMER_DRAW_CHUNK = 8
+#: Placements drawn per episode at most before a reset gives up (the jammer is too strong for the geometry).
+MAX_JAMMER_DRAWS = 256
+
+
+class Jammer(Disturbance):
+    """
+    A jammer: a point in the world frame transmitting ``power_w``, which interferes at every receiver through the
+    Friis loss of the cluster's radio (eq. 7). Per episode it is placed at ``p_o(t0) + v_o t_j + o``: t_j is ``dt``
+    times a step drawn uniformly in ``window`` and o is uniform in the ball of radius ``offset`` (drawn in the cluster
+    frame). In the cluster frame it starts at ``|v_o| t_j e_x + o`` and drifts along -x at ``|v_o|``.
+
+    Every episode is solvable: a placement is kept only where :func:`uav_cluster.formations.rally_certificate` finds
+    a formation with the minimum separation that every UAV reaches, with all its links up under the jamming, within
+    ``max_steps``; otherwise it is drawn again. :attr:`draws` and :attr:`redraws` count the placements drawn and
+    rejected.
+
+    :param config: the task (radio, navigator, window, offset, the certificate's geometry)
+    :param num_clusters: clusters per simulator
+    """
+
+    config_field = "jammer_power_w"
+
+    def __init__(self, config: ClusterConfig, num_clusters: int) -> None:
+        self.config = config
+        self.power_w = config.jammer_power_w
+        self.radio = config.radio
+        self.speed = math.sqrt(sum(v * v for v in config.navigator_velocity))
+        #: (B, 3): each cluster's jammer in the cluster frame at t0
+        self.start = np.zeros((num_clusters, 3))
+        self.draws = 0
+        self.redraws = 0
+
+    @classmethod
+    def from_config(cls, config: ClusterConfig, num_clusters: int) -> Jammer | None:
+        return cls(config, num_clusters) if config.jammer_power_w > 0.0 else None
+
+    def _draw(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """``count`` placements at t0 in the cluster frame, (count, 3)."""
+        first, last = self.config.jammer_window
+        t_j = rng.integers(first, last + 1, size=count) * self.config.dt
+        direction = rng.normal(size=(count, 3))
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+        radius = self.config.jammer_offset * rng.random(count) ** (1.0 / 3.0)
+        placement = direction * radius[:, None]
+        placement[:, 0] += self.speed * t_j
+        return placement
+
+    def reset(self, indices: np.ndarray, generators: Sequence[np.random.Generator], positions: np.ndarray) -> None:
+        pending = np.arange(len(indices))  # the listed clusters still without a placement
+        for _ in range(0, MAX_JAMMER_DRAWS, JAMMER_DRAW_CHUNK):
+            placements = np.stack([self._draw(generators[int(k)], JAMMER_DRAW_CHUNK) for k in pending])  # (k, chunk, 3)
+            solvable = rally_certificate(positions[pending], self.config, placements).steps > 0  # (k, chunk)
+            found = solvable.any(axis=1)
+            first = np.argmax(solvable, axis=1)
+            self.start[np.asarray(indices)[pending[found]]] = placements[found, first[found]]
+            self.draws += int(np.where(found, first + 1, JAMMER_DRAW_CHUNK).sum())
+            self.redraws += int(np.where(found, first, JAMMER_DRAW_CHUNK).sum())
+            pending = pending[~found]
+            if pending.size == 0:
+                return
+        raise ValueError(
+            f"no solvable jammer placement in {MAX_JAMMER_DRAWS} draws: ClusterConfig.jammer_power_w "
+            f"({self.power_w} W) jams every formation this start can reach in max_steps = {self.config.max_steps}; "
+            "use a weaker jammer, a longer horizon or a later jammer_window"
+        )
+
+    def copy_episodes(self, source: Disturbance, source_indices: np.ndarray, indices: np.ndarray) -> None:
+        assert isinstance(source, Jammer)
+        _copy_rows(self.start, source.start, source_indices, indices)
+
+    def positions(self, steps: np.ndarray) -> np.ndarray:
+        """Each cluster's jammer in the cluster frame at the given steps, (B, 3) metres."""
+        position = self.start.copy()
+        position[:, 0] -= self.speed * self.config.dt * np.asarray(steps)
+        return position
+
+    def interference(self, positions: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        offset = positions - self.positions(steps)[:, None, :]
+        return self.radio.interference_w(self.power_w, np.einsum("bnc,bnc->bn", offset, offset))
+
+
+#: Every disturbance the simulator knows, in the order its hooks are called (and draw from the disturbance stream).
+DISTURBANCES: tuple[type[Disturbance], ...] = (LinkDropout, UAVLoss, Jammer)
 
 
 @dataclass(frozen=True)
@@ -180,21 +332,35 @@ class ObservationLayout:
         return obs[..., : self.own], slots, obs[..., end:] if self.mask else None
 
 
+#: The received interference a UAV measures saturates at this many dB above the noise floor (its sensor's range).
+INTERFERENCE_DB_MAX = 40.0
+
+
+class ObservationInputs(NamedTuple):
+    """What the observation hook sees of the clusters (batch-first)."""
+
+    positions: np.ndarray  # (B, n, 3) metres, cluster frame
+    alive: np.ndarray | None  # (B, n) bool, or None when every UAV is alive
+    links: np.ndarray | None  # (B, n, n) bool: the links up now, where the observation asks for them (needs_links)
+    interference_db: np.ndarray | None  # (B, n): received interference in dB above the noise floor; None: none
+
+
 class Observation:
     """What each UAV observes. :attr:`layout` is published through the faces (``env.observation_layout``)."""
 
     layout: ObservationLayout
+    #: whether :meth:`observe` reads the links (the simulator then keeps them, also after a reset)
+    needs_links: ClassVar[bool] = False
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lowest and highest value of each feature, ``(layout.size,)`` each: the faces' observation spaces."""
         raise NotImplementedError
 
-    def observe(self, positions: np.ndarray, alive: np.ndarray | None) -> np.ndarray:
+    def observe(self, inputs: ObservationInputs) -> np.ndarray:
         """
-        Every UAV's observation.
+        Every UAV's observation; a dead UAV's row is zeros.
 
-        :param positions: ``(B, n, 3)`` metres, cluster frame, after the step
-        :param alive: ``(B, n)`` bool, or None when every UAV is alive
+        :param inputs: the positions after the step, the alive mask, the links and the interference
         :return: ``(B, n, layout.size)`` float32
         """
         raise NotImplementedError
@@ -218,9 +384,68 @@ class OwnPosition(Observation):
         bound = 1.0 if self.normalized else self.half_extent
         return np.full(3, -bound, dtype=np.float32), np.full(3, bound, dtype=np.float32)
 
-    def observe(self, positions: np.ndarray, alive: np.ndarray | None) -> np.ndarray:
+    def observe(self, inputs: ObservationInputs) -> np.ndarray:
+        positions, alive = inputs.positions, inputs.alive
         obs = positions / self.half_extent if self.normalized else positions
         obs = obs.astype(np.float32)
+        if alive is not None:
+            obs *= alive[:, :, None]
+        return obs
+
+
+class NeighbourSensing(Observation):
+    """
+    A UAV's own position, the interference it receives, its alive flag, and the UAVs it has a link to.
+
+    Row layout (:class:`ObservationLayout` ``own=5, slots=K, slot_dim=3, mask=True``): position relative to the
+    navigator (3; / h where normalized); received interference in dB above the noise floor, saturating at
+    :data:`INTERFERENCE_DB_MAX` (/ that where normalized); alive flag; then K slots, the linked neighbours nearest
+    first, each its position relative to the UAV (/ the link range where normalized, so in [-1, 1]); then K
+    presence flags. Empty slots are zeros with flag 0; a dead UAV's row is zeros. A UAV hears a neighbour only while
+    their link is up, so it observes nothing it could not know.
+
+    :param half_extent: h
+    :param link_range: d_max in metres
+    :param slots: K
+    :param normalized: features scaled to [-1, 1] / [0, 1] rather than metres and dB
+    """
+
+    needs_links = True
+
+    def __init__(self, half_extent: float, link_range: float, slots: int, normalized: bool) -> None:
+        self.layout = ObservationLayout(own=5, slots=slots, slot_dim=3, mask=True)
+        self.half_extent, self.link_range, self.slots, self.normalized = half_extent, link_range, slots, normalized
+        self._scales = (half_extent, INTERFERENCE_DB_MAX, link_range) if normalized else (1.0, 1.0, 1.0)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        position, interference, neighbour = (
+            (1.0, 1.0, 1.0) if self.normalized else (self.half_extent, INTERFERENCE_DB_MAX, self.link_range)
+        )
+        k = self.slots
+        low = np.concatenate([np.full(3, -position), [0.0, 0.0], np.full(3 * k, -neighbour), np.zeros(k)])
+        high = np.concatenate([np.full(3, position), [interference, 1.0], np.full(3 * k, neighbour), np.ones(k)])
+        return low.astype(np.float32), high.astype(np.float32)
+
+    def observe(self, inputs: ObservationInputs) -> np.ndarray:
+        positions, alive, links = inputs.positions, inputs.alive, inputs.links
+        assert links is not None  # needs_links
+        b, n, _ = positions.shape
+        k = self.slots
+        position_scale, db_scale, neighbour_scale = self._scales
+        obs = np.zeros((b, n, self.layout.size), dtype=np.float32)
+        obs[:, :, :3] = positions / position_scale
+        if inputs.interference_db is not None:
+            obs[:, :, 3] = np.minimum(inputs.interference_db, INTERFERENCE_DB_MAX) / db_scale
+        obs[:, :, 4] = 1.0
+        if k:
+            relative = positions[:, None, :, :] - positions[:, :, None, :]  # (B, i, j, 3): j as seen from i
+            squared = np.where(links, np.einsum("bijc,bijc->bij", relative, relative), np.inf)
+            order = np.argsort(squared, axis=-1, kind="stable")[:, :, :k]  # nearest linked first
+            present = np.isfinite(np.take_along_axis(squared, order, axis=-1))  # (B, n, min(k, n))
+            nearest = np.take_along_axis(relative, order[..., None], axis=2) * present[..., None]
+            width = order.shape[-1]
+            obs[:, :, 5 : 5 + 3 * width] = nearest.reshape(b, n, 3 * width) / neighbour_scale
+            obs[:, :, 5 + 3 * k : 5 + 3 * k + width] = present
         if alive is not None:
             obs *= alive[:, :, None]
         return obs
@@ -236,6 +461,8 @@ class TaskInputs(NamedTuple):
     boundary_failure: np.ndarray  # (B,) bool
     steps: np.ndarray  # (B,) int64: steps taken in the episode, this one included
     alive: np.ndarray | None  # (B, n) bool, or None when every UAV is alive
+    collided: np.ndarray | None  # (B, n) bool: closer than the separation to another UAV; None without separation
+    collision_failure: np.ndarray  # (B,) bool: a collision in the test env (boundary="fail")
 
 
 class TaskOutcome(NamedTuple):
@@ -265,15 +492,43 @@ class ConnectOnce(Task):
     def __init__(self, config: ClusterConfig) -> None:
         self.l_max, self.sigma1, self.sigma2 = config.l_max, config.sigma1, config.sigma2
         self.max_step = config.v_max * config.dt if config.shaping == "progress" else None
-        self.r_c, self.r2 = config.r_c, config.r2
+        self.r_c, self.r2, self.r_sep = config.r_c, config.r2, config.r_sep
 
-    def outcome(self, step: TaskInputs) -> TaskOutcome:
+    def local_rewards(self, step: TaskInputs) -> np.ndarray:
+        """Eq. (18) shaping, r_c for trying to leave S (eq. 20), r_sep for a collision; 0 for a dead UAV."""
         shaping = rewards.shaping_reward(step.distance, step.delta, self.l_max, self.sigma1, self.sigma2, self.max_step)
         local = rewards.local_reward(shaping, step.exceeded, self.r_c)
+        if step.collided is not None:
+            local = np.where(step.collided, local + self.r_sep, local)
         if step.alive is not None:
             local = np.where(step.alive, local, 0.0)
-        success = step.target_met & ~step.boundary_failure
-        return TaskOutcome(local, rewards.global_reward(success, self.r2), success | step.boundary_failure, success)
+        return local
+
+    def outcome(self, step: TaskInputs) -> TaskOutcome:
+        failure = step.boundary_failure | step.collision_failure
+        success = step.target_met & ~failure
+        return TaskOutcome(self.local_rewards(step), rewards.global_reward(success, self.r2), success | failure, success)
+
+
+class HoldNetwork(ConnectOnce):
+    """
+    Keep the alive UAVs' network at the target until the horizon. The local rewards are :class:`ConnectOnce`'s;
+    the global reward is ``r_hold`` in every step the target is met without a failure. A failure (a wall or a
+    collision in the test env) terminates; otherwise the simulator truncates at ``max_steps``, and the episode is a
+    success where the target is met on that last step.
+
+    :param config: the reward coefficients, shaping mode and horizon
+    """
+
+    def __init__(self, config: ClusterConfig) -> None:
+        super().__init__(config)
+        self.r_hold, self.horizon = config.r_hold, config.max_steps
+
+    def outcome(self, step: TaskInputs) -> TaskOutcome:
+        failure = step.boundary_failure | step.collision_failure
+        held = step.target_met & ~failure
+        success = held & (step.steps >= self.horizon)
+        return TaskOutcome(self.local_rewards(step), np.where(held, self.r_hold, 0.0), failure, success)
 
 
 @dataclass
@@ -286,8 +541,14 @@ class Scenario:
 
 
 def build_scenario(config: ClusterConfig, num_clusters: int) -> Scenario:
-    """The hooks a config asks for: every disturbance of :data:`DISTURBANCES` its fields turn on, the paper's
-    observation and task."""
+    """The hooks a config asks for: every disturbance of :data:`DISTURBANCES` its fields turn on, the observation
+    (``observation``) and the task (``task``)."""
     disturbances = [d for cls in DISTURBANCES if (d := cls.from_config(config, num_clusters)) is not None]
-    observation = OwnPosition(config.half_extent, config.observation_units == "normalized")
-    return Scenario(disturbances, observation, ConnectOnce(config))
+    normalized = config.observation_units == "normalized"
+    observation: Observation
+    if config.observation == "neighbours":
+        observation = NeighbourSensing(config.half_extent, config.link_range, config.neighbour_slots, normalized)
+    else:
+        observation = OwnPosition(config.half_extent, normalized)
+    task = HoldNetwork(config) if config.task == "hold" else ConnectOnce(config)
+    return Scenario(disturbances, observation, task)

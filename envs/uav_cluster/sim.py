@@ -17,14 +17,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
 from uav_cluster import graph
 from uav_cluster.config import MAX_RESET_DRAWS, N_DISCRETE_ACTIONS, ClusterConfig
 from uav_cluster.frames import cluster_to_world, cluster_velocity_to_world, polar_direction, world_to_cluster_matrix
-from uav_cluster.scenario import ObservationLayout, Scenario, StepView, TaskInputs, build_scenario
+from uav_cluster.scenario import (
+    Disturbance,
+    ObservationInputs,
+    ObservationLayout,
+    Scenario,
+    StepView,
+    TaskInputs,
+    build_scenario,
+)
 
 #: Unit directions of the discrete moves in the cluster frame: +x, -x, +y, -y, +z, -z. They are the
 #: distinct directions of the paper's grid beta in {-pi/2, 0, pi/2} x zeta in {0, pi/2, pi, 3pi/2}.
@@ -33,6 +41,7 @@ DISCRETE_DIRECTIONS = np.array(
 )
 
 SeedLike = int | Sequence[int] | None
+D = TypeVar("D", bound=Disturbance)
 #: spawn_key of the disturbance streams' seed sequences (the main stream's is empty)
 DISTURBANCE_SPAWN_KEY = 1
 
@@ -106,6 +115,10 @@ class StepResult(NamedTuple):
     metrics_computed: np.ndarray  # (B,) bool: where the two costly metrics below are filled in
     algebraic_connectivity: np.ndarray  # (B,) float64, NaN where not computed
     biconnected: np.ndarray  # (B,) bool, False where not computed
+    target_met: np.ndarray  # (B,) bool: the alive UAVs meet the connectivity target now
+    collided: np.ndarray  # (B, n) bool: closer than the separation to another alive UAV (never without separation)
+    collision_failure: np.ndarray  # (B,) bool: a collision in the test env (boundary="fail")
+    alive: np.ndarray  # (B, n) bool: alive during this step
 
 
 class ClusterStep(NamedTuple):
@@ -126,6 +139,10 @@ class ClusterStep(NamedTuple):
     metrics_computed: bool
     algebraic_connectivity: float  # NaN where not computed
     biconnected: bool  # False where not computed
+    target_met: bool
+    collided: np.ndarray  # (n,) bool
+    collision_failure: bool
+    alive: np.ndarray  # (n,) bool
 
 
 class ClusterSim:
@@ -170,6 +187,15 @@ class ClusterSim:
         self._needs_reset = np.ones(b, dtype=bool)
         self._velocities = np.zeros((3, n, b))  # last commanded relative velocities, cluster frame
         self._last_moves: np.ndarray | None = None  # the last discrete actions, (B, n), for world_velocity_commands
+        # Jamming (SINR links), separation and the links an observation reads.
+        disturbances = self.scenario.disturbances
+        self._interferers = [d for d in disturbances if type(d).interference is not Disturbance.interference]
+        self._radio = config.radio if self._interferers else None
+        self._interference_db = np.zeros((b, n))  # (B, n) received interference, dB above the noise floor
+        self._separation_sq = config.separation**2 if config.separation > 0.0 else None
+        self._exempt = np.zeros((n, n, b), dtype=bool)  # pairs that started closer than the separation
+        self._keep_links = self.scenario.observation.needs_links
+        self._links = np.zeros((n, n, b), dtype=bool)  # (n, n, B) links up now, kept where the observation reads them
         self._nav_position = np.asarray(config.navigator_position)
         self._nav_velocity = np.asarray(config.navigator_velocity)
         # Navigator positions of every step of an episode, as navigator_positions computes them.
@@ -246,7 +272,12 @@ class ClusterSim:
             )
         return self.set_positions(self._pos[:, :, idx].transpose(2, 1, 0), idx)
 
-    def set_positions(self, positions: np.ndarray, indices: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
+    def set_positions(
+        self,
+        positions: np.ndarray,
+        indices: Sequence[int] | np.ndarray | None = None,
+        copy_from: tuple[ClusterSim, np.ndarray] | None = None,
+    ) -> np.ndarray:
         """
         Start episodes from given positions instead of random ones (scenarios, tests); the
         disturbances draw their episodes as in :meth:`reset`.
@@ -254,6 +285,8 @@ class ClusterSim:
         :param positions: positions relative to the navigator in the cluster frame, metres,
             shape (len(indices), n, 3), inside the cube
         :param indices: clusters to set; None means all
+        :param copy_from: a simulator of the same task and its clusters (one per listed cluster) whose
+            disturbances' episodes (jammers, losses) these episodes take instead of drawing their own
         :return: the observations of all clusters, (B, n, 3) float32
         """
         idx = self._indices(indices)
@@ -267,12 +300,34 @@ class ClusterSim:
         self._steps[idx] = 0
         self._needs_reset[idx] = False
         self._velocities[:, :, idx] = 0.0
+        self._alive = self._alive.copy()
         self._alive[idx] = True
         self._all_alive = bool(self._alive.all())
         self._last_moves = None
-        for disturbance in self.scenario.disturbances:
-            disturbance.reset(idx, [self.disturbance_generators[i] for i in idx])
+        if copy_from is None:
+            for disturbance in self.scenario.disturbances:
+                disturbance.reset(idx, [self.disturbance_generators[i] for i in idx], p)
+        else:
+            origin, origin_indices = copy_from
+            if len(origin.scenario.disturbances) != len(self.scenario.disturbances):
+                raise ValueError("copy_from must be a simulator of a task with the same disturbances")
+            for mine, theirs in zip(self.scenario.disturbances, origin.scenario.disturbances):
+                mine.copy_episodes(theirs, np.asarray(origin_indices, dtype=np.int64), idx)
+        if self._separation_sq is not None or self._interferers or self._keep_links:
+            self._start_links(idx)
         return self.observations()
+
+    def _start_links(self, idx: np.ndarray) -> None:
+        """The separation exemptions, interference and links of episodes that start (no dropout: it is drawn per step)."""
+        pos = self._pos[:, :, idx]
+        squared = graph.squared_distances_bl(pos)
+        if self._separation_sq is not None:
+            self._exempt[:, :, idx] = (squared < self._separation_sq) & graph.off_diagonal(self.n_uavs)
+        adj = graph.adjacency_from_squared_bl(squared, self._range)
+        interference = self._interference(self._pos, self._steps)
+        if interference is not None:
+            adj &= self._sinr_links(squared, interference[:, idx])
+        self._links[:, :, idx] = adj
 
     def _indices(self, indices: Sequence[int] | np.ndarray | None) -> np.ndarray:
         if indices is None:
@@ -345,15 +400,27 @@ class ClusterSim:
                 boundary_failure = np.asarray(exceeded.any(axis=0))
 
         # Communication graph (eq. 11) of the alive UAVs, the links the disturbances take down, the target.
-        adj = graph.adjacency_bl(pos, self._range)  # (n, n, B)
+        steps = self._steps + 1
+        squared = graph.squared_distances_bl(pos) if self._interferers or self._separation_sq is not None else None
+        if squared is None:
+            adj = graph.adjacency_bl(pos, self._range)
+        else:
+            adj = graph.adjacency_from_squared_bl(squared, self._range)
         for disturbance in disturbances:
             assert view is not None  # made above whenever there are disturbances
             up = disturbance.links_up(view)
             if up is not None:
                 adj &= up.transpose(1, 2, 0)
+        interference = self._interference(pos, steps) if self._interferers else None
+        if interference is not None:
+            assert squared is not None
+            adj &= self._sinr_links(squared, interference)
         alive_bl = None if alive is None else alive.T  # (n, B)
         if alive_bl is not None:
             adj &= alive_bl[:, None, :] & alive_bl[None, :, :]  # a lost UAV has no link
+        if self._keep_links:
+            self._links = adj
+        collided_bl, collision_failure = self._collisions(squared, alive_bl)
         n_components = graph.n_components_bl(adj, alive_bl)
         connected = n_components == 1
         biconnected_target = cfg.connectivity == "biconnected"
@@ -364,9 +431,19 @@ class ClusterSim:
         dist = squares[0] + squares[1]
         dist += squares[2]
         np.sqrt(dist, out=dist)  # (n, B)
-        steps = self._steps + 1
+        collided = None if collided_bl is None else collided_bl.T
         outcome = self.scenario.task.outcome(
-            TaskInputs(dist.T, (dist - self._dist).T, exceeded.T, target_met, boundary_failure, steps, alive)
+            TaskInputs(
+                dist.T,
+                (dist - self._dist).T,
+                exceeded.T,
+                target_met,
+                boundary_failure,
+                steps,
+                alive,
+                collided,
+                collision_failure,
+            )
         )
         self._pos = pos
         self._dist = dist
@@ -404,7 +481,72 @@ class ClusterSim:
             metrics_computed=metrics_mask,
             algebraic_connectivity=algebraic,
             biconnected=biconnected,
+            target_met=target_met,
+            collided=np.zeros((b, self.n_uavs), dtype=bool) if collided is None else collided,
+            collision_failure=collision_failure,
+            alive=self._alive.copy(),
         )
+
+    def _interference(self, pos_bl: np.ndarray, steps: np.ndarray) -> np.ndarray | None:
+        """Interference at every UAV of every cluster, (n, B) watts, from the disturbances; keeps it in dB for the
+        observations. None without interferers."""
+        if not self._interferers:
+            return None
+        positions = pos_bl.transpose(2, 1, 0)
+        total = np.zeros((self.num_clusters, self.n_uavs))  # (B, n)
+        for interferer in self._interferers:
+            power = interferer.interference(positions, steps)
+            if power is not None:
+                total = total + power
+        assert self._radio is not None
+        self._interference_db = 10.0 * np.log10(1.0 + total / self._radio.noise_power_w)
+        return np.asarray(total).T
+
+    def _sinr_links(self, squared: np.ndarray, interference: np.ndarray) -> np.ndarray:
+        """
+        Links whose SINR clears the threshold at both ends (radio module), (n, n, M), from squared distances
+        (n, n, M) and interference (n, M). A receiver without interference keeps eq. (11)'s decision exactly.
+        """
+        assert self._radio is not None
+        reach = self._radio.jammed_range_sq(interference)  # (n, M)
+        clear = interference == 0.0
+        up = (squared <= reach[:, None, :]) | clear[:, None, :]
+        up &= (squared <= reach[None, :, :]) | clear[None, :, :]
+        return up
+
+    def _collisions(self, squared: np.ndarray | None, alive_bl: np.ndarray | None) -> tuple[np.ndarray | None, np.ndarray]:
+        """UAVs closer than the separation to another alive UAV, (n, B) or None, and the test env's failures (B,)."""
+        failure = np.zeros(self.num_clusters, dtype=bool)
+        if self._separation_sq is None:
+            return None, failure
+        assert squared is not None
+        close = (squared < self._separation_sq) & graph.off_diagonal(self.n_uavs)
+        if alive_bl is not None:
+            close &= alive_bl[:, None, :] & alive_bl[None, :, :]
+        self._exempt &= close  # a pair that started too close is exempt until it first separates
+        collided = (close & ~self._exempt).any(axis=1)  # (n, B)
+        if self.config.boundary == "fail":
+            failure = collided.any(axis=0)
+        return collided, failure
+
+    def disturbance(self, kind: type[D]) -> D | None:
+        """The scenario's disturbance of a class (e.g. ``Jammer``), or None where the config leaves it off."""
+        return next((d for d in self.scenario.disturbances if isinstance(d, kind)), None)
+
+    def distance_flown(self, world_velocities: np.ndarray | None = None) -> np.ndarray:
+        """
+        Distance each UAV flew in the last step in the world frame, ``|v_o + M^T v'| dt``, (B, n) metres; 0 for a lost UAV.
+
+        :param world_velocities: :meth:`world_velocity_commands`, where the caller has them already
+        """
+        wv = self.world_velocity_commands() if world_velocities is None else world_velocities
+        flown = np.sqrt(np.einsum("bnc,bnc->bn", wv, wv)) * self.config.dt
+        return flown if self._all_alive else flown * self._alive
+
+    @property
+    def interference_db(self) -> np.ndarray:
+        """Interference each UAV receives now, dB above the noise floor, (B, n) (zeros without a jammer)."""
+        return self._interference_db.copy()
 
     def _step_view(self) -> StepView:
         return StepView(self._pos.transpose(2, 1, 0), self._steps, self._alive, self.generators, self.disturbance_generators)
@@ -415,7 +557,7 @@ class ClusterSim:
             for disturbance in self.scenario.disturbances:
                 alive = disturbance.alive(view)
                 if alive is not None:
-                    self._alive &= alive
+                    self._alive = self._alive & alive
                     self._all_alive = bool(self._alive.all())
         return None if self._all_alive else self._alive
 
@@ -484,7 +626,13 @@ class ClusterSim:
 
     def observations(self) -> np.ndarray:
         """Every cluster's joint observation, (B, n, obs_dim) float32, from the scenario's observation hook."""
-        return self.scenario.observation.observe(self._pos.transpose(2, 1, 0), None if self._all_alive else self._alive)
+        inputs = ObservationInputs(
+            self._pos.transpose(2, 1, 0),
+            None if self._all_alive else self._alive,
+            self._links.transpose(2, 0, 1) if self._keep_links else None,
+            self._interference_db if self._interferers else None,
+        )
+        return self.scenario.observation.observe(inputs)
 
     def navigator_positions(self) -> np.ndarray:
         """World (NED) position of each cluster's virtual navigator now, (B, 3)."""

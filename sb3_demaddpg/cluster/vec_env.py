@@ -12,7 +12,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from uav_cluster.config import ClusterConfig, make_config
-from uav_cluster.gym_env import EPISODE_FLAGS, action_space, declared_chart, observation_space, step_info
+from uav_cluster.gym_env import action_space, declared_chart, episode_flags, observation_space, step_extras, step_info
 from uav_cluster.scenario import ObservationLayout
 from uav_cluster.sim import ClusterSim
 
@@ -59,8 +59,10 @@ class ClusterVecEnv(VecEnv):
         self._t_start = time.time()
         self._tracks: list[np.ndarray] = []
 
-    #: The episode flags of the clusters' infos, as ``UAVClusterEnv.episode_flags``
-    episode_flags = EPISODE_FLAGS
+    @property
+    def episode_flags(self) -> dict[str, str]:
+        """The episode flags of the clusters' infos, as ``UAVClusterEnv.episode_flags``."""
+        return episode_flags(self.config)
 
     @property
     def action_chart(self) -> str | None:
@@ -104,9 +106,7 @@ class ClusterVecEnv(VecEnv):
         rewards = result.global_reward + result.local_rewards.sum(axis=1)
         self._episode_returns += rewards
         dones = result.terminated | result.truncated
-        world_positions = self.sim.world_positions()
-        world_velocities = self.sim.world_velocity_commands()
-        infos = [step_info(result, i, world_positions[i], world_velocities[i]) for i in range(self.num_envs)]
+        infos = [step_info(result, i, extras) for i, extras in enumerate(step_extras(self.sim))]
         obs = result.observations
         self._tracks.append(self.sim.positions[self.render_index])
         if dones.any():
