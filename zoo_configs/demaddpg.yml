@@ -1,7 +1,7 @@
 # DE-MADDPG for rl-zoo3: `python -m sb3_demaddpg.zoo train --algo demaddpg --env UAVCluster-v0` (or `sb3-demaddpg train ...`).
 # maddpg.yml has the same keys in the same order where the methods share them:
 # `diff zoo_configs/maddpg.yml zoo_configs/demaddpg.yml` shows only what differs between the two methods.
-UAVCluster-v0:
+UAVCluster-v0: &paper_task
   n_timesteps: 200000  # env steps over all clusters (one env step moves every UAV of one cluster once)
   n_envs: 16
   vec_env_class: sb3_demaddpg.ClusterVecEnv  # the 16 clusters stepped as one batch (rl-zoo3's --vec-env is ignored)
@@ -28,3 +28,17 @@ UAVCluster-v0:
   local_weight: 1.0
   local_critic: td3
   joint_actions: replay
+
+# The test id trains as the training id does (walls and collisions end its episodes).
+UAVClusterTest-v0: *paper_task
+
+# The new tasks (uav_cluster.tasks): UAVCluster-v0's settings, not tuned for them; the task's own fields come from its
+# registration, env_kwargs override them.
+UAVClusterJam-v0: &jam_task
+  <<: *paper_task
+UAVClusterJamTest-v0: *jam_task
+
+UAVClusterHold-v0: &hold_task
+  <<: *paper_task
+  gamma: 0.99  # a 200-step horizon with a reward in every step held
+UAVClusterHoldTest-v0: *hold_task

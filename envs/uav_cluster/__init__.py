@@ -10,7 +10,7 @@ apart) becomes connected again, inside a cube that moves with the navigator.
 | | |
 |---|---|
 | Import | ``import uav_cluster``; ``gym.make("uav_cluster:UAVCluster-v0")`` |
-| Gymnasium ids | ``UAVCluster-v0`` (training: walls rebound), ``UAVClusterTest-v0`` (test: a wall ends the episode) |
+| Gymnasium ids | ``UAVCluster-v0`` (training: walls rebound), ``UAVClusterTest-v0`` (test: a wall ends it); see Tasks |
 | PettingZoo | ``uav_cluster.parallel_env(**config)``, ``uav_cluster.env(**config)`` (AEC) |
 | Batched core | ``uav_cluster.ClusterSim(config, num_clusters)`` |
 | Agents | ``n_uavs`` (default 8; 2..128) |
@@ -59,9 +59,21 @@ One step (:meth:`ClusterSim.step`) serves every task; disturbances (what an epis
 which links are down, which UAVs are alive), the observation and its published layout, and the
 task's reward, termination and success are the hooks of :mod:`uav_cluster.scenario`.
 
+## Tasks
+
+``UAVClusterJam-v0`` / ``UAVClusterJamTest-v0`` (jamming) and ``UAVClusterHold-v0`` /
+``UAVClusterHoldTest-v0`` (UAV loss, a network to hold) observe with
+``observation="neighbours"``: rows of ``5 + 4 K`` values (:class:`uav_cluster.scenario.NeighbourSensing`).
+Each registered id is a frozen set of fields (:mod:`uav_cluster.tasks`); keywords override them.
+The jamming task adds a jammer that crosses the cluster where it gathers (SINR links, every episode
+certified solvable by a rally formation, :mod:`uav_cluster.formations`), a 5 m separation and
+neighbour sensing. The hold task runs to the horizon while two UAVs are lost, with the same
+separation and sensing; its success is the survivors connected at the horizon.
+
 ## Version history
 
 - v0: initial release (paper Table 1 defaults).
+- ``UAVClusterJam-v0``, ``UAVClusterHold-v0`` (and their test ids): initial release.
 """
 
 import gymnasium as gym

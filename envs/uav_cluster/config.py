@@ -241,6 +241,8 @@ class ClusterConfig:
             object.__setattr__(self, name, self._window(name))
         if not (_is_int(self.losses) and 0 <= self.losses <= self.n_uavs - 2):
             self._fail("losses", f"an int in [0, n_uavs - 2] = [0, {self.n_uavs - 2}], so that two UAVs survive")
+        for name in ("neighbour_slots", "losses"):  # numpy integers are stored as ints
+            object.__setattr__(self, name, int(getattr(self, name)))
         first, last = self.loss_window
         if self.losses and first < 1:
             self._fail("loss_window", "a (first, last) step window with first >= 1 (a loss applies at the start of a step)")

@@ -4,8 +4,9 @@ A rally formation is the ``n`` points of the cubic lattice ``(Z + 1/2)^3`` neare
 ``s``; neighbouring points are ``s`` apart, so the formation is connected through links of length ``s``. The spacing
 keeps the minimum separation even where the UAVs miss their points by their *deviation* e (0 for continuous moves,
 which stop on a point; ``v_max dt (1 + sqrt(3) / 2)`` for discrete moves, which reach a point only to the nearest
-move and then step away and back): ``s = separation + 2 e + SPACING_SLACK``, and every link of the formation as flown
-is at most ``s + 2 e`` long.
+move and then step away and back): ``s = max(sqrt(2) separation, separation + 2 e) + SPACING_SLACK``, and every link
+of the formation as flown is at most ``s + 2 e`` long. The factor sqrt(2) lets synchronised straight flights to the
+points keep the separation (:func:`uav_cluster.planner.synchronised_rally`).
 
 :func:`rally_certificate` tries the centres of a 3 x 3 x 3 grid in the cube. For each it assigns UAVs to points
 (greedily: the UAV farthest from the centre takes its nearest free point first), takes the step by which the last
@@ -64,7 +65,7 @@ def formation_geometry(config: ClusterConfig) -> FormationGeometry:
     """The spacing, deviation and points of a task's rally formation (module docstring)."""
     step = config.v_max * config.dt
     deviation = step * (1.0 + math.sqrt(3.0) / 2.0) if config.action_mode == "discrete" else 0.0
-    spacing = config.separation + 2.0 * deviation + SPACING_SLACK
+    spacing = max(math.sqrt(2.0) * config.separation, config.separation + 2.0 * deviation) + SPACING_SLACK
     offsets = lattice_offsets(config.n_uavs) * spacing
     return FormationGeometry(spacing, deviation, offsets, float(np.sqrt((offsets**2).sum(axis=1)).max()))
 

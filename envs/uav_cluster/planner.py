@@ -71,7 +71,7 @@ import numpy as np
 from uav_cluster.config import ClusterConfig
 from uav_cluster.controllers import FlyToNavigator
 from uav_cluster.evaluation import PrivilegedController
-from uav_cluster.formations import rally_certificate
+from uav_cluster.formations import formation_geometry, rally_certificate
 from uav_cluster.gym_env import action_space
 from uav_cluster.scenario import Jammer
 from uav_cluster.sim import ClusterSim
@@ -528,6 +528,7 @@ class PlannedEpisodes(NamedTuple):
 
     kind: np.ndarray  # (E,) str: "formation" (continuous), "lattice" (discrete), "rally" or "fly_to"
     goals: np.ndarray  # (E, n, 3) metres: the points flown to ("fly_to": the formation it connects in)
+    synchronised_steps: np.ndarray  # (E,) int: 0: each UAV flies at full speed; K > 0: all fly in step, arriving at step K
     steps: np.ndarray  # (E,) int: the first step the chosen plan meets the target, as flown; -1 where none succeeds
     success: np.ndarray  # (E,) bool: the chosen plan succeeds as flown
     planned_time: np.ndarray  # (E,) seconds: the best formation's time, plain or with margins (see plan_episodes)
@@ -610,6 +611,7 @@ def plan_episodes(
 
     candidates = _candidate_trees(p, fly_trees)
     lower = _steps_of(bottleneck_lower_bound(p, d, v), dt)
+    goal_sets: list[tuple[np.ndarray, str, np.ndarray | None]]  # goals, kind, synchronised arrival step (or None)
     if cfg.action_mode == "discrete":
         step_length = v * dt
         lower = np.maximum(lower, moves_lower_bound(p, d, step_length))
@@ -622,18 +624,21 @@ def plan_episodes(
             plans.append(round_to_lattice(p, loose.formations, step_length))
         relaxed = _steps_of(solve_tree_formations(p, tree, v, d, h, "l1").times, dt)
         guaranteed = plans[0][1]
-        goal_sets = [(p + step_length * z, "lattice") for z, _ in plans]
+        goal_sets = [(p + step_length * z, "lattice", None) for z, _ in plans]
     else:
         time, formation, tree = _best_trees(
             p, candidates, v, d - CONTINUOUS_SLACK, h - CONTINUOUS_SLACK, "l2", improve_from, max_rounds
         )
         guaranteed = _steps_of(time, dt)
         relaxed = guaranteed
-        goal_sets = [(formation, "formation")]
+        goal_sets = [(formation, "formation", None)]
     if disturbed or config.separation > 0 or config.task != "connect":
         jammer = None if source is None else source[0].disturbance(Jammer)
         jammers = None if jammer is None or source is None else jammer.start[np.asarray(source[1])][:, None, :]
-        goal_sets.append((rally_certificate(p, cfg, jammers).goals[:, 0], "rally"))
+        certificate = rally_certificate(p, cfg, jammers)
+        goal_sets.append((certificate.goals[:, 0], "rally", None))
+        synchronised, arrival = synchronised_rally(p, certificate.centres[:, 0], cfg)
+        goal_sets.append((synchronised, "rally", arrival))
     if config.losses > 0:
         lower = np.full(n_episodes, -1, dtype=np.int64)
 
@@ -641,9 +646,12 @@ def plan_episodes(
     best = Flight(np.zeros(n_episodes, dtype=bool), np.full(n_episodes, -1, dtype=np.int64), fly.formations.copy(), None)
     chosen_kind = np.full(n_episodes, "fly_to", dtype=object)
     goals_out = fly.formations.copy()
-    flights = [(_fly(cfg, p, _towards(goals), source), goals, kind) for goals, kind in goal_sets]
-    for flown, goals, kind in [*flights, (fly, fly.formations, "fly_to")]:
+    sync_out = np.zeros(n_episodes, dtype=np.int64)
+    flights = [(_fly(cfg, p, _towards(goals, p, sync), source), goals, kind, sync) for goals, kind, sync in goal_sets]
+    for flown, goals, kind, sync in [*flights, (fly, fly.formations, "fly_to", None)]:
         better = _better(flown, best)
+        if sync is not None:
+            sync_out[better] = sync[better]
         keep = better[:, None, None]
         best = Flight(
             np.where(better, flown.success, best.success),
@@ -652,9 +660,12 @@ def plan_episodes(
             None,
         )
         goals_out[better], chosen_kind[better] = goals[better], kind
+        if sync is None:
+            sync_out[better] = 0
     return PlannedEpisodes(
         kind=chosen_kind.astype(str),
         goals=goals_out,
+        synchronised_steps=sync_out,
         steps=np.where(best.success, best.first_steps, -1),
         success=best.success,
         planned_time=time,
@@ -747,9 +758,56 @@ def _fly(
     return Flight(success, first, formations, np.stack(log))
 
 
-def _towards(goals: np.ndarray) -> Callable[[ClusterSim, np.ndarray], np.ndarray]:
-    """The actions of :func:`goal_actions` for :func:`_fly`."""
-    return lambda sim, obs: goal_actions(sim.positions, goals, sim.config)
+def _towards(
+    goals: np.ndarray, starts: np.ndarray, synchronised: np.ndarray | None
+) -> Callable[[ClusterSim, np.ndarray], np.ndarray]:
+    """The actions of :func:`goal_actions` for :func:`_fly`, to the goals or along the synchronised flights."""
+    return lambda sim, obs: goal_actions(sim.positions, waypoints(starts, goals, synchronised, sim.steps), sim.config)
+
+
+def waypoints(starts: np.ndarray, goals: np.ndarray, synchronised: np.ndarray | None, steps: np.ndarray) -> np.ndarray:
+    """
+    Where each UAV flies in the next step: its goal, or, where ``synchronised[e] = K > 0``, the point a fraction
+    ``min(1, (steps + 1) / K)`` of the way from its start, so that every UAV of the episode flies its straight line
+    in step with the others and all arrive at step K.
+
+    :param starts: (E, n, 3)
+    :param goals: (E, n, 3)
+    :param synchronised: (E,) int, or None: every UAV flies straight at its goal
+    :param steps: (E,) steps taken so far
+    """
+    if synchronised is None or not np.any(synchronised > 0):
+        return goals
+    fraction = np.where(synchronised > 0, np.minimum(1.0, (steps + 1) / np.maximum(synchronised, 1)), 1.0)
+    return starts + (goals - starts) * fraction[:, None, None]
+
+
+def synchronised_rally(starts: np.ndarray, centres: np.ndarray, config: ClusterConfig) -> tuple[np.ndarray, np.ndarray]:
+    """
+    The rally formation around given centres, with the assignment that minimises the sum of squared distances
+    (``scipy.optimize.linear_sum_assignment``), to be flown in step (:func:`waypoints`): with that assignment
+    synchronised straight flights keep the UAVs apart when starts and points are at least sqrt(2) times the separation
+    apart (Turpin, Michael and Kumar's CAPT), which the formation's spacing is.
+
+    :param starts: (E, n, 3)
+    :param centres: (E, 3)
+    :return: the goals (E, n, 3) (discrete: rounded to whole moves) and the step K by which all arrive (E,)
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    offsets = formation_geometry(config).offsets
+    goals = np.empty_like(starts)
+    for e in range(starts.shape[0]):
+        slots = centres[e] + offsets
+        cost = ((starts[e][:, None, :] - slots[None, :, :]) ** 2).sum(axis=-1)
+        rows, cols = linear_sum_assignment(cost)
+        goals[e, rows] = slots[cols]
+    step = config.v_max * config.dt
+    if config.action_mode == "discrete":
+        moves = np.rint((goals - starts) / step)
+        return starts + moves * step, np.maximum(1, np.abs(moves).sum(axis=-1).max(axis=1)).astype(np.int64)
+    length = np.sqrt(((goals - starts) ** 2).sum(axis=-1)).max(axis=1)
+    return goals, np.maximum(1, np.ceil(length / step - _STEP_TOLERANCE)).astype(np.int64)
 
 
 def _restart(sim: ClusterSim, done: np.ndarray) -> np.ndarray:
@@ -830,6 +888,8 @@ class CentralPlanner(PrivilegedController):
         self.max_rounds = max_rounds
         self.history: list[PlannedEpisodes] = []  # every batch planned, in order
         self._goals: np.ndarray | None = None  # (B, n, 3)
+        self._starts: np.ndarray | None = None  # (B, n, 3)
+        self._synchronised: np.ndarray | None = None  # (B,)
         self._replay: np.ndarray | None = None  # (B,) bool: replay FlyToNavigator
         self._replay_actions: np.ndarray | None = None  # (T, B, ...) its actions
 
@@ -839,6 +899,8 @@ class CentralPlanner(PrivilegedController):
         b = sim.num_clusters
         if self._goals is None or self._goals.shape[0] != b:
             self._goals = np.zeros((b, sim.n_uavs, 3))
+            self._starts = np.zeros((b, sim.n_uavs, 3))
+            self._synchronised = np.zeros(b, dtype=np.int64)
             self._replay = np.zeros(b, dtype=bool)
             self._replay_actions = None
         assert self._replay is not None
@@ -846,7 +908,10 @@ class CentralPlanner(PrivilegedController):
             return
         planned = plan_episodes(sim.positions[idx], sim.config, self.improve_from, self.max_rounds, episodes=(sim, idx))
         self.history.append(planned)
+        assert self._starts is not None and self._synchronised is not None
         self._goals[idx] = planned.goals
+        self._starts[idx] = sim.positions[idx]
+        self._synchronised[idx] = planned.synchronised_steps
         self._replay[idx] = planned.kind == "fly_to"
         log = planned.fly_to_actions
         if self._replay_actions is None or self._replay_actions.shape[0] < log.shape[0]:
@@ -861,7 +926,9 @@ class CentralPlanner(PrivilegedController):
         """The planned actions of every cluster of ``sim``."""
         if self._goals is None or self._replay is None or self._goals.shape[0] != sim.num_clusters:
             raise RuntimeError("CentralPlanner.act before begin: evaluate it with uav_cluster.evaluate_cluster")
-        actions = goal_actions(sim.positions, self._goals, sim.config)
+        assert self._starts is not None and self._synchronised is not None
+        targets = waypoints(self._starts, self._goals, self._synchronised, sim.steps)
+        actions = goal_actions(sim.positions, targets, sim.config)
         if self._replay.any():
             assert self._replay_actions is not None
             replay = np.flatnonzero(self._replay)

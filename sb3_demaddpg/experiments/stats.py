@@ -1,4 +1,4 @@
-"""Confidence intervals over seeds: Student's t-interval."""
+"""Confidence intervals: Student's t-interval over seeds, Wilson's score interval for a success rate over episodes."""
 
 from __future__ import annotations
 
@@ -48,3 +48,21 @@ def t_interval(values: Iterable[float]) -> Interval:
         return Interval(mean, math.nan, math.nan, 1)
     half = t_quantile_975(n - 1) * float(x.std(ddof=1)) / math.sqrt(n)
     return Interval(mean, mean - half, mean + half, n)
+
+
+def wilson_interval(successes: Iterable[bool]) -> Interval:
+    """
+    A success rate over episodes with its 95% Wilson score interval, which stays inside [0, 1] and is not empty at a
+    rate of 0 or 1 (where a t-interval over the 0/1 outcomes would be).
+
+    :param successes: one outcome per episode
+    """
+    x = np.asarray(list(successes), dtype=bool)
+    n = int(x.size)
+    if n == 0:
+        return Interval(math.nan, math.nan, math.nan, 0)
+    z = float(stats.norm.ppf(0.975))
+    rate = float(x.mean())
+    centre = (rate + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(rate * (1 - rate) / n + z * z / (4 * n * n))
+    return Interval(rate, max(0.0, centre - half), min(1.0, centre + half), n)
