@@ -5,7 +5,8 @@ same machine, in one job, so that no golden file made on another CPU (whose ``ex
 Every action mode, boundary, connectivity target and link dropout is stepped with B = 1 (through
 ``UAVClusterEnv``, the Gymnasium face) and B = 5 (``ClusterSim.step``, done clusters reset), under the same seeded
 actions. Positions, world positions and velocity commands, observations, graphs (components, connectivity,
-biconnectivity, algebraic connectivity), flags and step counts must be equal, and rewards equal bit for bit.
+biconnectivity, algebraic connectivity), flags and step counts must be equal, and rewards equal bit for bit; info keys
+that the new revision adds are not compared.
 Then ``UAVClusterEnv.step`` and ``ClusterSim.step`` are timed in each revision, alternately, and the ratios printed.
 
 Usage, with the revision before a change checked out beside the working tree::
@@ -138,9 +139,12 @@ def _run(tree: Path, what: str, steps: int, out: Path) -> dict:
 
 
 def _same(a: object, b: object) -> bool:
-    """Exact equality; floats compared bit for bit (NaN equals NaN of the same bits)."""
+    """
+    Exact equality of an old revision's output ``a`` and a new one's ``b``; floats compared bit for bit (NaN equals NaN
+    of the same bits). An info dict of the new revision may add keys; every key of the old one must be equal.
+    """
     if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+        return a.keys() <= b.keys() and all(_same(a[k], b[k]) for k in a)
     if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
         return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
     x, y = np.asarray(a), np.asarray(b)
