@@ -6,7 +6,10 @@ Prints, in one run:
 2. microseconds per UAVClusterEnv.step (info dict included);
 3. B clusters as SB3's DummyVecEnv of UAVClusterEnvs against one ClusterVecEnv, and the
    ClusterVecEnv's overhead over the bare ClusterSim;
-4. evaluate_cluster of FlyToNavigator and RandomController on the test env, n = 8, 10, 12.
+4. evaluate_cluster of FlyToNavigator and RandomController on the test env, n = 8, 10, 12;
+5. swarms: n = 8 (B = 1024), 32 (B = 1024) and 128 (B = 64) with random moves and the connected target, in a cube
+   scaled to n = 8's density, ``100 (n / 8)^(1/3)`` m, and in the 100 m cube; end-of-episode metrics included,
+   the time of resets apart; and the tasks of ``uav_cluster.TASKS`` at n = 8, B = 1024.
 
 Usage: ``python benchmarks/bench_env.py [--quick]``
 """
@@ -23,7 +26,16 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_demaddpg import make_cluster_vec_env
-from uav_cluster import ClusterConfig, ClusterSim, FlyToNavigator, RandomController, UAVClusterEnv, evaluate_cluster
+from uav_cluster import (
+    TASKS,
+    ClusterConfig,
+    ClusterSim,
+    FlyToNavigator,
+    RandomController,
+    UAVClusterEnv,
+    evaluate_cluster,
+    task_config,
+)
 
 
 def _rate(step: Callable[[], None], min_time: float) -> float:
@@ -139,17 +151,59 @@ def bench_controllers(episodes: int) -> None:
             )
 
 
+def _swarm(config: ClusterConfig, b: int, seconds: float) -> tuple[float, float, float]:
+    """UAV-steps/s of ``ClusterSim.step`` alone, ms per cluster reset, and the resets per cluster-step."""
+    sim = ClusterSim(config, b)
+    sim.reset(seed=0)
+    n = config.n_uavs
+    actions = _actions(np.random.default_rng(0), b, n, count=16)
+    step_time = reset_time = 0.0
+    steps = resets = 0
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        t = time.perf_counter()
+        result = sim.step(actions[steps % len(actions)])
+        step_time += time.perf_counter() - t
+        steps += 1
+        done = np.flatnonzero(result.terminated | result.truncated)
+        if done.size:
+            t = time.perf_counter()
+            sim.reset(indices=done)
+            reset_time += time.perf_counter() - t
+            resets += done.size
+    return steps * b * n / step_time, 1e3 * reset_time / max(resets, 1), resets / (steps * b)
+
+
+def bench_swarms(min_time: float) -> None:
+    print("\n## Swarms: ClusterSim.step with random moves, connected target, end-of-episode metrics included")
+    print("| n | B | cube | UAV-steps/s (steps alone) | reset, ms per cluster | resets per cluster-step |")
+    print("|---|---|---|---|---|---|")
+    for n, b in ((8, 1024), (32, 1024), (128, 64)):
+        for cube in sorted({100.0 * (n / 8) ** (1 / 3), 100.0}, reverse=True):
+            rate, reset_ms, resets = _swarm(ClusterConfig(n_uavs=n, cube_size=cube), b, 2 * min_time)
+            print(f"| {n} | {b} | {cube:.0f} m | {rate / 1e6:.2f} M | {reset_ms:.3f} | {resets:.4f} |")
+    print("\n## The tasks at n = 8, B = 1024 (their own observations, jammer and losses), random moves")
+    print("| task | UAV-steps/s (steps alone) | reset, ms per cluster | resets per cluster-step |")
+    print("|---|---|---|---|")
+    for env_id in TASKS:
+        rate, reset_ms, resets = _swarm(task_config(env_id), 1024, 2 * min_time)
+        print(f"| {env_id} | {rate / 1e6:.2f} M | {reset_ms:.3f} | {resets:.4f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="short timings and 100 episodes (a smoke run)")
+    parser.add_argument("--swarms", action="store_true", help="only the swarms and tasks section")
     args = parser.parse_args()
     min_time = 0.25 if args.quick else 2.0
     machine = platform.processor() or platform.machine()
     print(f"# bench_env: {machine}, numpy {np.__version__}, python {platform.python_version()}")
-    bench_sim(min_time)
-    bench_gym_step(min_time)
-    bench_vec_envs(min_time)
-    bench_controllers(100 if args.quick else 1000)
+    if not args.swarms:
+        bench_sim(min_time)
+        bench_gym_step(min_time)
+        bench_vec_envs(min_time)
+        bench_controllers(100 if args.quick else 1000)
+    bench_swarms(min_time)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,9 @@ Every action mode, boundary, connectivity target and link dropout is stepped wit
 actions. Positions, world positions and velocity commands, observations, graphs (components, connectivity,
 biconnectivity, algebraic connectivity), flags and step counts must be equal, and rewards equal bit for bit; info keys
 that the new revision adds are not compared.
-Then ``UAVClusterEnv.step`` and ``ClusterSim.step`` are timed in each revision, alternately, and the ratios printed.
+Then ``UAVClusterEnv.step`` and ``ClusterSim.step`` (n = 8, and swarms of 32 and 128 UAVs in cubes scaled to n = 8's
+density and in the 100 m cube, with resets timed apart) are timed in each revision, alternately, and the ratios
+printed.
 
 Usage, with the revision before a change checked out beside the working tree::
 
@@ -31,10 +33,14 @@ from pathlib import Path
 import numpy as np
 
 CASES = [
-    {"action_mode": mode, "boundary": boundary, "connectivity": target, "link_dropout": dropout}
+    {"n_uavs": 6, "action_mode": mode, "boundary": boundary, "connectivity": target, "link_dropout": dropout}
     for mode, boundary, target, dropout in itertools.product(
         ("discrete", "polar", "cartesian"), ("rebound", "fail"), ("connected", "biconnected"), (0.0, 0.2)
     )
+] + [
+    # Large swarms: the graph kept per pair and searched sparsely (n >= graph.SPARSE_MIN_N in the new revision)
+    {"n_uavs": 24, "action_mode": mode, "boundary": "fail", "connectivity": target, "link_dropout": dropout}
+    for mode, target, dropout in itertools.product(("discrete", "cartesian"), ("connected", "biconnected"), (0.0, 0.2))
 ]
 
 _WORKER = r"""
@@ -58,12 +64,12 @@ def actions(rng, mode, shape):
     return a
 
 def gym_face(case, steps):
-    env = UAVClusterEnv(**BASE, **case)
+    env = UAVClusterEnv(**{**BASE, **case})
     rng = np.random.default_rng(1)
     obs, info = env.reset(seed=0)
     rows = [("reset", obs, info["world_positions"])]
     for t in range(steps):
-        obs, reward, term, trunc, info = env.step(actions(rng, case["action_mode"], (BASE["n_uavs"],)))
+        obs, reward, term, trunc, info = env.step(actions(rng, case["action_mode"], (env.sim.n_uavs,)))
         rows.append((obs, reward, term, trunc, env.sim.positions, {k: np.asarray(v) for k, v in info.items()}))
         if term or trunc:
             obs, info = env.reset(seed=t + 1)
@@ -71,11 +77,11 @@ def gym_face(case, steps):
     return rows
 
 def batched(case, steps, b=5):
-    sim = ClusterSim(ClusterConfig(**BASE, **case), b)
+    sim = ClusterSim(ClusterConfig(**{**BASE, **case}), b)
     rng = np.random.default_rng(2)
     rows = [("reset", sim.reset(seed=10))]
     for t in range(steps):
-        r = sim.step(actions(rng, case["action_mode"], (b, BASE["n_uavs"])), compute_metrics=bool(rng.random() < 0.1))
+        r = sim.step(actions(rng, case["action_mode"], (b, sim.n_uavs)), compute_metrics=bool(rng.random() < 0.1))
         views = (sim.positions, sim.world_positions(), sim.world_velocity_commands())
         rows.append(tuple(getattr(r, f) for f in FIELDS) + views)
         done = np.flatnonzero(r.terminated | r.truncated)
@@ -115,7 +121,32 @@ def speed():
             if done.size:
                 sim.reset(indices=done)
         out[f"ClusterSim.step, n = 8, B = {b}"] = rate(sim_step) / b  # per cluster-step
+    # Large swarms, random moves, the connected target; resets timed apart (per cluster reset)
+    for n, b, cube in ((32, 1024, 100 * 4 ** (1 / 3)), (32, 1024, 100.0), (128, 64, 100 * 16 ** (1 / 3)), (128, 64, 100.0)):
+        step_s, reset_s = swarm(n, b, cube)
+        out[f"ClusterSim.step, n = {n}, B = {b}, {cube:.0f} m cube"] = step_s / (b * n)  # per UAV-step
+        out[f"ClusterSim.reset, n = {n}, {cube:.0f} m cube, per cluster"] = reset_s
     return out
+
+def swarm(n, b, cube, seconds=1.5):
+    sim = ClusterSim(ClusterConfig(n_uavs=n, cube_size=cube), b)
+    sim.reset(seed=0)
+    acts = np.random.default_rng(0).integers(0, 6, (16, b, n))
+    step_t = reset_t = 0.0
+    steps = resets = 0
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        t = time.perf_counter()
+        r = sim.step(acts[steps % 16])
+        step_t += time.perf_counter() - t
+        steps += 1
+        done = np.flatnonzero(r.terminated | r.truncated)
+        if done.size:
+            t = time.perf_counter()
+            sim.reset(indices=done)
+            reset_t += time.perf_counter() - t
+            resets += done.size
+    return step_t / steps, reset_t / max(resets, 1)
 
 result = {"file": uav_cluster.__file__}
 if what == "trajectories":
@@ -166,8 +197,8 @@ def main() -> None:
         old = _run(args.old, "trajectories", args.steps, Path(tmp) / "old.pkl")
         new = _run(args.new, "trajectories", args.steps, Path(tmp) / "new.pkl")
         print(f"old: {old['file']}\nnew: {new['file']}\n")
-        print("| action mode | boundary | target | dropout | B = 1 steps (gym face) | B = 5 steps | differing steps |")
-        print("|---|---|---|---|---|---|---|")
+        print("| n | action mode | boundary | target | dropout | B = 1 steps (gym face) | B = 5 steps | differing steps |")
+        print("|---|---|---|---|---|---|---|---|")
         failures = 0
         for case, (old_gym, old_batch), (new_gym, new_batch) in zip(CASES, old["runs"], new["runs"]):
             differing = sum(not _same(x, y) for x, y in zip(old_gym + old_batch, new_gym + new_batch))
@@ -180,11 +211,15 @@ def main() -> None:
             n = _run(args.new, "speed", 0, Path(tmp) / f"new_speed{k}.pkl")["speed"]
             for name in o:
                 timings.setdefault(name, []).append((o[name], n[name]))
-    print(f"\nSpeed, median of {args.rounds} alternating rounds (microseconds per env step or per cluster-step)")
+    print(
+        f"\nSpeed, median of {args.rounds} alternating rounds: microseconds per env step, per cluster-step (n = 8), "
+        "per UAV-step (swarms, with M UAV-steps/s) or per cluster reset"
+    )
     print("| what | old | new | new / old |\n|---|---|---|---|")
     for name, pairs in timings.items():
         o_med, n_med = np.median([p[0] for p in pairs]) * 1e6, np.median([p[1] for p in pairs]) * 1e6
-        print(f"| {name} | {o_med:.2f} | {n_med:.2f} | {n_med / o_med:.2f} |")
+        throughput = f" ({1 / o_med:.2f} M/s -> {1 / n_med:.2f} M/s)" if "B = 1024," in name or "B = 64," in name else ""
+        print(f"| {name}{throughput} | {o_med:.3f} | {n_med:.3f} | {n_med / o_med:.2f} |")
     print(f"\n{failures} differing steps")
     sys.exit(1 if failures else 0)
 

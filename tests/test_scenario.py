@@ -106,11 +106,11 @@ def test_a_lost_uav_is_in_no_edge_reward_target_or_observation() -> None:
 
 
 @pytest.mark.parametrize("b", [1, 6])
-def test_graph_of_the_alive_nodes_matches_networkx(b: int) -> None:
+@pytest.mark.parametrize(("n", "density"), [(7, 0.45), (24, 0.12)])  # 24: the sparse search and Tarjan's DFS
+def test_graph_of_the_alive_nodes_matches_networkx(b: int, n: int, density: float) -> None:
     rng = np.random.default_rng(3)
-    n = 7
     for _ in range(30):
-        adj = rng.random((b, n, n)) < 0.45
+        adj = rng.random((b, n, n)) < density
         adj = np.triu(adj, 1)
         adj = adj | adj.transpose(0, 2, 1)
         alive = rng.random((b, n)) < 0.75
@@ -124,7 +124,8 @@ def test_graph_of_the_alive_nodes_matches_networkx(b: int) -> None:
             assert components[k] == nx.number_connected_components(g)
             assert connected[k] == (g.number_of_nodes() > 0 and nx.is_connected(g))
             assert biconnected[k] == (g.number_of_nodes() >= 2 and nx.is_biconnected(g))
-            expected = nx.algebraic_connectivity(g, method="lanczos") if g.number_of_nodes() >= 2 and nx.is_connected(g) else 0
+            linked = g.number_of_nodes() >= 2 and nx.is_connected(g)
+            expected = nx.algebraic_connectivity(g, method="tracemin_lu") if linked else 0
             assert algebraic[k] == pytest.approx(expected, abs=1e-9)
 
 

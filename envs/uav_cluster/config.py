@@ -26,7 +26,9 @@ ObservationKind = Literal["own", "neighbours"]
 #: Number of discrete moves: +x, -x, +y, -y, +z, -z of the cluster frame at v_max.
 N_DISCRETE_ACTIONS = 6
 #: Redraws of a cluster's initial positions allowed before a reset gives up.
-MAX_RESET_DRAWS = 100
+MAX_RESET_DRAWS = 1000
+#: A simulator refuses a task whose random starts meet the target this often already (a reset would redraw too long).
+MAX_START_MET_FRACTION = 0.95
 MIN_UAVS, MAX_UAVS = 2, 128
 
 

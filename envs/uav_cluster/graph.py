@@ -29,6 +29,11 @@ _BROADCAST_MAX_N = 16
 _BROADCAST_MIN_M = 8
 # Up to this many graphs, the bit-set searches of each graph beat the batched numpy operations.
 _BITS_MAX_M = 2
+#: From this many nodes on, components are found by scipy's sparse search and biconnectivity by Tarjan's depth-first
+#: search, both linear in the links, instead of the cubic squarings and node removals.
+SPARSE_MIN_N = 17
+# Pair distances loop over the rows from this many graphs on (fewer: the full matrix, then its upper triangle).
+_PAIR_LOOP_MIN_M = 16
 
 
 def _to_batch_last(adjacency: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
@@ -80,12 +85,38 @@ def adjacency(positions: np.ndarray, link_range: float) -> np.ndarray:
 
 
 def squared_distances_bl(positions_bl: np.ndarray) -> np.ndarray:
-    """Pairwise squared distances of batch-last positions (3, n, M), shape (n, n, M)."""
+    """
+    Pairwise squared distances of batch-last positions (3, n, M), shape (n, n, M).
+
+    Each entry is ``(x_i - x_j)^2 + (y_i - y_j)^2``, then ``+ (z_i - z_j)^2``, in that order: eq. (11) decides on these
+    exact values (no Gram-matrix shortcut, whose rounding would flip links near the range).
+    """
     diff = positions_bl[:, :, None, :] - positions_bl[:, None, :, :]  # (3, n, n, M)
     diff *= diff
     squares = diff[0] + diff[1]
     squares += diff[2]
     return squares
+
+
+def pair_squared_distances_bl(positions_bl: np.ndarray) -> np.ndarray:
+    """
+    Squared distances of the pairs i < j of batch-last positions (3, n, M), in the order of ``np.triu_indices(n, 1)``,
+    shape (n (n - 1) / 2, M): the entries (i, j) of :func:`squared_distances_bl`, bit for bit, at half the work.
+    """
+    n, m = positions_bl.shape[1], positions_bl.shape[2]
+    if m < _PAIR_LOOP_MIN_M:  # a few graphs: one vectorised pass beats a Python loop over the rows
+        rows, cols = pairs(n)
+        return squared_distances_bl(positions_bl)[rows, cols]
+    out = np.empty((n * (n - 1) // 2, m))
+    start = 0
+    for i in range(n - 1):
+        diff = positions_bl[:, i + 1 :, :] - positions_bl[:, i : i + 1, :]  # (x_j - x_i)^2 == (x_i - x_j)^2 exactly
+        diff *= diff
+        block = out[start : start + n - 1 - i]
+        np.add(diff[0], diff[1], out=block)
+        block += diff[2]
+        start += n - 1 - i
+    return out
 
 
 def adjacency_bl(positions_bl: np.ndarray, link_range: float) -> np.ndarray:
@@ -152,6 +183,8 @@ def connected_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> np.n
     frontier grows, after at most n - 1 rounds.
     """
     n, _, m = adj_bl.shape
+    if n >= SPARSE_MIN_N and m > _BITS_MAX_M:
+        return (n_components_bl(adj_bl, alive_bl) == 1) & (True if alive_bl is None else alive_bl.any(axis=0))
     adj_bl = _restrict(adj_bl, alive_bl)
     reached = _first_seeds(alive_bl, n, m)  # (n, M)
     for _ in range(n - 1):
@@ -170,11 +203,57 @@ def n_components_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> n
     adj_bl = _restrict(adj_bl, alive_bl)
     if m <= _BITS_MAX_M:
         counts = np.array([n_components_bits(bit_rows(adj_bl[:, :, k])) for k in range(m)], dtype=np.int64)
+    elif n >= SPARSE_MIN_N:
+        i, j, k = np.nonzero(adj_bl & _earlier(n))
+        counts = _sparse_components(i, j, k, n, m)
     else:
         counts = n_components_from_closure_bl(closure_bl(adj_bl)).astype(np.int64)
     if alive_bl is not None:
         counts -= n - alive_bl.sum(axis=0)  # each node that is not alive is a component of its own
     return counts
+
+
+def n_components_pairs(links: np.ndarray, n: int) -> np.ndarray:
+    """
+    Number of connected components of M graphs of n nodes given by their links per pair, ``(n (n - 1) / 2, M)`` bool in
+    the order of ``np.triu_indices(n, 1)`` (:func:`pair_squared_distances_bl`); (M,) int64, every node counted.
+    """
+    rows, cols = pairs(n)
+    p, k = np.nonzero(links)
+    return _sparse_components(rows[p], cols[p], k, n, links.shape[1])
+
+
+def pairs_to_adjacency(links: np.ndarray, n: int) -> np.ndarray:
+    """The batch-last adjacency (n, n, M) of links per pair (n (n - 1) / 2, M) (:func:`n_components_pairs`)."""
+    rows, cols = pairs(n)
+    adj = np.zeros((n, n, links.shape[1]), dtype=bool)
+    adj[rows, cols] = links
+    adj[cols, rows] = links
+    return adj
+
+
+@cache
+def pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs i < j of n nodes, ``np.triu_indices(n, 1)`` (read-only): the order of the per-pair arrays."""
+    rows, cols = np.triu_indices(n, 1)
+    rows.setflags(write=False)
+    cols.setflags(write=False)
+    return rows, cols
+
+
+def _sparse_components(i: np.ndarray, j: np.ndarray, k: np.ndarray, n: int, m: int) -> np.ndarray:
+    """
+    Components of M graphs of n nodes from their links (i, j) in graph k, counting every node: one sparse graph of
+    M n nodes, searched by ``scipy.sparse.csgraph.connected_components`` in time linear in the links; (M,) int64.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    offset = k * n
+    links = coo_matrix((np.ones(i.size, dtype=np.int8), (offset + i, offset + j)), shape=(m * n, m * n))
+    _, labels = connected_components(links.tocsr(), directed=False)
+    ordered = np.sort(labels.reshape(m, n), axis=1)
+    return 1 + (ordered[:, 1:] != ordered[:, :-1]).sum(axis=1).astype(np.int64)
 
 
 def n_components_from_closure_bl(reach_bl: np.ndarray) -> np.ndarray:
@@ -204,6 +283,9 @@ def biconnected_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> np
         return np.array([biconnected_bits(bit_rows(adj_bl[:, :, k]), alive_bits[k]) for k in range(m)], dtype=bool)
     if n < 2:
         return np.zeros(m, dtype=bool)
+    if n >= SPARSE_MIN_N:
+        alive_or_all = np.ones((n, m), dtype=bool) if alive_bl is None else alive_bl
+        return np.array([_biconnected_dfs(adj_bl[:, :, k], alive_or_all[:, k]) for k in range(m)], dtype=bool)
     keep = ~np.eye(n, dtype=bool)  # keep[v, i]: node i survives the removal of v
     # (n, n, v, M): the graph without node v, as graph number (v, M) of the batch.
     removed = adj_bl[:, :, None, :] & keep.T[:, None, :, None] & keep.T[None, :, :, None]
@@ -224,6 +306,44 @@ def biconnected_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> np
     # The removed node counts as reached; every other node must be.
     reached = reached.reshape(n, n, m) | ~keep.T[:, :, None]
     return connected_bl(adj_bl, alive_bl) & reached.all(axis=(0, 1)) & (alive.sum(axis=0) >= 2)
+
+
+def _biconnected_dfs(adj: np.ndarray, alive: np.ndarray) -> bool:
+    """
+    Whether one graph (n, n) is biconnected on its alive nodes: Tarjan's depth-first search for articulation points,
+    in time linear in the links (a connected graph of >= 2 nodes with no articulation point; 2 linked nodes are).
+    """
+    nodes = np.flatnonzero(alive)
+    if nodes.size < 2:
+        return False
+    rows, cols = np.nonzero(adj)
+    neighbours = np.split(cols, np.searchsorted(rows, np.arange(1, adj.shape[0])))
+    root = int(nodes[0])
+    discovered = [-1] * adj.shape[0]
+    low = [0] * adj.shape[0]
+    discovered[root] = 0
+    clock, root_children = 1, 0
+    stack = [(root, -1, iter(neighbours[root].tolist()))]
+    while stack:
+        v, parent, pending = stack[-1]
+        for w in pending:
+            if discovered[w] < 0:
+                discovered[w] = low[w] = clock
+                clock += 1
+                stack.append((w, v, iter(neighbours[w].tolist())))
+                break
+            if w != parent and discovered[w] < low[v]:
+                low[v] = discovered[w]
+        else:
+            stack.pop()
+            if stack:
+                u = stack[-1][0]
+                low[u] = min(low[u], low[v])
+                if u == root:
+                    root_children += 1
+                elif low[v] >= discovered[u]:
+                    return False  # u is an articulation point
+    return clock == nodes.size and root_children < 2
 
 
 def algebraic_connectivity_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> np.ndarray:

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, ClassVar, NamedTuple
 
 import numpy as np
 
-from uav_cluster import rewards
+from uav_cluster import graph, rewards
 from uav_cluster.formations import rally_certificate
 
 if TYPE_CHECKING:
@@ -343,6 +343,7 @@ class ObservationInputs(NamedTuple):
     alive: np.ndarray | None  # (B, n) bool, or None when every UAV is alive
     links: np.ndarray | None  # (B, n, n) bool: the links up now, where the observation asks for them (needs_links)
     interference_db: np.ndarray | None  # (B, n): received interference in dB above the noise floor; None: none
+    squared_distances: np.ndarray | None = None  # (B, n, n) between the UAVs, where the simulator has them
 
 
 class Observation:
@@ -427,7 +428,7 @@ class NeighbourSensing(Observation):
         return low.astype(np.float32), high.astype(np.float32)
 
     def observe(self, inputs: ObservationInputs) -> np.ndarray:
-        positions, alive, links = inputs.positions, inputs.alive, inputs.links
+        positions, alive, links = np.ascontiguousarray(inputs.positions), inputs.alive, inputs.links
         assert links is not None  # needs_links
         b, n, _ = positions.shape
         k = self.slots
@@ -438,13 +439,21 @@ class NeighbourSensing(Observation):
             obs[:, :, 3] = np.minimum(inputs.interference_db, INTERFERENCE_DB_MAX) / db_scale
         obs[:, :, 4] = 1.0
         if k:
-            relative = positions[:, None, :, :] - positions[:, :, None, :]  # (B, i, j, 3): j as seen from i
-            squared = np.where(links, np.einsum("bijc,bijc->bij", relative, relative), np.inf)
-            order = np.argsort(squared, axis=-1, kind="stable")[:, :, :k]  # nearest linked first
-            present = np.isfinite(np.take_along_axis(squared, order, axis=-1))  # (B, n, min(k, n))
-            nearest = np.take_along_axis(relative, order[..., None], axis=2) * present[..., None]
-            width = order.shape[-1]
-            obs[:, :, 5 : 5 + 3 * width] = nearest.reshape(b, n, 3 * width) / neighbour_scale
+            squared = inputs.squared_distances
+            if squared is None:
+                squared = graph.squared_distances_bl(np.ascontiguousarray(positions.transpose(2, 1, 0))).transpose(2, 0, 1)
+            # Linked neighbours nearest first, per (cluster, UAV i): in (B, n, n) memory order for the sort.
+            masked = np.ascontiguousarray(np.where(links, squared, np.inf))
+            order = np.argsort(masked, axis=-1, kind="stable")[:, :, :k]
+            width = order.shape[-1]  # min(k, n)
+            # Gathers by flat index: (cluster, UAV i, slot) -> UAV j.
+            base = np.arange(b)[:, None, None] * n
+            # The linked neighbours sort first, so slot s is taken where s < the UAV's number of links.
+            present = np.arange(width) < links.sum(axis=-1)[..., None]  # (B, n, width)
+            relative = np.take(positions.reshape(-1, 3), (base + order).reshape(-1), axis=0).reshape(b, n, width, 3)
+            relative -= positions[:, :, None, :]  # j as seen from i
+            relative *= (present * (1.0 / neighbour_scale))[..., None]
+            obs[:, :, 5 : 5 + 3 * width] = relative.reshape(b, n, 3 * width)
             obs[:, :, 5 + 3 * k : 5 + 3 * k + width] = present
         if alive is not None:
             obs *= alive[:, :, None]

@@ -22,7 +22,7 @@ from typing import NamedTuple, TypeVar
 import numpy as np
 
 from uav_cluster import graph
-from uav_cluster.config import MAX_RESET_DRAWS, N_DISCRETE_ACTIONS, ClusterConfig
+from uav_cluster.config import MAX_RESET_DRAWS, MAX_START_MET_FRACTION, N_DISCRETE_ACTIONS, ClusterConfig
 from uav_cluster.frames import cluster_to_world, cluster_velocity_to_world, polar_direction, world_to_cluster_matrix
 from uav_cluster.scenario import (
     Disturbance,
@@ -196,6 +196,15 @@ class ClusterSim:
         self._exempt = np.zeros((n, n, b), dtype=bool)  # pairs that started closer than the separation
         self._keep_links = self.scenario.observation.needs_links
         self._links = np.zeros((n, n, b), dtype=bool)  # (n, n, B) links up now, kept where the observation reads them
+        self._squared = np.zeros((n, n, b))  # (n, n, B) squared distances now, kept where needed
+        # Large swarms of the plain tasks keep their graph per pair (i < j): half the distances, a sparse search.
+        self._pair_graph = (
+            n >= graph.SPARSE_MIN_N
+            and not self._interferers
+            and self._separation_sq is None
+            and not self._keep_links
+            and config.connectivity == "connected"
+        )
         self._nav_position = np.asarray(config.navigator_position)
         self._nav_velocity = np.asarray(config.navigator_velocity)
         # Navigator positions of every step of an episode, as navigator_positions computes them.
@@ -208,6 +217,7 @@ class ClusterSim:
         # sign of a zero, which survives only where a component of v_o is -0.0.
         self._move_table: np.ndarray | None = None  # (3, 6): v' of each discrete move
         self._move_world_velocities: np.ndarray | None = None
+        self._check_start_density()
         if config.action_mode == "discrete":
             moves = relative_velocities(np.arange(N_DISCRETE_ACTIONS), config)  # (6, 3)
             self._move_table = np.ascontiguousarray(moves.T)
@@ -260,7 +270,7 @@ class ClusterSim:
             draws = np.stack([self.generators[i].uniform(-h, h, size=(n, 3)) for i in pending], axis=-1)  # (n, 3, k)
             draws = draws.transpose(1, 0, 2)  # (3, n, k)
             self._pos[:, :, pending] = draws
-            again = self._target_met_bl(graph.adjacency_bl(draws, self._range))
+            again = self._start_met(draws)
             pending = pending[again]
             if pending.size == 0:
                 break
@@ -268,9 +278,36 @@ class ClusterSim:
             raise ValueError(
                 f"every one of {MAX_RESET_DRAWS} random placements of n_uavs={n} UAVs in a {self.config.cube_size} m cube "
                 f"already meets the '{self.config.connectivity}' target with link range {self._range:.3g} m: "
-                "the task is trivial; use a larger cube, a shorter range or more UAVs"
+                f"{self._cube_advice()}"
             )
         return self.set_positions(self._pos[:, :, idx].transpose(2, 1, 0), idx)
+
+    #: Placements sampled (from a fixed seed, not the clusters' streams) to judge how often starts are already connected.
+    _DENSITY_SAMPLES = 64
+
+    def _start_met_fraction(self, cube_size: float) -> float:
+        h = cube_size / 2.0
+        sample = np.random.default_rng(0).uniform(-h, h, size=(3, self.n_uavs, self._DENSITY_SAMPLES))
+        return float(self._start_met(sample).mean())
+
+    def _check_start_density(self) -> None:
+        """Refuse a task whose random starts almost always meet the target already: its resets would redraw for long."""
+        fraction = self._start_met_fraction(self.config.cube_size)
+        if fraction > MAX_START_MET_FRACTION:
+            raise ValueError(
+                f"ClusterConfig.cube_size {self.config.cube_size} m is too small for n_uavs={self.n_uavs} and a "
+                f"{self._range:.3g} m link range: {fraction:.0%} of random starts already meet the "
+                f"'{self.config.connectivity}' target (at most {MAX_START_MET_FRACTION:.0%} allowed); {self._cube_advice()}"
+            )
+
+    def _cube_advice(self) -> str:
+        """Which cube_size would work: the smallest of 1.1^k times the cube where at most half the starts meet the target."""
+        cube = self.config.cube_size
+        for _ in range(60):
+            cube *= 1.1
+            if self._start_met_fraction(cube) <= 0.5:
+                return f"use cube_size >= {math.ceil(cube)} m (there at most half of the random starts do)"
+        return "use a larger cube_size or a shorter link range"
 
     def set_positions(
         self,
@@ -321,6 +358,8 @@ class ClusterSim:
         """The separation exemptions, interference and links of episodes that start (no dropout: it is drawn per step)."""
         pos = self._pos[:, :, idx]
         squared = graph.squared_distances_bl(pos)
+        if self._keep_links:
+            self._squared[:, :, idx] = squared
         if self._separation_sq is not None:
             self._exempt[:, :, idx] = (squared < self._separation_sq) & graph.off_diagonal(self.n_uavs)
         adj = graph.adjacency_from_squared_bl(squared, self._range)
@@ -401,30 +440,36 @@ class ClusterSim:
 
         # Communication graph (eq. 11) of the alive UAVs, the links the disturbances take down, the target.
         steps = self._steps + 1
-        squared = graph.squared_distances_bl(pos) if self._interferers or self._separation_sq is not None else None
-        if squared is None:
-            adj = graph.adjacency_bl(pos, self._range)
-        else:
-            adj = graph.adjacency_from_squared_bl(squared, self._range)
-        for disturbance in disturbances:
-            assert view is not None  # made above whenever there are disturbances
-            up = disturbance.links_up(view)
-            if up is not None:
-                adj &= up.transpose(1, 2, 0)
-        interference = self._interference(pos, steps) if self._interferers else None
-        if interference is not None:
-            assert squared is not None
-            adj &= self._sinr_links(squared, interference)
         alive_bl = None if alive is None else alive.T  # (n, B)
-        if alive_bl is not None:
-            adj &= alive_bl[:, None, :] & alive_bl[None, :, :]  # a lost UAV has no link
-        if self._keep_links:
-            self._links = adj
-        collided_bl, collision_failure = self._collisions(squared, alive_bl)
-        n_components = graph.n_components_bl(adj, alive_bl)
+        pair_links: np.ndarray | None = None  # (pairs, B) where the graph is kept per pair (large n)
+        adj: np.ndarray | None = None  # (n, n, B) otherwise
+        collided_bl: np.ndarray | None = None
+        collision_failure = np.zeros(b, dtype=bool)
+        if self._pair_graph:
+            pair_links = graph.pair_squared_distances_bl(pos) <= self._range * self._range
+            rows, cols = graph.pairs(self.n_uavs)
+            for disturbance in disturbances:
+                assert view is not None  # made above whenever there are disturbances
+                up = disturbance.links_up(view)
+                if up is not None:
+                    pair_links &= up[:, rows, cols].T
+            if alive_bl is not None:
+                pair_links &= alive_bl[rows] & alive_bl[cols]  # a lost UAV has no link
+            n_components = graph.n_components_pairs(pair_links, self.n_uavs)
+            if alive_bl is not None:
+                n_components -= self.n_uavs - alive_bl.sum(axis=0)  # each lost UAV is a component of its own
+        else:
+            adj = self._adjacency(pos, steps, view, alive_bl)
+            if self._separation_sq is not None:
+                collided_bl, collision_failure = self._collisions(self._squared, alive_bl)
+            n_components = graph.n_components_bl(adj, alive_bl)
         connected = n_components == 1
         biconnected_target = cfg.connectivity == "biconnected"
-        target_met = graph.biconnected_bl(adj, alive_bl) if biconnected_target else connected
+        if biconnected_target:
+            assert adj is not None  # the pair graph is for the connected target only
+            target_met = graph.biconnected_bl(adj, alive_bl)
+        else:
+            target_met = connected
 
         # The task's rewards, termination and success; the horizon truncates the rest.
         squares = pos * pos
@@ -458,7 +503,11 @@ class ClusterSim:
         algebraic = self._no_metric.copy()
         biconnected = np.zeros(b, dtype=bool)
         if compute_metrics or done.any():
-            sub = adj[:, :, metrics_mask]
+            if adj is not None:
+                sub = adj[:, :, metrics_mask]
+            else:
+                assert pair_links is not None
+                sub = graph.pairs_to_adjacency(pair_links[:, metrics_mask], self.n_uavs)
             sub_alive = None if alive_bl is None else alive_bl[:, metrics_mask]
             algebraic[metrics_mask] = graph.algebraic_connectivity_bl(sub, sub_alive)
             if biconnected_target:
@@ -486,6 +535,35 @@ class ClusterSim:
             collision_failure=collision_failure,
             alive=self._alive.copy(),
         )
+
+    def _adjacency(self, pos: np.ndarray, steps: np.ndarray, view: StepView | None, alive_bl: np.ndarray | None) -> np.ndarray:
+        """
+        The links up after a move, (n, n, B): eq. (11), then the links the disturbances take down, the SINR under
+        interference and the lost UAVs. Keeps the squared distances (for the separation) and the links (for the
+        observation) where they are needed.
+        """
+        needs_squared = self._interferers or self._separation_sq is not None or self._keep_links
+        squared = graph.squared_distances_bl(pos) if needs_squared else None
+        if squared is None:
+            adj = graph.adjacency_bl(pos, self._range)
+        else:
+            adj = graph.adjacency_from_squared_bl(squared, self._range)
+        if squared is not None:
+            self._squared = squared
+        for disturbance in self.scenario.disturbances:
+            assert view is not None  # made whenever there are disturbances
+            up = disturbance.links_up(view)
+            if up is not None:
+                adj &= up.transpose(1, 2, 0)
+        interference = self._interference(pos, steps) if self._interferers else None
+        if interference is not None:
+            assert squared is not None
+            adj &= self._sinr_links(squared, interference)
+        if alive_bl is not None:
+            adj &= alive_bl[:, None, :] & alive_bl[None, :, :]  # a lost UAV has no link
+        if self._keep_links:
+            self._links = adj
+        return adj
 
     def _interference(self, pos_bl: np.ndarray, steps: np.ndarray) -> np.ndarray | None:
         """Interference at every UAV of every cluster, (n, B) watts, from the disturbances; keeps it in dB for the
@@ -581,10 +659,14 @@ class ClusterSim:
         # per-cluster fields as Python scalars (.item()), per-UAV ones as arrays
         return ClusterStep._make(field[0].item() if field.ndim == 1 else field[0] for field in r)
 
-    def _target_met_bl(self, adj_bl: np.ndarray) -> np.ndarray:
+    def _start_met(self, pos_bl: np.ndarray) -> np.ndarray:
+        """Whether random starts (3, n, k) already meet the target, by eq. (11) alone (the same on every task)."""
         if self.config.connectivity == "biconnected":
-            return graph.biconnected_bl(adj_bl)
-        return graph.connected_bl(adj_bl)
+            return graph.biconnected_bl(graph.adjacency_bl(pos_bl, self._range))
+        if self.n_uavs >= graph.SPARSE_MIN_N:
+            links = graph.pair_squared_distances_bl(pos_bl) <= self._range * self._range
+            return graph.n_components_pairs(links, self.n_uavs) == 1
+        return graph.connected_bl(graph.adjacency_bl(pos_bl, self._range))
 
     # ------------------------------------------------------------------ views
 
@@ -631,6 +713,7 @@ class ClusterSim:
             None if self._all_alive else self._alive,
             self._links.transpose(2, 0, 1) if self._keep_links else None,
             self._interference_db if self._interferers else None,
+            self._squared.transpose(2, 0, 1) if self._keep_links else None,
         )
         return self.scenario.observation.observe(inputs)
 
