@@ -126,10 +126,14 @@ def speed():
         step_s, reset_s = swarm(n, b, cube)
         out[f"ClusterSim.step, n = {n}, B = {b}, {cube:.0f} m cube"] = step_s / (b * n)  # per UAV-step
         out[f"ClusterSim.reset, n = {n}, {cube:.0f} m cube, per cluster"] = reset_s
+    for env_id in ("UAVClusterJam-v0", "UAVClusterHold-v0"):  # where both revisions have the task
+        if env_id in getattr(uav_cluster, "TASKS", {}):
+            step_s, _ = swarm(8, 1024, None, config=uav_cluster.task_config(env_id))
+            out[f"ClusterSim.step, {env_id}, n = 8, B = 1024"] = step_s / (1024 * 8)
     return out
 
-def swarm(n, b, cube, seconds=1.5):
-    sim = ClusterSim(ClusterConfig(n_uavs=n, cube_size=cube), b)
+def swarm(n, b, cube, seconds=1.5, config=None):
+    sim = ClusterSim(config or ClusterConfig(n_uavs=n, cube_size=cube), b)
     sim.reset(seed=0)
     acts = np.random.default_rng(0).integers(0, 6, (16, b, n))
     step_t = reset_t = 0.0
@@ -218,7 +222,11 @@ def main() -> None:
     print("| what | old | new | new / old |\n|---|---|---|---|")
     for name, pairs in timings.items():
         o_med, n_med = np.median([p[0] for p in pairs]) * 1e6, np.median([p[1] for p in pairs]) * 1e6
-        throughput = f" ({1 / o_med:.2f} M/s -> {1 / n_med:.2f} M/s)" if "B = 1024," in name or "B = 64," in name else ""
+        if not (o_med > 0 and n_med > 0):  # no reset happened in the timed window
+            print(f"| {name} | {o_med:.3f} | {n_med:.3f} | - |")
+            continue
+        per_uav = "B = 1024," in name or "B = 64," in name or (name.endswith("n = 8, B = 1024") and "UAVCluster" in name)
+        throughput = f" ({1 / o_med:.2f} M/s -> {1 / n_med:.2f} M/s)" if per_uav else ""
         print(f"| {name}{throughput} | {o_med:.3f} | {n_med:.3f} | {n_med / o_med:.2f} |")
     print(f"\n{failures} differing steps")
     sys.exit(1 if failures else 0)

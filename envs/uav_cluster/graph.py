@@ -32,8 +32,8 @@ _BITS_MAX_M = 2
 #: From this many nodes on, components are found by scipy's sparse search and biconnectivity by Tarjan's depth-first
 #: search, both linear in the links, instead of the cubic squarings and node removals.
 SPARSE_MIN_N = 17
-# Pair distances loop over the rows from this many graphs on (fewer: the full matrix, then its upper triangle).
-_PAIR_LOOP_MIN_M = 16
+#: Pair distances loop over the rows from this many graphs on (fewer: the full matrix, then its upper triangle).
+PAIR_MIN_M = 16
 
 
 def _to_batch_last(adjacency: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
@@ -104,7 +104,7 @@ def pair_squared_distances_bl(positions_bl: np.ndarray) -> np.ndarray:
     shape (n (n - 1) / 2, M): the entries (i, j) of :func:`squared_distances_bl`, bit for bit, at half the work.
     """
     n, m = positions_bl.shape[1], positions_bl.shape[2]
-    if m < _PAIR_LOOP_MIN_M:  # a few graphs: one vectorised pass beats a Python loop over the rows
+    if m < PAIR_MIN_M:  # a few graphs: one vectorised pass beats a Python loop over the rows
         rows, cols = pairs(n)
         return squared_distances_bl(positions_bl)[rows, cols]
     out = np.empty((n * (n - 1) // 2, m))

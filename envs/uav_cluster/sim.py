@@ -588,6 +588,8 @@ class ClusterSim:
         assert self._radio is not None
         reach = self._radio.jammed_range_sq(interference)  # (n, M)
         clear = interference == 0.0
+        if not clear.any():  # every receiver jammed: up where d^2 is within the shorter of the two ranges
+            return squared <= np.minimum(reach[:, None, :], reach[None, :, :])
         up = (squared <= reach[:, None, :]) | clear[:, None, :]
         up &= (squared <= reach[None, :, :]) | clear[None, :, :]
         return up
@@ -663,7 +665,7 @@ class ClusterSim:
         """Whether random starts (3, n, k) already meet the target, by eq. (11) alone (the same on every task)."""
         if self.config.connectivity == "biconnected":
             return graph.biconnected_bl(graph.adjacency_bl(pos_bl, self._range))
-        if self.n_uavs >= graph.SPARSE_MIN_N:
+        if self.n_uavs >= graph.SPARSE_MIN_N and pos_bl.shape[2] >= graph.PAIR_MIN_M:  # many starts at once
             links = graph.pair_squared_distances_bl(pos_bl) <= self._range * self._range
             return graph.n_components_pairs(links, self.n_uavs) == 1
         return graph.connected_bl(graph.adjacency_bl(pos_bl, self._range))
