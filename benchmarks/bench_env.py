@@ -11,7 +11,7 @@ Prints, in one run:
    scaled to n = 8's density, ``100 (n / 8)^(1/3)`` m, and in the 100 m cube; end-of-episode metrics included,
    the time of resets apart; and the tasks of ``uav_cluster.TASKS`` at n = 8, B = 1024.
 
-Usage: ``python benchmarks/bench_env.py [--quick]``
+Usage: ``python benchmarks/bench_env.py [--quick] [--swarms]``
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from uav_cluster import (
     RandomController,
     UAVClusterEnv,
     evaluate_cluster,
+    graph,
     task_config,
 )
 
@@ -182,6 +183,17 @@ def bench_swarms(min_time: float) -> None:
         for cube in sorted({100.0 * (n / 8) ** (1 / 3), 100.0}, reverse=True):
             rate, reset_ms, resets = _swarm(ClusterConfig(n_uavs=n, cube_size=cube), b, 2 * min_time)
             print(f"| {n} | {b} | {cube:.0f} m | {rate / 1e6:.2f} M | {reset_ms:.3f} | {resets:.4f} |")
+    print("\n## The costly metrics per graph (16 random graphs), ms: computed on an episode's last step or on request")
+    print("| n | cube | biconnected | algebraic connectivity | components |")
+    print("|---|---|---|---|---|")
+    rng = np.random.default_rng(0)
+    for n, cube in ((32, 100.0 * 4 ** (1 / 3)), (128, 100.0 * 16 ** (1 / 3)), (128, 100.0)):
+        adj = graph.adjacency_bl(rng.uniform(-cube / 2, cube / 2, (3, n, 16)), 30.0)
+        costs = [
+            1e3 / _rate(lambda f=f, adj=adj: f(adj), min_time) / 16  # per graph
+            for f in (graph.biconnected_bl, graph.algebraic_connectivity_bl, graph.n_components_bl)
+        ]
+        print(f"| {n} | {cube:.0f} m | " + " | ".join(f"{c:.3f}" for c in costs) + " |")
     print("\n## The tasks at n = 8, B = 1024 (their own observations, jammer and losses), random moves")
     print("| task | UAV-steps/s (steps alone) | reset, ms per cluster | resets per cluster-step |")
     print("|---|---|---|---|")
