@@ -733,3 +733,11 @@ def test_the_planner_beats_fly_to_navigator_on_jamming_episodes_as_verified() ->
     np.testing.assert_array_equal(history.steps[planned.success], planned.connect_steps[planned.success])
     np.testing.assert_array_equal(planned.steps[planned.success], planned.connect_steps[planned.success])
     assert planned.success_rate > 0.5
+
+
+@pytest.mark.parametrize(("action_mode", "allowed", "refused"), [("discrete", 14.5, 14.6), ("cartesian", 20.8, 20.9)])
+def test_a_separation_too_wide_for_a_certified_formation_is_refused(action_mode: str, allowed: float, refused: float) -> None:
+    # The rally formation's links grow with the separation; past the range no jammer placement could be certified.
+    ClusterSim(task_config("UAVClusterJam-v0", action_mode=action_mode, separation=allowed), 1)  # constructed
+    with pytest.raises(ValueError, match=r"ClusterConfig.separation must be at most \d+\.\d+ m with a jammer"):
+        ClusterSim(task_config("UAVClusterJam-v0", action_mode=action_mode, separation=refused), 1)

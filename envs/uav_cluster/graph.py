@@ -101,13 +101,14 @@ def squared_distances_bl(positions_bl: np.ndarray) -> np.ndarray:
 def pair_squared_distances_bl(positions_bl: np.ndarray) -> np.ndarray:
     """
     Squared distances of the pairs i < j of batch-last positions (3, n, M), in the order of ``np.triu_indices(n, 1)``,
-    shape (n (n - 1) / 2, M): the entries (i, j) of :func:`squared_distances_bl`, bit for bit, at half the work.
+    shape (n (n - 1) / 2, M): the entries (i, j) of :func:`squared_distances_bl`, bit for bit and of the same dtype,
+    at half the work.
     """
     n, m = positions_bl.shape[1], positions_bl.shape[2]
     if m < PAIR_MIN_M:  # a few graphs: one vectorised pass beats a Python loop over the rows
         rows, cols = pairs(n)
         return squared_distances_bl(positions_bl)[rows, cols]
-    out = np.empty((n * (n - 1) // 2, m))
+    out = np.empty((n * (n - 1) // 2, m), dtype=positions_bl.dtype)
     start = 0
     for i in range(n - 1):
         diff = positions_bl[:, i + 1 :, :] - positions_bl[:, i : i + 1, :]  # (x_j - x_i)^2 == (x_i - x_j)^2 exactly
@@ -272,7 +273,8 @@ def biconnected_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> np
 
     Biconnected means connected with no articulation point: removing any one node leaves the
     rest connected (for n = 2: the single edge is present; a single node is not biconnected,
-    as in networkx). All n single-node removals of all M graphs are tested as one batch.
+    as in networkx). Below :data:`SPARSE_MIN_N` nodes all n single-node removals of all M graphs
+    are tested as one batch; from there on, Tarjan's depth-first search runs on each graph.
     """
     n, _, m = adj_bl.shape
     adj_bl = _restrict(adj_bl, alive_bl)

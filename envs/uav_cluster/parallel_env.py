@@ -28,7 +28,7 @@ with the same seed and the same actions both produce the same transitions.
 | Action shape | ``()`` discrete, ``(3,)`` continuous |
 | Action values | ``Discrete(6)`` / ``Box(-1, 1, (3,), float32)`` |
 | Observation shape | ``(3,)``; ``(5 + 4 K,)`` with ``observation="neighbours"`` (``observation_layout``) |
-| Observation values | ``Box(-1, 1, (3,), float32)`` (``observation_units="metres"``: ``Box(-h, h)``, h = half the cube) |
+| Observation values | ``Box(-1, 1, (3,), float32)`` (``"metres"``: ``Box(-h, h)``); neighbours: ``NeighbourSensing.bounds`` |
 | State shape | ``(obs_dim n,)`` |
 | State values | the joint observation (rows of all agents) flattened, same bounds |
 

@@ -811,8 +811,10 @@ def synchronised_rally(starts: np.ndarray, centres: np.ndarray, config: ClusterC
 
 
 def _restart(sim: ClusterSim, done: np.ndarray) -> np.ndarray:
-    """Start finished clusters again where they stand (throw-away episodes until a batch ends); the observations."""
-    return sim.set_positions(sim.positions[done], np.flatnonzero(done))
+    """Start finished clusters again where they stand, with their own jammer and losses (throw-away episodes until a
+    batch ends, drawing nothing); the observations."""
+    idx = np.flatnonzero(done)
+    return sim.set_positions(sim.positions[done], idx, copy_from=(sim, idx))
 
 
 # --------------------------------------------------------------------------- the exact optimum

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, ClassVar, NamedTuple
 import numpy as np
 
 from uav_cluster import graph, rewards
-from uav_cluster.formations import rally_certificate
+from uav_cluster.formations import SPACING_SLACK, formation_geometry, rally_certificate
 
 if TYPE_CHECKING:
     from uav_cluster.config import ClusterConfig
@@ -211,7 +211,9 @@ class Jammer(Disturbance):
     Every episode is solvable: a placement is kept only where :func:`uav_cluster.formations.rally_certificate` finds
     a formation with the minimum separation that every UAV reaches, with all its links up under the jamming, within
     ``max_steps``; otherwise it is drawn again. :attr:`draws` and :attr:`redraws` count the placements drawn and
-    rejected.
+    rejected. The certificate proves a connection, which is the success of ``task="connect"``; with ``task="hold"``
+    it does not prove the network held to the horizon. A separation so large that the formation's links exceed the
+    range (no placement could be certified) is refused with a ``ValueError`` naming ``separation``.
 
     :param config: the task (radio, navigator, window, offset, the certificate's geometry)
     :param num_clusters: clusters per simulator
@@ -220,6 +222,17 @@ class Jammer(Disturbance):
     config_field = "jammer_power_w"
 
     def __init__(self, config: ClusterConfig, num_clusters: int) -> None:
+        geometry = formation_geometry(config)
+        longest = geometry.spacing + 2.0 * geometry.deviation
+        if longest > config.link_range:
+            # spacing = max(sqrt(2) sep, sep + 2 e) + slack and longest = spacing + 2 e must stay within the range
+            e, reach = geometry.deviation, config.link_range - SPACING_SLACK
+            most = min((reach - 2.0 * e) / math.sqrt(2.0), reach - 4.0 * e)
+            raise ValueError(
+                f"ClusterConfig.separation must be at most {most:.2f} m with a jammer and action_mode="
+                f"{config.action_mode!r}, got {config.separation}: the rally formation that certifies an episode solvable "
+                f"would have links up to {longest:.2f} m, beyond the {config.link_range:.3g} m range"
+            )
         self.config = config
         self.power_w = config.jammer_power_w
         self.radio = config.radio

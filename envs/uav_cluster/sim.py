@@ -101,7 +101,7 @@ def ned_velocity_commands(actions: np.ndarray, config: ClusterConfig) -> np.ndar
 class StepResult(NamedTuple):
     """What one step of B clusters returns; leading dimension B everywhere."""
 
-    observations: np.ndarray  # (B, n, 3) float32
+    observations: np.ndarray  # (B, n, obs_dim) float32
     local_rewards: np.ndarray  # (B, n) float64, eq. (20)
     global_reward: np.ndarray  # (B,) float64, eq. (19)
     terminated: np.ndarray  # (B,) bool: target reached or boundary failure
@@ -252,12 +252,12 @@ class ClusterSim:
         Start new episodes at the failure instant t0 for the given clusters (all by default).
 
         UAVs are placed uniformly in the cube; a cluster whose draw already meets the connectivity
-        target is drawn again (up to 100 times). Then each disturbance draws the episode's own
+        target is drawn again (up to ``MAX_RESET_DRAWS`` times). Then each disturbance draws the episode's own
         randomness from the disturbance streams.
 
         :param seed: reseed those clusters first (see :meth:`seed`); None keeps their streams
         :param indices: clusters to reset; None means all
-        :return: the observations of all clusters, (B, n, 3) float32
+        :return: the observations of all clusters, (B, n, obs_dim) float32
         """
         idx = self._indices(indices)
         if seed is not None:
@@ -324,7 +324,7 @@ class ClusterSim:
         :param indices: clusters to set; None means all
         :param copy_from: a simulator of the same task and its clusters (one per listed cluster) whose
             disturbances' episodes (jammers, losses) these episodes take instead of drawing their own
-        :return: the observations of all clusters, (B, n, 3) float32
+        :return: the observations of all clusters, (B, n, obs_dim) float32
         """
         idx = self._indices(indices)
         p = np.asarray(positions, dtype=np.float64)

@@ -7,8 +7,8 @@ connection on, the world-frame distance flown per UAV, and the collision rate to
 ``<out>/tables.md``. It also reports the fraction of jammer placements the env redrew to keep every episode solvable,
 FlyToNavigator on the jamming task without the jammer and without the separation (what makes it fail), and, on the
 hold task, what a bi-connected formation buys under losses: the planner's least-time tree formation (connected, every
-inner UAV a cut vertex) against the rally formation (a compact lattice, bi-connected, flown in step), each held to
-the horizon. Success rates have 95% Wilson intervals over the episodes.
+inner UAV a cut vertex) against the rally formation (a compact lattice flown in step; at n = 8 a 2 x 2 x 2 cube,
+bi-connected), each held to the horizon. Success rates have 95% Wilson intervals over the episodes.
 
     python -m sb3_demaddpg.experiments.tasks_table --out results/tasks --episodes 1000
 """
