@@ -741,3 +741,9 @@ def test_a_separation_too_wide_for_a_certified_formation_is_refused(action_mode:
     ClusterSim(task_config("UAVClusterJam-v0", action_mode=action_mode, separation=allowed), 1)  # constructed
     with pytest.raises(ValueError, match=r"ClusterConfig.separation must be at most \d+\.\d+ m with a jammer"):
         ClusterSim(task_config("UAVClusterJam-v0", action_mode=action_mode, separation=refused), 1)
+
+
+def test_a_cube_too_small_for_the_certified_formation_is_refused() -> None:
+    config = task_config("UAVClusterJam-v0", n_uavs=128, separation=14.0)  # 128 points 22 m apart: about 110 m across
+    with pytest.raises(ValueError, match=r"ClusterConfig.cube_size 100.0 m is too small for a jammer .* does not fit"):
+        ClusterSim(config, 1)

@@ -27,7 +27,14 @@ import numpy as np
 
 from uav_cluster.config import ClusterConfig
 
-__all__ = ["SPACING_SLACK", "RallyCertificate", "formation_geometry", "lattice_offsets", "rally_certificate"]
+__all__ = [
+    "SPACING_SLACK",
+    "RallyCertificate",
+    "formation_geometry",
+    "formation_margin",
+    "lattice_offsets",
+    "rally_certificate",
+]
 
 #: Metres added to the spacing of a rally formation beyond the separation and the deviations.
 SPACING_SLACK = 0.5
@@ -79,10 +86,18 @@ class RallyCertificate(NamedTuple):
     centres: np.ndarray  # (P, M, 3)
 
 
-def _centres(config: ClusterConfig, geometry: FormationGeometry) -> np.ndarray:
-    """Centres of the 3 x 3 x 3 grid whose formations stay inside the cube, (C, 3)."""
+def formation_margin(config: ClusterConfig, geometry: FormationGeometry | None = None) -> float:
+    """How far the rally formation can move from the navigator along each axis and stay inside the cube, metres
+    (negative: it does not fit even centred, and a certificate's goals would leave the cube)."""
+    geometry = formation_geometry(config) if geometry is None else geometry
     rounding = config.v_max * config.dt / 2.0 if config.action_mode == "discrete" else 0.0
-    a = config.half_extent - float(np.abs(geometry.offsets).max()) - rounding - 1e-6
+    return config.half_extent - float(np.abs(geometry.offsets).max()) - rounding - 1e-6
+
+
+def _centres(config: ClusterConfig, geometry: FormationGeometry) -> np.ndarray:
+    """Centres of the 3 x 3 x 3 grid whose formations stay inside the cube, (C, 3); the navigator alone where the
+    formation only fits centred (or not at all: see :func:`formation_margin`)."""
+    a = formation_margin(config, geometry)
     if a <= 0.0:
         return np.zeros((1, 3))
     axis = np.array([0.0, -a, a])

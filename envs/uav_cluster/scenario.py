@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, ClassVar, NamedTuple
 import numpy as np
 
 from uav_cluster import graph, rewards
-from uav_cluster.formations import SPACING_SLACK, formation_geometry, rally_certificate
+from uav_cluster.formations import SPACING_SLACK, formation_geometry, formation_margin, rally_certificate
 
 if TYPE_CHECKING:
     from uav_cluster.config import ClusterConfig
@@ -232,6 +232,12 @@ class Jammer(Disturbance):
                 f"ClusterConfig.separation must be at most {most:.2f} m with a jammer and action_mode="
                 f"{config.action_mode!r}, got {config.separation}: the rally formation that certifies an episode solvable "
                 f"would have links up to {longest:.2f} m, beyond the {config.link_range:.3g} m range"
+            )
+        if formation_margin(config, geometry) < 0.0:
+            raise ValueError(
+                f"ClusterConfig.cube_size {config.cube_size} m is too small for a jammer with n_uavs={config.n_uavs} and "
+                f"separation {config.separation} m: the rally formation that certifies an episode solvable "
+                f"({2 * float(np.abs(geometry.offsets).max()):.1f} m across) does not fit in the cube"
             )
         self.config = config
         self.power_w = config.jammer_power_w
