@@ -29,10 +29,15 @@ class PettingZooJointEnv(gym.Env):
       ``info["is_success"]`` is set when every agent's info carries ``is_success`` (True when all are), and
       ``info["agent_infos"]`` is the list of the agents' infos.
 
-    The agents must be fixed and homogeneous: ``agents == possible_agents`` after every reset, one observation
-    space (a 1-D ``Box``) and one action space (``Discrete`` starting at 0, or a bounded 1-D ``Box``) for all.
-    An episode ends for all agents at once; an agent that terminates, is truncated or leaves while others go on
-    raises ``RuntimeError`` naming it. Agents whose spaces differ raise ``ValueError`` naming them.
+    The agents must be homogeneous: ``agents == possible_agents`` after every reset, one observation space (a 1-D
+    ``Box``) and one action space (``Discrete`` starting at 0, or a bounded 1-D ``Box``) for all. Agents whose
+    spaces differ raise ``ValueError`` naming them.
+
+    Agents may leave before the others: an agent that terminates or is truncated while others go on keeps its
+    reward of that step, and from the next observation on its row is zeros, its rewards 0 and its action ignored.
+    ``info["alive"]`` (n_agents,) bool says who is still in the episode after each step (all True after a reset); the
+    episode ends when the last agents finish (terminated if they all terminated). An agent that joins mid-episode
+    raises ``RuntimeError`` naming it.
 
     Example, the UAV cluster's PettingZoo face, whose agents' rewards are ``local_i + global`` (the decomposition
     then equals ``UAVClusterEnv``'s)::
@@ -101,16 +106,23 @@ class PettingZooJointEnv(gym.Env):
         else:
             raise ValueError(f"the agents' action space must be Discrete or a 1-D Box, got {act_space} (agent {first!r})")
         self._agent_action_space = act_space
+        self._agent_obs_shape: tuple[int, ...] = tuple(obs_space.shape)
         self.render_mode = getattr(parallel_env, "render_mode", None)
         self.metadata = dict(getattr(parallel_env, "metadata", {}) or {})
         self._running = False
+        #: (n_agents,) bool: the agents still in the episode
+        self.alive = np.zeros(n, dtype=bool)
 
-    def _joint_obs(self, observations: dict[Any, Any]) -> np.ndarray:
-        missing = [agent for agent in self.possible_agents if agent not in observations]
-        if missing:
-            raise RuntimeError(f"agent {missing[0]!r} gave no observation: the joint view needs every agent in every step")
+    def _joint_obs(self, observations: dict[Any, Any], rows: np.ndarray) -> np.ndarray:
+        """The joint observation: the listed agents' observations, zeros for the others."""
         dtype = self.observation_space.dtype
-        return np.stack([np.asarray(observations[agent], dtype=dtype) for agent in self.possible_agents])
+        obs = np.zeros((self.n_agents, *self._agent_obs_shape), dtype=dtype)
+        for i in np.flatnonzero(rows):
+            agent = self.possible_agents[i]
+            if agent not in observations:
+                raise RuntimeError(f"agent {agent!r} gave no observation while in the episode")
+            obs[i] = np.asarray(observations[agent], dtype=dtype)
+        return obs
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
@@ -123,7 +135,9 @@ class PettingZooJointEnv(gym.Env):
                 f"after reset the agents are {agents}, not possible_agents {self.possible_agents} (agent {name!r})"
             )
         self._running = True
-        return self._joint_obs(observations), {"agent_infos": [infos.get(agent, {}) for agent in self.possible_agents]}
+        self.alive = np.ones(self.n_agents, dtype=bool)
+        info = {"agent_infos": [infos.get(agent, {}) for agent in self.possible_agents], "alive": self.alive.copy()}
+        return self._joint_obs(observations, self.alive), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._running:
@@ -131,30 +145,38 @@ class PettingZooJointEnv(gym.Env):
         action = np.asarray(action)
         if action.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {action.shape}")
+        live = [(i, agent) for i, agent in enumerate(self.possible_agents) if self.alive[i]]
         if self.discrete:
-            actions = {agent: int(action[i]) for i, agent in enumerate(self.possible_agents)}
+            actions = {agent: int(action[i]) for i, agent in live}
         else:
             actions = {
                 agent: action[i].astype(self._agent_action_space.dtype, copy=False)  # type: ignore[arg-type]
-                for i, agent in enumerate(self.possible_agents)
+                for i, agent in live
             }
         observations, rewards, terminations, truncations, infos = self.parallel_env.step(actions)
-        obs = self._joint_obs(observations)
-        for agent in self.possible_agents:
+        for agent in list(rewards) + list(terminations):
+            if agent not in actions:
+                raise RuntimeError(
+                    f"agent {agent!r} joined the episode after it started: the joint view takes agents that leave, "
+                    "not agents that are added"
+                )
+        for _, agent in live:
             if agent not in rewards or agent not in terminations or agent not in truncations:
-                raise RuntimeError(f"agent {agent!r} left the episode: the joint view needs every agent in every step")
-        terminated_flags = [bool(terminations[agent]) for agent in self.possible_agents]
-        truncated_flags = [bool(truncations[agent]) for agent in self.possible_agents]
-        done_flags = [t or u for t, u in zip(terminated_flags, truncated_flags)]
-        if any(done_flags) and not all(done_flags):
-            agent = self.possible_agents[done_flags.index(True)]
-            raise RuntimeError(
-                f"agent {agent!r} finished its episode while others go on: the joint view needs episodes that end for all "
-                f"agents at once"
-            )
-        terminated, truncated = all(terminated_flags), all(done_flags) and not all(terminated_flags)
-        agent_rewards = np.array([float(rewards[agent]) for agent in self.possible_agents])
-        agent_infos = [infos.get(agent, {}) for agent in self.possible_agents]
+                raise RuntimeError(f"agent {agent!r} gave no reward, termination or truncation while in the episode")
+        terminated_flags = np.array([bool(terminations.get(agent, False)) for agent in self.possible_agents])
+        truncated_flags = np.array([bool(truncations.get(agent, False)) for agent in self.possible_agents])
+        finished = self.alive & (terminated_flags | truncated_flags)
+        remaining = self.alive & ~finished
+        episode_over = not remaining.any()
+        last = self.alive  # the agents that were in this step
+        terminated = episode_over and bool(terminated_flags[last].all())
+        truncated = episode_over and not terminated
+        obs = self._joint_obs(observations, remaining if not episode_over else last)
+        self.alive = remaining if not episode_over else last.copy()
+        # An agent's reward counts in the step it leaves in; it is 0 once it has left.
+        agents = enumerate(self.possible_agents)
+        agent_rewards = np.array([float(rewards[agent]) if last[i] else 0.0 for i, agent in agents])
+        agent_infos = [infos.get(agent, {}) if last[i] else {} for i, agent in enumerate(self.possible_agents)]
         if self.local_rewards_fn is None:
             local = agent_rewards
         else:
@@ -165,9 +187,15 @@ class PettingZooJointEnv(gym.Env):
             global_reward = float(agent_rewards.mean())
         else:
             global_reward = float(self.global_reward_fn(agent_rewards, agent_infos))
-        info: dict[str, Any] = {"local_rewards": local, "global_reward": global_reward, "agent_infos": agent_infos}
-        if all("is_success" in agent_info for agent_info in agent_infos):
-            info["is_success"] = all(bool(agent_info["is_success"]) for agent_info in agent_infos)
+        info: dict[str, Any] = {
+            "local_rewards": local,
+            "global_reward": global_reward,
+            "agent_infos": agent_infos,
+            "alive": self.alive.copy(),
+        }
+        stepped = [agent_info for agent_info, was_in in zip(agent_infos, last) if was_in]  # the agents of this step
+        if all("is_success" in agent_info for agent_info in stepped):
+            info["is_success"] = all(bool(agent_info["is_success"]) for agent_info in stepped)
         if terminated or truncated:
             self._running = False
         return obs, float(global_reward + local.sum()), terminated, truncated, info

@@ -103,14 +103,14 @@ def test_algorithms_train_on_simple_spread_and_reload(algo, continuous_actions, 
 
 
 class _Heterogeneous(ParallelEnv):
-    """Two agents; ``b`` differs in its observation or action space, or leaves after one step."""
+    """Two agents; ``b`` differs in its observation or action space."""
 
     metadata: dict[str, Any] = {"name": "heterogeneous"}
 
-    def __init__(self, differ: str = "", leave: bool = False):
+    def __init__(self, differ: str = ""):
         self.possible_agents = ["a", "b"]
         self.agents = []
-        self.differ, self.leave = differ, leave
+        self.differ = differ
 
     def observation_space(self, agent):
         return spaces.Box(-1, 1, (3 if agent == "b" and self.differ == "obs" else 2,), np.float32)
@@ -124,19 +124,102 @@ class _Heterogeneous(ParallelEnv):
 
     def step(self, actions):
         obs = {agent: np.zeros(2, np.float32) for agent in self.agents}
-        terminations = {agent: self.leave and agent == "b" for agent in self.agents}
-        return obs, dict.fromkeys(self.agents, 0.0), terminations, dict.fromkeys(self.agents, False), {a: {} for a in obs}
+        return (
+            obs,
+            dict.fromkeys(self.agents, 0.0),
+            dict.fromkeys(self.agents, False),
+            dict.fromkeys(self.agents, False),
+            {a: {} for a in obs},
+        )
 
 
-def test_clear_errors_for_agents_that_differ_or_leave():
+class _Leaving(ParallelEnv):
+    """Three agents: ``b`` terminates in step 2 with reward 5, the others are truncated in step 4; with ``join``, an
+    agent ``d`` appears in step 2."""
+
+    metadata: dict[str, Any] = {"name": "leaving"}
+
+    def __init__(self, join: bool = False):
+        self.possible_agents = ["a", "b", "c"]
+        self.agents: list[str] = []
+        self.join = join
+        self.t = 0
+
+    def observation_space(self, agent):
+        return spaces.Box(-10, 10, (2,), np.float32)
+
+    def action_space(self, agent):
+        return spaces.Discrete(3)
+
+    def reset(self, seed=None, options=None):
+        self.agents, self.t = list(self.possible_agents), 0
+        return {agent: np.full(2, 1.0, np.float32) for agent in self.agents}, {agent: {} for agent in self.agents}
+
+    def step(self, actions):
+        assert sorted(actions) == sorted(self.agents), actions  # an agent that left is sent no action
+        self.t += 1
+        stepped = list(self.agents) + (["d"] if self.join and self.t == 2 else [])
+        obs = {agent: np.full(2, float(self.t), np.float32) for agent in stepped}
+        rewards = {agent: 5.0 if agent == "b" and self.t == 2 else 1.0 for agent in stepped}
+        terminations = {agent: agent == "b" and self.t == 2 for agent in stepped}
+        truncations = dict.fromkeys(stepped, self.t == 4)
+        self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
+        return obs, rewards, terminations, truncations, {agent: {} for agent in stepped}
+
+
+def test_agents_that_leave_become_zero_rows_with_reward_zero():
+    env = PettingZooJointEnv(_Leaving())
+    obs, info = env.reset(seed=0)
+    assert info["alive"].tolist() == [True, True, True] and (obs == 1.0).all()
+    steps = [env.step(np.zeros(3, dtype=np.int64)) for _ in range(4)]
+    (o1, r1, *_), (o2, r2, t2, u2, i2), (o3, r3, t3, u3, i3), (o4, _, t4, u4, i4) = steps
+    assert (o1 == 1.0).all() and r1 == pytest.approx(3.0 + 1.0)  # sum of local + their mean
+    # Step 2: b leaves with its reward of that step, and its row is zeros from this observation on
+    assert i2["local_rewards"].tolist() == [1.0, 5.0, 1.0] and i2["alive"].tolist() == [True, False, True]
+    assert o2[1].tolist() == [0.0, 0.0] and o2[0].tolist() == [2.0, 2.0] and not (t2 or u2)
+    assert r2 == pytest.approx(7.0 + 7.0 / 3.0)
+    # Step 3: its reward is 0, its action is not sent (the env asserts it)
+    assert i3["local_rewards"].tolist() == [1.0, 0.0, 1.0] and o3[1].tolist() == [0.0, 0.0] and not (t3 or u3)
+    assert r3 == pytest.approx(2.0 + 2.0 / 3.0)  # the default global reward: the mean over all agents, 0 for b
+    # Step 4: the last agents are truncated together; their final rows are kept
+    assert u4 and not t4 and i4["alive"].tolist() == [True, False, True] and o4[2].tolist() == [4.0, 4.0]
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(3, dtype=np.int64))
+
+
+def test_an_agent_that_joins_mid_episode_is_refused():
+    env = PettingZooJointEnv(_Leaving(join=True))
+    env.reset(seed=0)
+    env.step(np.zeros(3, dtype=np.int64))
+    with pytest.raises(RuntimeError, match=r"agent 'd' joined the episode after it started"):
+        env.step(np.zeros(3, dtype=np.int64))
+
+
+def test_the_uav_hold_task_loses_agents_in_the_joint_view():
+    import uav_cluster
+
+    parallel = uav_cluster.parallel_env(**{**uav_cluster.TASKS["UAVClusterHold-v0"], "losses": 3, "loss_window": (1, 3)})
+    env = PettingZooJointEnv(
+        parallel,
+        global_reward=lambda rewards, infos: next(info["global_reward"] for info in infos if info),
+        local_rewards=lambda rewards, infos: [info.get("local_reward", 0.0) for info in infos],
+    )
+    obs, _ = env.reset(seed=4)
+    lost = 0
+    for _ in range(5):
+        obs, _, terminated, truncated, info = env.step(np.zeros(8, dtype=np.int64))
+        np.testing.assert_array_equal(info["alive"], parallel.sim.alive[0])
+        assert (obs[~info["alive"]] == 0.0).all() and (info["local_rewards"][~info["alive"]] == 0.0).all()
+        lost = int((~info["alive"]).sum())
+        assert not (terminated or truncated)
+    assert lost == 3
+
+
+def test_clear_errors_for_agents_that_differ():
     with pytest.raises(ValueError, match=r"agent 'b'.*observation space"):
         PettingZooJointEnv(_Heterogeneous(differ="obs"))
     with pytest.raises(ValueError, match=r"agent 'b'.*action space"):
         PettingZooJointEnv(_Heterogeneous(differ="action"))
-    env = PettingZooJointEnv(_Heterogeneous(leave=True))
-    env.reset(seed=0)
-    with pytest.raises(RuntimeError, match=r"agent 'b'"):
-        env.step(np.zeros(2, dtype=np.int64))
     env = PettingZooJointEnv(_Heterogeneous())
     env.reset(seed=0)
     with pytest.raises(ValueError, match="shape"):
