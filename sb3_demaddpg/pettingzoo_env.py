@@ -37,7 +37,9 @@ class PettingZooJointEnv(gym.Env):
     reward of that step, and from the next observation on its row is zeros, its rewards 0 and its action ignored.
     ``info["alive"]`` (n_agents,) bool says who is still in the episode after each step (all True after a reset); the
     episode ends when the last agents finish (terminated if they all terminated). An agent that joins mid-episode
-    raises ``RuntimeError`` naming it.
+    raises ``RuntimeError`` naming it. Pass ``agents_can_leave=True`` for an env whose agents leave: the algorithms
+    read that declaration and store the alive masks with each transition; a model built without them raises
+    ``ValueError`` at the first agent that leaves.
 
     Example, the UAV cluster's PettingZoo face, whose agents' rewards are ``local_i + global`` (the decomposition
     then equals ``UAVClusterEnv``'s)::
@@ -54,6 +56,8 @@ class PettingZooJointEnv(gym.Env):
         the agents' rewards
     :param local_rewards: ``f(rewards, infos) -> (n_agents,)``, the local rewards of a step, same arguments. None:
         the agents' rewards. Give it when the agents' rewards already include the global reward
+    :param agents_can_leave: Declare that agents may leave before the episode ends (the learners' ``agents_leave``
+        follows it)
     """
 
     def __init__(
@@ -61,8 +65,12 @@ class PettingZooJointEnv(gym.Env):
         parallel_env: ParallelEnv,
         global_reward: GlobalRewardFn | None = None,
         local_rewards: LocalRewardsFn | None = None,
+        agents_can_leave: bool = False,
     ) -> None:
         super().__init__()
+        if not isinstance(agents_can_leave, bool):
+            raise ValueError(f"agents_can_leave must be a bool, got {agents_can_leave!r}")
+        self.agents_can_leave = agents_can_leave
         self.parallel_env = parallel_env
         self.global_reward_fn = global_reward
         self.local_rewards_fn = local_rewards

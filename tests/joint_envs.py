@@ -6,6 +6,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from pettingzoo import ParallelEnv
 
 MOVES = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]], dtype=np.float32)
 
@@ -85,3 +86,38 @@ def own_action_replaced(actions: th.Tensor, policy_actions: th.Tensor) -> th.Ten
     n = actions.shape[1]
     own = th.eye(n, dtype=actions.dtype, device=actions.device)[:, None, :, None]  # (n, 1, n, 1)
     return own * policy_actions.unsqueeze(0) + (1.0 - own) * actions.unsqueeze(0)
+
+
+class LeavingParallelEnv(ParallelEnv):
+    """Three agents: ``b`` terminates in step 2 with reward 5, the others are truncated in step 4; with ``join``, an
+    agent ``d`` appears in step 2."""
+
+    metadata: dict[str, Any] = {"name": "leaving"}
+    render_mode = None
+
+    def __init__(self, join: bool = False):
+        self.possible_agents = ["a", "b", "c"]
+        self.agents: list[str] = []
+        self.join = join
+        self.t = 0
+
+    def observation_space(self, agent):
+        return spaces.Box(-10, 10, (2,), np.float32)
+
+    def action_space(self, agent):
+        return spaces.Discrete(3)
+
+    def reset(self, seed=None, options=None):
+        self.agents, self.t = list(self.possible_agents), 0
+        return {agent: np.full(2, 1.0, np.float32) for agent in self.agents}, {agent: {} for agent in self.agents}
+
+    def step(self, actions):
+        assert sorted(actions) == sorted(self.agents), actions  # an agent that left is sent no action
+        self.t += 1
+        stepped = list(self.agents) + (["d"] if self.join and self.t == 2 else [])
+        obs = {agent: np.full(2, float(self.t), np.float32) for agent in stepped}
+        rewards = {agent: 5.0 if agent == "b" and self.t == 2 else 1.0 for agent in stepped}
+        terminations = {agent: agent == "b" and self.t == 2 for agent in stepped}
+        truncations = dict.fromkeys(stepped, self.t == 4)
+        self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
+        return obs, rewards, terminations, truncations, {agent: {} for agent in stepped}

@@ -7,6 +7,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
+from joint_envs import LeavingParallelEnv
 from pettingzoo import ParallelEnv
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -133,42 +134,8 @@ class _Heterogeneous(ParallelEnv):
         )
 
 
-class _Leaving(ParallelEnv):
-    """Three agents: ``b`` terminates in step 2 with reward 5, the others are truncated in step 4; with ``join``, an
-    agent ``d`` appears in step 2."""
-
-    metadata: dict[str, Any] = {"name": "leaving"}
-
-    def __init__(self, join: bool = False):
-        self.possible_agents = ["a", "b", "c"]
-        self.agents: list[str] = []
-        self.join = join
-        self.t = 0
-
-    def observation_space(self, agent):
-        return spaces.Box(-10, 10, (2,), np.float32)
-
-    def action_space(self, agent):
-        return spaces.Discrete(3)
-
-    def reset(self, seed=None, options=None):
-        self.agents, self.t = list(self.possible_agents), 0
-        return {agent: np.full(2, 1.0, np.float32) for agent in self.agents}, {agent: {} for agent in self.agents}
-
-    def step(self, actions):
-        assert sorted(actions) == sorted(self.agents), actions  # an agent that left is sent no action
-        self.t += 1
-        stepped = list(self.agents) + (["d"] if self.join and self.t == 2 else [])
-        obs = {agent: np.full(2, float(self.t), np.float32) for agent in stepped}
-        rewards = {agent: 5.0 if agent == "b" and self.t == 2 else 1.0 for agent in stepped}
-        terminations = {agent: agent == "b" and self.t == 2 for agent in stepped}
-        truncations = dict.fromkeys(stepped, self.t == 4)
-        self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
-        return obs, rewards, terminations, truncations, {agent: {} for agent in stepped}
-
-
 def test_agents_that_leave_become_zero_rows_with_reward_zero():
-    env = PettingZooJointEnv(_Leaving())
+    env = PettingZooJointEnv(LeavingParallelEnv())
     obs, info = env.reset(seed=0)
     assert info["alive"].tolist() == [True, True, True] and (obs == 1.0).all()
     steps = [env.step(np.zeros(3, dtype=np.int64)) for _ in range(4)]
@@ -188,7 +155,7 @@ def test_agents_that_leave_become_zero_rows_with_reward_zero():
 
 
 def test_an_agent_that_joins_mid_episode_is_refused():
-    env = PettingZooJointEnv(_Leaving(join=True))
+    env = PettingZooJointEnv(LeavingParallelEnv(join=True))
     env.reset(seed=0)
     env.step(np.zeros(3, dtype=np.int64))
     with pytest.raises(RuntimeError, match=r"agent 'd' joined the episode after it started"):

@@ -147,6 +147,11 @@ class UAVClusterEnv(gym.Env):
         """How each row of the observation is laid out (own part, neighbour slots, masks)."""
         return self.sim.observation_layout
 
+    @property
+    def agents_can_leave(self) -> bool:
+        """For a learner: whether UAVs can be lost mid-episode (``losses > 0``); ``info["alive"]`` says which are in."""
+        return self.config.losses > 0
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         # The episode's randomness is the env's own np_random, so gymnasium seeding applies as usual.

@@ -74,6 +74,11 @@ class ClusterVecEnv(VecEnv):
         """How each agent's row of the observation is laid out (own part, neighbour slots, masks)."""
         return self.sim.observation_layout
 
+    @property
+    def agents_can_leave(self) -> bool:
+        """Whether UAVs can be lost mid-episode, as ``UAVClusterEnv.agents_can_leave``."""
+        return self.config.losses > 0
+
     # ------------------------------------------------------------------ VecEnv API
 
     def reset(self) -> VecEnvObs:
@@ -152,6 +157,7 @@ class ClusterVecEnv(VecEnv):
         "action_chart",
         "episode_flags",
         "observation_layout",
+        "agents_can_leave",
     )
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:

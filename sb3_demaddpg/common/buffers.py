@@ -10,6 +10,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 LOCAL_REWARDS_KEY = "local_rewards"
 GLOBAL_REWARD_KEY = "global_reward"
+ALIVE_KEY = "alive"
 
 
 class MultiAgentReplayBufferSamples(NamedTuple):
@@ -22,6 +23,28 @@ class MultiAgentReplayBufferSamples(NamedTuple):
     rewards: th.Tensor  # (batch, 1) team reward (the env's scalar)
     local_rewards: th.Tensor  # (batch, n_agents)
     global_rewards: th.Tensor  # (batch, 1)
+    alive: th.Tensor | None = None  # (batch, n_agents) 1.0 where agent i is in the episode at s; None: agents never leave
+    next_alive: th.Tensor | None = None  # (batch, n_agents) the same at s'
+
+
+def alive_from_infos(infos: list[dict[str, Any]], n_agents: int) -> np.ndarray:
+    """
+    The agents in the episode after a step, ``info["alive"]`` of every env stacked: (n_envs, n_agents) bool.
+
+    :raises ValueError: an info without ``alive``, or one of another shape
+    """
+    alive = np.empty((len(infos), n_agents), dtype=bool)
+    for i, info in enumerate(infos):
+        if ALIVE_KEY not in info:
+            raise ValueError(
+                f"env {i}'s step info lacks info[{ALIVE_KEY!r}] ((n_agents,) bool, who is in the episode after the step), "
+                f"which agents_leave=True needs; got keys {sorted(info)}"
+            )
+        row = np.asarray(info[ALIVE_KEY])
+        if row.shape != (n_agents,):
+            raise ValueError(f"env {i}'s info[{ALIVE_KEY!r}] has shape {row.shape}, expected ({n_agents},)")
+        alive[i] = row
+    return alive
 
 
 def action_dim_per_agent(action_space: spaces.Space) -> int:
@@ -41,6 +64,9 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     ``info["global_reward"]``. Discrete actions (``MultiDiscrete([k] * n_agents)``) are stored one-hot, (n_agents, k)
     float32, as the algorithm's ``_sample_action`` hands them over. Timeouts are handled as in SB3's ``ReplayBuffer``.
 
+    With ``agents_leave=True`` it also stores who is in the episode: the alive mask at s, which the caller gives with
+    :meth:`set_obs_alive` before each ``add``, and the one at s', ``info["alive"]``.
+
     :param buffer_size: Max number of transitions (over all envs)
     :param observation_space: Joint observation space, ``Box(n_agents, obs_dim)``
     :param action_space: Joint action space, ``MultiDiscrete([k] * n_agents)`` or ``Box(n_agents, act_dim)``
@@ -50,6 +76,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     :param handle_timeout_termination: Do not treat truncation (``info["TimeLimit.truncated"]``) as termination
     :param require_decomposed_rewards: Refuse transitions whose infos lack ``local_rewards`` / ``global_reward``
         (``ValueError``); when False, missing decompositions are stored as zeros (the team reward is always stored)
+    :param agents_leave: Store the alive masks at s and s' with each transition and sample them
     """
 
     local_rewards: np.ndarray
@@ -65,6 +92,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
         require_decomposed_rewards: bool = True,
+        agents_leave: bool = False,
     ):
         if optimize_memory_usage:
             raise ValueError("MultiAgentReplayBuffer does not support optimize_memory_usage=True")
@@ -91,6 +119,12 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self.global_rewards = np.zeros(shape, dtype=np.float32)
         self.dones = np.zeros(shape, dtype=np.float32)
         self.timeouts = np.zeros(shape, dtype=np.float32)
+        self.agents_leave = agents_leave
+        if agents_leave:
+            # float32, so that a sample is a view and an index_select like the other fields
+            self.alive = np.zeros((*shape, self.n_agents), dtype=np.float32)
+            self.next_alive = np.zeros((*shape, self.n_agents), dtype=np.float32)
+        self._obs_alive: np.ndarray | None = None
 
     _STORAGE = (
         "observations",
@@ -102,19 +136,26 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         "dones",
         "timeouts",
     )
+    _MASKS = ("alive", "next_alive")
+
+    @classmethod
+    def _storage(cls, state: dict[str, Any]) -> tuple[str, ...]:
+        return cls._STORAGE + cls._MASKS if state.get("agents_leave", False) else cls._STORAGE
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickle only the filled rows of a buffer that is not full (``save_replay_buffer`` of a large, young buffer)."""
         state = self.__dict__.copy()
         if not self.full:
-            for name in self._STORAGE:
+            for name in self._storage(state):
                 state[name] = state[name][: self.pos].copy()
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        state.setdefault("agents_leave", False)
+        state.setdefault("_obs_alive", None)
         if not state["full"]:
             rows = state["buffer_size"]
-            for name in self._STORAGE:
+            for name in self._storage(state):
                 stored = state[name]
                 state[name] = np.zeros((rows, *stored.shape[1:]), dtype=stored.dtype)
                 state[name][: len(stored)] = stored
@@ -135,7 +176,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         :param action: (n_envs, n_agents, act_dim), one-hot for discrete actions
         :param reward: (n_envs,) team reward
         :param done: (n_envs,)
-        :param infos: one dict per env, with ``local_rewards`` and ``global_reward``
+        :param infos: one dict per env, with ``local_rewards`` and ``global_reward`` (and ``alive`` where agents leave)
         """
         expected = (self.n_envs, self.n_agents, self.agent_action_dim)
         if action.shape != expected:
@@ -150,10 +191,28 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self.global_rewards[self.pos] = glob
         if self.handle_timeout_termination:
             self.timeouts[self.pos] = [info.get("TimeLimit.truncated", False) for info in infos]
+        if self.agents_leave:
+            if self._obs_alive is None:
+                raise RuntimeError("MultiAgentReplayBuffer(agents_leave=True).add: call set_obs_alive(alive) before add")
+            self.alive[self.pos] = self._obs_alive
+            self.next_alive[self.pos] = alive_from_infos(infos, self.n_agents)
+            self._obs_alive = None
         self.pos += 1
         if self.pos == self.buffer_size:
             self.full = True
             self.pos = 0
+
+    def set_obs_alive(self, alive: np.ndarray) -> None:
+        """
+        The alive mask of the observations of the next :meth:`add` (the mask at s; ``info["alive"]`` gives the one
+        at s'), where agents leave. The algorithm keeps it beside its last observation.
+
+        :param alive: (n_envs, n_agents) bool
+        """
+        alive = np.asarray(alive)
+        if alive.shape != (self.n_envs, self.n_agents):
+            raise ValueError(f"set_obs_alive: alive of shape {alive.shape}, expected {(self.n_envs, self.n_agents)}")
+        self._obs_alive = alive
 
     def _decomposed_rewards(self, infos: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
         local = np.zeros((self.n_envs, self.n_agents), dtype=np.float32)
@@ -182,7 +241,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             return self._gather(batch_inds * self.n_envs + env_inds)
         # Only dones that are not due to timeouts
         dones = self.dones[batch_inds, env_inds] * (1.0 - self.timeouts[batch_inds, env_inds])
-        data = (
+        data: tuple[Any, ...] = (
             self._normalize_obs(self.observations[batch_inds, env_inds], env),
             self.actions[batch_inds, env_inds],
             self._normalize_obs(self.next_observations[batch_inds, env_inds], env),
@@ -191,6 +250,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             self.local_rewards[batch_inds, env_inds],
             self.global_rewards[batch_inds, env_inds].reshape(-1, 1),
         )
+        if self.agents_leave:
+            data += (self.alive[batch_inds, env_inds], self.next_alive[batch_inds, env_inds])
         return MultiAgentReplayBufferSamples(*(self.to_torch(np.asarray(d, dtype=np.float32)) for d in data))
 
     def _gather(self, flat_inds: np.ndarray) -> MultiAgentReplayBufferSamples:
@@ -208,7 +269,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
 
         # Only dones that are not due to timeouts
         dones = take(self.dones).mul_(1.0 - take(self.timeouts))
-        data = (
+        data: tuple[th.Tensor, ...] = (
             take(self.observations),
             take(self.actions),
             take(self.next_observations),
@@ -217,4 +278,6 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             take(self.local_rewards),
             take(self.global_rewards).view(-1, 1),
         )
+        if self.agents_leave:
+            data += (take(self.alive), take(self.next_alive))
         return MultiAgentReplayBufferSamples(*(d.to(self.device) for d in data))

@@ -22,11 +22,11 @@ from stable_baselines3.common.utils import FloatSchedule, safe_mean, update_lear
 from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
-from sb3_demaddpg.common.buffers import MultiAgentReplayBuffer
+from sb3_demaddpg.common.buffers import ALIVE_KEY, MultiAgentReplayBuffer, alive_from_infos
 from sb3_demaddpg.common.charts import chart_actions, declared_action_chart
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
 from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, check_joint_spaces
-from sb3_demaddpg.common.utils import check_range, declared_episode_flags
+from sb3_demaddpg.common.utils import check_range, declared_episode_flags, env_declaration
 
 if sys.version_info >= (3, 11):
     from typing import NotRequired
@@ -58,6 +58,7 @@ class MultiAgentKwargs(TypedDict):
     logit_reg: NotRequired[float]
     max_grad_norm: NotRequired[float | None]
     share_parameters: NotRequired[bool]
+    agents_leave: NotRequired[bool | None]
     replay_buffer_class: NotRequired[type[MultiAgentReplayBuffer] | None]
     replay_buffer_kwargs: NotRequired[dict[str, Any] | None]
     policy_kwargs: NotRequired[dict[str, Any] | None]
@@ -86,6 +87,14 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     The update ratio: ``gradient_steps`` updates every ``train_freq`` vectorised steps, i.e. with ``n_envs`` envs
     one update per ``train_freq * n_envs / gradient_steps`` transitions (defaults: one per ``2 * n_envs``).
 
+    Agents that leave (``agents_leave``): the alive masks at s and s' are stored with each transition (s' from
+    ``info["alive"]``, s from the previous step's, or the reset's ``info["alive"]`` where the env gives one). Agent i's
+    transition in which it leaves is kept with ``done_i = 1`` (its reward counts, nothing is bootstrapped for it);
+    its later transitions are masked out of its actor's, its local critic's and its centralised critic's losses, as
+    means over the samples in which it is in the episode. The centralised critics see a departed agent's
+    observation and action as zeros plus its alive bit. A departed agent's action is not explored, and is stored as
+    zeros. Without ``agents_leave`` nothing of this runs, and an agent that leaves raises ``ValueError``.
+
     :param policy: The policy model to use (``"MlpPolicy"``)
     :param env: The environment to learn from (if registered in Gym, can be str)
     :param learning_rate: Actor learning rate (Adam), or a schedule of the progress remaining (from 1 to 0)
@@ -109,6 +118,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     :param max_grad_norm: Gradient norm clip of each network of each agent (per agent, as openai/maddpg); None: off
     :param share_parameters: Homogeneous agents share one network of each kind (critics that must tell agents
         apart get the agent's one-hot id)
+    :param agents_leave: Whether agents may leave mid-episode (masks through the buffer and every loss, above).
+        None: as the env declares through an ``agents_can_leave`` attribute (``uav_cluster``'s faces with
+        ``losses > 0``, ``PettingZooJointEnv(agents_can_leave=True)``), False where it declares nothing
     :param replay_buffer_class: A ``MultiAgentReplayBuffer`` subclass (default: ``MultiAgentReplayBuffer``)
     :param replay_buffer_kwargs: Keyword arguments of the replay buffer
     :param policy_kwargs: Keyword arguments of the policy (``net_arch``, ``activation_fn``, ``optimizer_class``...)
@@ -149,6 +161,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         logit_reg: float = 1e-3,
         max_grad_norm: float | None = 0.5,
         share_parameters: bool = False,
+        agents_leave: bool | None = None,
         replay_buffer_class: type[MultiAgentReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -172,6 +185,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             raise ValueError(f"learning_starts must be an int >= 0, got {learning_starts!r}")
         if discrete_gradient not in ("gumbel", "expected"):
             raise ValueError(f"discrete_gradient must be 'gumbel' or 'expected', got {discrete_gradient!r}")
+        if agents_leave is not None and not isinstance(agents_leave, bool):
+            raise ValueError(f"agents_leave must be None (as the env declares) or a bool, got {agents_leave!r}")
         if replay_buffer_class is not None and not issubclass(replay_buffer_class, MultiAgentReplayBuffer):
             raise ValueError(f"replay_buffer_class must be a MultiAgentReplayBuffer subclass, got {replay_buffer_class}")
         super().__init__(
@@ -210,6 +225,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.logit_reg = logit_reg
         self.max_grad_norm = max_grad_norm
         self.share_parameters = share_parameters
+        self.agents_leave = agents_leave
+        #: (n_envs, n_agents) bool: the agents in the episode at ``_last_obs`` (where agents leave)
+        self._last_alive: np.ndarray | None = None
 
     # ------------------------------------------------------------------ set-up
 
@@ -220,7 +238,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def _policy_specific_kwargs(self) -> dict[str, Any]:
         """Policy keywords the algorithm decides (subclasses add theirs)."""
-        return {"share_parameters": self.share_parameters}
+        return {"share_parameters": self.share_parameters, "alive_input": self.agents_leave}
 
     def _setup_model(self) -> None:
         check_joint_spaces(self.observation_space, self.action_space)
@@ -231,7 +249,10 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             self.n_actions = int(self.action_space.nvec.flat[0])  # type: ignore[attr-defined]
             check_range("exploration_noise", self.exploration_noise, 0.0, 1.0)
         self._check_action_noise(self.action_noise)
+        if self.agents_leave is None:
+            self.agents_leave = bool(env_declaration(self.env, "agents_can_leave") or False)
         self.replay_buffer_kwargs.setdefault("require_decomposed_rewards", self.requires_decomposed_rewards)
+        self.replay_buffer_kwargs["agents_leave"] = self.agents_leave
         self.policy_kwargs = {**self.policy_kwargs, **self._policy_specific_kwargs()}  # the user's dict stays as given
         super()._setup_model()
         self.critic_lr_schedule = FloatSchedule(self.critic_learning_rate)
@@ -270,7 +291,10 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         progress_bar: bool = False,
     ) -> tuple[int, Any]:
         self._check_action_noise(self.action_noise)
+        env_reset = reset_num_timesteps or self._last_obs is None  # as OffPolicyAlgorithm._setup_learn decides
         result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if self.agents_leave and (env_reset or self._last_alive is None):
+            self._last_alive = self._reset_alive(np.arange(self.n_envs))
         # Episode accumulators of the decomposed rewards and of the env's declared episode flags, like ep_info_buffer
         self._episode_flags = declared_episode_flags(self.env)
         if reset_num_timesteps or getattr(self, "ep_global_reward_buffer", None) is None:
@@ -329,6 +353,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         """
         n = self.n_agents
         warmup = self.num_timesteps < learning_starts
+        # Agents that have left (agents_leave): action 0 / the centre of the box, ignored by the env, stored as zeros
+        departed = None if not self.agents_leave or self._last_alive is None else ~self._last_alive
         if self.discrete:
             if warmup:
                 action = np.random.randint(0, self.n_actions, size=(n_envs, n))
@@ -337,6 +363,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
                 explore = np.random.rand(n_envs, n) < self.exploration_noise
                 action = np.where(explore, np.random.randint(0, self.n_actions, size=(n_envs, n)), action)
             buffer_action = np.eye(self.n_actions, dtype=np.float32)[action]
+            if departed is not None and departed.any():
+                action = np.where(departed, 0, action)
+                buffer_action[departed] = 0.0
             return action, buffer_action
         shape = (n_envs, *self.action_space.shape)  # type: ignore[misc]
         if warmup:
@@ -345,8 +374,46 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             scaled_action = self._greedy_actions().reshape(shape)
             noise = action_noise() if action_noise is not None else np.random.normal(0.0, self.exploration_noise, shape)
             scaled_action = np.clip(scaled_action + noise, -1.0, 1.0)
+        if departed is not None and departed.any():
+            scaled_action = np.where(departed[..., None], 0.0, scaled_action)
         buffer_action = scaled_action.astype(np.float32)  # in the policy's action chart
         return self.policy.unscale_action(chart_actions(self.policy.chart, buffer_action)), buffer_action
+
+    def _store_transition(
+        self,
+        replay_buffer: MultiAgentReplayBuffer,  # type: ignore[override]
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray,  # type: ignore[override]
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """SB3's ``_store_transition``, with the alive masks at s and s' where agents leave (refused where they may not)."""
+        if not self.agents_leave:
+            _check_nobody_left(infos)
+            super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+            return
+        assert self._last_alive is not None, "_setup_learn sets the alive mask of the first observation"
+        next_alive = alive_from_infos(infos, self.n_agents)
+        replay_buffer.set_obs_alive(self._last_alive)
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        if dones.any():
+            done = np.flatnonzero(dones)
+            next_alive[done] = self._reset_alive(done)
+        self._last_alive = next_alive
+
+    def _reset_alive(self, indices: np.ndarray) -> np.ndarray:
+        """
+        The agents in the episode after a reset of the envs ``indices``: the reset's ``info["alive"]`` where the env
+        gives one, else all of them. (len(indices), n_agents) bool.
+        """
+        assert self.env is not None
+        reset_infos = self.env.unwrapped.reset_infos
+        alive = np.ones((len(indices), self.n_agents), dtype=bool)
+        for row, i in enumerate(indices):
+            if ALIVE_KEY in reset_infos[i]:
+                alive[row] = reset_infos[i][ALIVE_KEY]
+        return alive
 
     def _greedy_actions(self) -> np.ndarray:
         """
@@ -420,6 +487,38 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             clip_grad_norm_per_net(params, self.max_grad_norm, n_nets)
         optimizer.step()
 
+    @staticmethod
+    def _critic_view(obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
+        """
+        What a centralised critic sees of the agents: as given where agents never leave (``alive`` None), else each
+        agent's observation and action zeroed where it is not in the episode, its alive bit after its observation.
+
+        :param obs: (batch, n_agents, obs_dim)
+        :param actions: (batch, n_agents, action_dim)
+        :param alive: (batch, n_agents) 0. / 1., or None
+        :return: (batch, n_agents, obs_dim (+ 1)) and (batch, n_agents, action_dim)
+        """
+        if alive is None:
+            return obs, actions
+        bit = alive.unsqueeze(-1)
+        return th.cat([obs * bit, bit], dim=-1), actions * bit
+
+    @staticmethod
+    def _batch_mean(values: th.Tensor, alive: th.Tensor | None, dim: int = 0) -> th.Tensor:
+        """
+        Each agent's mean over the minibatch: over the samples in which it is in the episode where agents leave (0 for
+        an agent in none of them), over all of them otherwise.
+
+        :param values: (batch, n_agents) with ``dim=0``; (n_agents, batch) or (k, batch, n_agents) with ``dim=1``
+        :param alive: (batch, n_agents) alive mask at s, or None
+        :param dim: The batch dimension of ``values``
+        :return: ``values`` without its batch dimension
+        """
+        if alive is None:
+            return values.mean(dim=dim)
+        weight = alive.T if values.dim() == 2 and dim == 1 else alive
+        return (values * weight).sum(dim=dim) / alive.sum(dim=0).clamp(min=1.0)
+
     def _relaxed_policy_actions(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """
         pi_i(o_i) for all agents, differentiable: straight-through Gumbel-softmax (discrete) or tanh.
@@ -430,20 +529,23 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         raw = self.actor.raw(obs)
         return raw, self.actor.relaxed(raw, self.gumbel_temperature, self.straight_through)
 
-    def _actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """
         The actors' loss of one minibatch, summed (or averaged) over agents: exact in expectation over each agent's
         categories (``discrete_gradient="expected"``) or through relaxed policy actions (Gumbel-softmax or tanh).
 
         :param obs: (batch, n_agents, obs_dim)
         :param actions: Replayed joint actions, (batch, n_agents, action_dim)
+        :param alive: (batch, n_agents) alive mask at s where agents leave, else None
         """
-        return self._expected_actor_loss(obs, actions) if self._expected_gradient else self._relaxed_actor_loss(obs, actions)
+        if self._expected_gradient:
+            return self._expected_actor_loss(obs, actions, alive)
+        return self._relaxed_actor_loss(obs, actions, alive)
 
-    def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         raise NotImplementedError
 
-    def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         raise NotImplementedError
 
     @property
@@ -451,22 +553,25 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         """Whether the actor's update is the exact expectation over its discrete actions."""
         return self.discrete and self.discrete_gradient == "expected"
 
-    def _expected_objective(self, raw: th.Tensor, values: th.Tensor) -> th.Tensor:
+    def _expected_objective(self, raw: th.Tensor, values: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """
         Per-agent objective E_{a_i ~ softmax(raw_i / T)}[values_i(a_i)]: the actor's side of ``"expected"``.
 
         :param raw: Actor logits, (batch, n_agents, k)
         :param values: Critic values of each category, (batch, n_agents, k), without gradient
-        :return: (n_agents,) mean over the batch
+        :param alive: (batch, n_agents) alive mask at s where agents leave, else None
+        :return: (n_agents,) mean over the batch (over the samples in which the agent is in the episode)
         """
         # softmax written out: sum_k e_k v_k / sum_k e_k, with e = exp(raw / T - max); cheaper than F.softmax on k = 6
         scaled = raw / self.gumbel_temperature
         weights = (scaled - scaled.detach().amax(dim=-1, keepdim=True)).exp()
-        return ((weights * values).sum(dim=-1) / weights.sum(dim=-1)).mean(dim=0)
+        return self._batch_mean((weights * values).sum(dim=-1) / weights.sum(dim=-1), alive)
 
-    def _logit_regulariser(self, raw: th.Tensor) -> th.Tensor:
-        """(n_agents,) ``logit_reg`` * mean square of each agent's raw actor output."""
-        return self.logit_reg * raw.pow(2).mean(dim=(0, 2))
+    def _logit_regulariser(self, raw: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
+        """(n_agents,) ``logit_reg`` * mean square of each agent's raw actor output (where it is in the episode)."""
+        if alive is None:
+            return self.logit_reg * raw.pow(2).mean(dim=(0, 2))
+        return self.logit_reg * self._batch_mean(raw.pow(2).mean(dim=2), alive)
 
     @th.no_grad()
     def _polyak(self, pairs: list[tuple[nn.Module, nn.Module]]) -> None:
@@ -498,6 +603,18 @@ def _check_saved_algorithm(cls: type[MultiAgentOffPolicyAlgorithm], path: str | 
         raise ValueError(
             f"{path} holds a {holder} model (policy {match[1]}); load it with {holder}.load, not {cls.__name__}.load"
         )
+
+
+def _check_nobody_left(infos: list[dict[str, Any]]) -> None:
+    """Raise a ``ValueError`` where an env's ``info["alive"]`` says an agent left, for a model without masks."""
+    for i, info in enumerate(infos):
+        alive = info.get(ALIVE_KEY)
+        if alive is not None and not np.all(alive):
+            raise ValueError(
+                f"agent {int(np.argmin(alive))} of env {i} left the episode (info[{ALIVE_KEY!r}] is False), but the model "
+                "was built with agents_leave=False: build it with agents_leave=True, or let the env declare "
+                "agents_can_leave=True (PettingZooJointEnv(..., agents_can_leave=True))"
+            )
 
 
 def _check_vec_normalize(vec_normalize: VecNormalize | None) -> None:

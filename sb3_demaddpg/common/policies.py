@@ -328,6 +328,8 @@ class MultiAgentPolicy(BasePolicy):
     :param action_chart: Box actions only: None (learn in the env's coordinates) or ``"spherical"`` (the actor and
         critics work with a cartesian vector that is sent as the env's spherical coordinates;
         :mod:`sb3_demaddpg.common.charts`). The algorithms take the chart the env declares where none is given
+    :param alive_input: Agents may leave: each agent's block of a centralised critic's input is its observation and
+        action zeroed where it is not in the episode, plus its alive bit (the algorithms set it from ``agents_leave``)
     """
 
     actor: MultiAgentActor
@@ -344,6 +346,7 @@ class MultiAgentPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         share_parameters: bool = False,
         action_chart: ActionChart | None = None,
+        alive_input: bool = False,
     ):
         check_joint_spaces(observation_space, action_space)
         chart = make_chart(action_chart, action_space)
@@ -365,6 +368,9 @@ class MultiAgentPolicy(BasePolicy):
         self.share_parameters = share_parameters
         self.action_chart = action_chart
         self.chart = chart
+        self.alive_input = alive_input
+        #: Size of one agent's observation block in a centralised critic's input
+        self.critic_obs_dim = self.obs_dim + (1 if alive_input else 0)
         self._build(lr_schedule)
         self._mode_modules: tuple[nn.Module, ...] | None = None  # every submodule, for set_training_mode
 
@@ -449,6 +455,7 @@ class MultiAgentPolicy(BasePolicy):
                 "optimizer_kwargs": self.optimizer_kwargs,
                 "share_parameters": self.share_parameters,
                 "action_chart": self.action_chart,
+                "alive_input": self.alive_input,
                 "lr_schedule": self._dummy_schedule,
             }
         )

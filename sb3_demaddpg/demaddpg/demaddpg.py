@@ -7,6 +7,7 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
+from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.distributions import gumbel_max_onehot
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm
 from sb3_demaddpg.common.policies import CentralCritics, LocalCritics
@@ -107,34 +108,15 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             self._n_updates += 1
             # Alg. 1 l. 9 and 15: one minibatch (s, a, r_l, r_g, s') serves the global critic, local critics and actors
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            obs, actions, next_obs = data.observations, data.actions, data.next_observations  # (batch, n, .)
-            not_done = 1.0 - data.dones  # (batch, 1)
-
-            with th.no_grad():
-                # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions
-                next_actions = self.actor_target(next_obs)  # (batch, n, act_dim)
-                # eq. (16), Alg. 1 l. 10: y_g = r_g + gamma * Q_psi'(s', a'_1..a'_n)
-                next_q_global = self.global_critic_target(next_obs[None], next_actions[None]).T  # (batch, 1)
-                target_global = data.global_rewards + not_done * self.gamma * next_q_global
-                # eq. (17), Alg. 1 l. 16: y_l = r_l^i + gamma * Q_phi'_i(o'_i, pi'_i(o'_i)) (min over twins for td3)
-                local_next_actions = next_actions
-                if self.local_critic_mode == "td3":
-                    local_next_actions = self._smoothed_target_actions(next_obs, next_actions)
-                next_q_local = self.local_critic_target(next_obs, local_next_actions).min(dim=0).values  # (batch, n)
-                target_local = data.local_rewards + not_done * self.gamma * next_q_local
+            global_loss, local_loss = self._critic_losses(data)
 
             # eq. (16), Alg. 1 l. 11: global critic
-            q_global = self.global_critic(obs[None], actions[None]).T  # (batch, 1)
-            global_loss = (q_global - target_global).pow(2).mean()
             self._optimize(global_loss, self.global_critic, 1)
-
             # eq. (17), Alg. 1 l. 17: all agents' local critics (and twins) at once
-            q_local = self.local_critic(obs, actions)  # (n_critics, batch, n)
-            local_loss = self._agent_reduce((q_local - target_local).pow(2).mean(dim=1).sum(dim=0))
             self._optimize(local_loss, self.local_critic, self.local_critic.n_nets)
 
             # eq. (15), Alg. 1 l. 18: -(Q_psi(s, a_1..pi_i(o_i)..a_n) + local_weight * Q_phi_i(o_i, pi_i(o_i)))
-            actor_loss = self._actor_loss(obs, actions)
+            actor_loss = self._actor_loss(data.observations, data.actions, data.alive)
             self._optimize(actor_loss, self.actor, self.actor.n_nets)
 
             # Alg. 1 l. 12 and 20: soft update of all targets
@@ -155,21 +137,56 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         self.logger.record("train/global_critic_loss", th.stack(global_losses).mean().item())
         self.logger.record("train/local_critic_loss", th.stack(local_losses).mean().item())
 
-    def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _critic_losses(self, data: MultiAgentReplayBufferSamples) -> tuple[th.Tensor, th.Tensor]:
+        """
+        The global critic's loss (eq. 16) and the local critics' loss (eq. 17, summed or averaged over agents and
+        summed over twins). Where agents leave, the global critic sees every sample (the team's reward goes on), and
+        agent i's local critics learn from the samples in which it is in the episode at s, bootstrapping only where
+        it still is at s'.
+        """
+        obs, actions, next_obs = data.observations, data.actions, data.next_observations  # (batch, n, .)
+        not_done = 1.0 - data.dones  # (batch, 1)
+        local_not_done = not_done if data.next_alive is None else not_done * data.next_alive  # (batch, 1 or n)
+
+        with th.no_grad():
+            # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions
+            next_actions = self.actor_target(next_obs)  # (batch, n, act_dim)
+            # eq. (16), Alg. 1 l. 10: y_g = r_g + gamma * Q_psi'(s', a'_1..a'_n)
+            critic_next_obs, critic_next_actions = self._critic_view(next_obs, next_actions, data.next_alive)
+            next_q_global = self.global_critic_target(critic_next_obs[None], critic_next_actions[None]).T  # (batch, 1)
+            target_global = data.global_rewards + not_done * self.gamma * next_q_global
+            # eq. (17), Alg. 1 l. 16: y_l = r_l^i + gamma * Q_phi'_i(o'_i, pi'_i(o'_i)) (min over twins for td3)
+            local_next_actions = next_actions
+            if self.local_critic_mode == "td3":
+                local_next_actions = self._smoothed_target_actions(next_obs, next_actions)
+            next_q_local = self.local_critic_target(next_obs, local_next_actions).min(dim=0).values  # (batch, n)
+            target_local = data.local_rewards + local_not_done * self.gamma * next_q_local
+
+        critic_obs, critic_actions = self._critic_view(obs, actions, data.alive)
+        q_global = self.global_critic(critic_obs[None], critic_actions[None]).T  # (batch, 1)
+        global_loss = (q_global - target_global).pow(2).mean()
+        q_local = self.local_critic(obs, actions)  # (n_critics, batch, n)
+        local_loss = self._agent_reduce(self._batch_mean((q_local - target_local).pow(2), data.alive, dim=1).sum(dim=0))
+        return global_loss, local_loss
+
+    def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """Eq. (15) through relaxed policy actions (Gumbel-softmax or tanh), summed (or averaged) over agents."""
         n = self.n_agents
         raw, policy_actions = self._relaxed_policy_actions(obs)  # (batch, n, act_dim)
         q_local_pi = self.local_critic(obs, policy_actions)[0]  # (batch, n), first critic as TD3
-        per_agent = -self.local_weight * q_local_pi.mean(dim=0) + self._logit_regulariser(raw)  # (n,)
+        per_agent = -self.local_weight * self._batch_mean(q_local_pi, alive) + self._logit_regulariser(raw, alive)  # (n,)
+        critic_obs, actions = self._critic_view(obs, actions, alive)
+        if alive is not None:
+            policy_actions = policy_actions * alive.unsqueeze(-1)  # a departed agent's action is zeros, as replayed
         if self.joint_actions == "replay":
             # (n, batch): row i at (a_1..pi_i(o_i)..a_n)
-            q_global_pi = self.global_critic.forward_own_action_replaced(obs, actions, policy_actions)
-            return self._agent_reduce(per_agent - q_global_pi.mean(dim=1))
-        q_global_pi = self.global_critic(obs[None], policy_actions[None])  # (1, batch)
+            q_global_pi = self.global_critic.forward_own_action_replaced(critic_obs, actions, policy_actions)
+            return self._agent_reduce(per_agent - self._batch_mean(q_global_pi, alive, dim=1))
+        q_global_pi = self.global_critic(critic_obs[None], policy_actions[None])  # (1, batch)
         scale = 1.0 if not self.share_parameters else 1.0 / n  # same per-agent weight as "replay"
         return self._agent_reduce(per_agent) - scale * q_global_pi.mean()
 
-    def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """
         Eq. (15) in expectation over agent i's own categories (``discrete_gradient="expected"``):
         -sum_k p_ik (Q_psi(s, a_1..e_k..a_n) + local_weight * Q_phi_i(o_i, e_k)), p_i = softmax(logits_i / T).
@@ -177,10 +194,10 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         raw = self.actor.raw(obs)  # (batch, n, k)
         with th.no_grad():
             others = actions if self.joint_actions == "replay" else self.actor(obs)  # replayed or greedy one-hot
-            q_global = self.global_critic.forward_own_categories(obs, others)  # (batch, n, k)
+            q_global = self.global_critic.forward_own_categories(*self._critic_view(obs, others, alive))  # (batch, n, k)
             q_local = self.local_critic.forward_categories(obs, self.n_actions)  # (batch, n, k), first critic as TD3
             values = q_global + self.local_weight * q_local
-        return self._agent_reduce(self._logit_regulariser(raw) - self._expected_objective(raw, values))
+        return self._agent_reduce(self._logit_regulariser(raw, alive) - self._expected_objective(raw, values, alive))
 
     def learn(
         self: SelfDEMADDPG,

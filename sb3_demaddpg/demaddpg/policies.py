@@ -25,6 +25,7 @@ class DEMADDPGPolicy(MultiAgentPolicy):
     :param share_parameters: One actor and one local critic for all agents (the global critic is one network anyway)
     :param n_local_critics: Local critics per agent (2 for TD3's clipped double-Q)
     :param action_chart: See ``MultiAgentPolicy`` (None or ``"spherical"``)
+    :param alive_input: See ``MultiAgentPolicy``
     """
 
     global_critic: CentralCritics
@@ -44,6 +45,7 @@ class DEMADDPGPolicy(MultiAgentPolicy):
         share_parameters: bool = False,
         n_local_critics: int = 1,
         action_chart: ActionChart | None = None,
+        alive_input: bool = False,
     ):
         self.n_local_critics = n_local_critics
         super().__init__(
@@ -56,12 +58,13 @@ class DEMADDPGPolicy(MultiAgentPolicy):
             optimizer_kwargs,
             share_parameters,
             action_chart,
+            alive_input,
         )
 
     def make_global_critic(self) -> CentralCritics:
-        return CentralCritics(1, self.n_agents, self.obs_dim, self.agent_action_dim, self.arch["qf"], self.activation_fn).to(
-            self.device
-        )
+        return CentralCritics(
+            1, self.n_agents, self.critic_obs_dim, self.agent_action_dim, self.arch["qf"], self.activation_fn
+        ).to(self.device)
 
     def make_local_critic(self) -> LocalCritics:
         return LocalCritics(

@@ -18,6 +18,7 @@ from sb3_demaddpg.experiments.algorithms import (
     get_algorithm,
     make_shared_ppo_env,
     register_algorithm,
+    shared_policy_vec_env,
 )
 from sb3_demaddpg.experiments.configs import PAPER_TABLE2, Settings, paper_settings, parse_overrides, read_zoo_settings
 from sb3_demaddpg.experiments.grid import run_grid
@@ -47,4 +48,5 @@ __all__ = [
     "register_algorithm",
     "run",
     "run_grid",
+    "shared_policy_vec_env",
 ]

@@ -23,6 +23,7 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
+from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
@@ -334,22 +335,40 @@ class _SuperSuitVecEnv(VecEnv):
         return [False] * self.num_envs
 
 
+def shared_policy_vec_env(parallel_env: ParallelEnv, n_envs: int, seed: int, black_death: bool = False) -> VecEnv:
+    """
+    ``n_envs`` copies of a PettingZoo ``ParallelEnv`` as one SB3 VecEnv with one entry per agent, through SuperSuit,
+    for one policy shared by all agents (copy c holds entries ``c * n .. c * n + n - 1``).
+
+    :param parallel_env: The env; its agents must share their spaces
+    :param n_envs: Copies
+    :param seed: Copy c starts from seed ``seed + c``
+    :param black_death: Agents leave before the episode ends: SuperSuit's ``black_death_v3`` keeps a departed agent's
+        entry, with zero observations and rewards, until the others finish
+    """
+    import supersuit as ss
+
+    if black_death:
+        parallel_env = ss.black_death_v3(parallel_env)
+    markov = ss.pettingzoo_env_to_vec_env_v1(parallel_env)
+    env = _SuperSuitVecEnv(ss.concat_vec_envs_v1(markov, n_envs, num_cpus=0, base_class="gymnasium"))
+    # SuperSuit copies one env n_envs times; each copy must get its own seed (seed + c) before the first reset
+    env.seed(seed)
+    return env
+
+
 def make_shared_ppo_env(n_envs: int, seed: int, **env_kwargs: Any) -> VecEnv:
     """
     ``n_envs`` clusters of ``uav_cluster.parallel_env(**env_kwargs)`` as one SB3 VecEnv with one entry per UAV
-    (``n_envs * n_uavs`` entries; cluster c holds entries ``c * n .. c * n + n - 1``), through SuperSuit.
+    (``n_envs * n_uavs`` entries; cluster c holds entries ``c * n .. c * n + n - 1``), through SuperSuit; with
+    ``black_death_v3`` where UAVs are lost (``losses > 0``).
 
     :param n_envs: clusters
     :param seed: cluster c starts from seed ``seed + c``
     :param env_kwargs: ClusterConfig fields
     """
-    import supersuit as ss
-
-    markov = ss.pettingzoo_env_to_vec_env_v1(uav_cluster.parallel_env(**env_kwargs))
-    env = _SuperSuitVecEnv(ss.concat_vec_envs_v1(markov, n_envs, num_cpus=0, base_class="gymnasium"))
-    # SuperSuit copies one env n_envs times; each copy must get its own seed (seed + c) before the first reset
-    env.seed(seed)
-    return env
+    parallel_env = uav_cluster.parallel_env(**env_kwargs)
+    return shared_policy_vec_env(parallel_env, n_envs, seed, black_death=parallel_env.config.losses > 0)
 
 
 class SharedPPOAdapter(SB3Adapter):

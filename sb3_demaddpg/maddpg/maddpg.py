@@ -7,6 +7,7 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
+from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm
 from sb3_demaddpg.common.policies import CentralCritics
 from sb3_demaddpg.maddpg.policies import MADDPGPolicy, MlpPolicy
@@ -71,33 +72,18 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rates()
-        n = self.n_agents
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
             # One minibatch (s, a, r, s') serves every critic and actor
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            obs, actions, next_obs = data.observations, data.actions, data.next_observations  # (batch, n, .)
-            not_done = 1.0 - data.dones  # (batch, 1)
-            if self.reward == "team":
-                rewards = data.rewards.expand(-1, n)  # (batch, n): every critic learns the team reward
-            else:
-                rewards = data.local_rewards + data.global_rewards  # (batch, n): r_i = local_i + global
-
-            with th.no_grad():
-                # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions
-                next_actions = self.actor_target(next_obs)  # (batch, n, act_dim)
-                # eq. (14): y_i = r_i + gamma * Q'_i(s', a'_1..a'_n)
-                next_q = self.critic_target(next_obs[None], self._for_every_critic(next_actions)).T  # (batch, n)
-                target_q = rewards + not_done * self.gamma * next_q
 
             # eq. (14): L(theta_i) = E[(Q_i(s, a_1..a_n) - y_i)^2], all agents' critics at once
-            current_q = self.critic(obs[None], self._for_every_critic(actions)).T  # (batch, n)
-            critic_loss = self._agent_reduce((current_q - target_q).pow(2).mean(dim=0))
+            critic_loss = self._critic_loss(data)
             self._optimize(critic_loss, self.critic, self.critic.n_nets)
 
             # eq. (13): -Q_i(s, a_1..pi_i(o_i)..a_n), the others' actions replayed
-            actor_loss = self._actor_loss(obs, actions)
+            actor_loss = self._actor_loss(data.observations, data.actions, data.alive)
             self._optimize(actor_loss, self.actor, self.actor.n_nets)
 
             # Soft update of all targets
@@ -110,6 +96,33 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
 
+    def _critic_loss(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
+        """
+        Eq. (14) for every agent's critic, summed (or averaged) over agents. Where agents leave, critic i learns from
+        the samples in which agent i is in the episode at s, and bootstraps only where it still is at s'.
+        """
+        n = self.n_agents
+        obs, actions, next_obs = data.observations, data.actions, data.next_observations  # (batch, n, .)
+        not_done = 1.0 - data.dones  # (batch, 1)
+        if data.next_alive is not None:
+            not_done = not_done * data.next_alive  # (batch, n): done_i = 1 in the transition agent i leaves in
+        if self.reward == "team":
+            rewards = data.rewards.expand(-1, n)  # (batch, n): every critic learns the team reward
+        else:
+            rewards = data.local_rewards + data.global_rewards  # (batch, n): r_i = local_i + global
+
+        with th.no_grad():
+            # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions
+            next_actions = self.actor_target(next_obs)  # (batch, n, act_dim)
+            next_obs, next_actions = self._critic_view(next_obs, next_actions, data.next_alive)
+            # eq. (14): y_i = r_i + gamma * Q'_i(s', a'_1..a'_n)
+            next_q = self.critic_target(next_obs[None], self._for_every_critic(next_actions)).T  # (batch, n)
+            target_q = rewards + not_done * self.gamma * next_q
+
+        obs, actions = self._critic_view(obs, actions, data.alive)
+        current_q = self.critic(obs[None], self._for_every_critic(actions)).T  # (batch, n)
+        return self._agent_reduce(self._batch_mean((current_q - target_q).pow(2), data.alive))
+
     def _for_every_critic(self, actions: th.Tensor) -> th.Tensor:
         """
         One joint action for all agents' critics: (1, batch, n, act_dim) for per-agent critics, which evaluate it
@@ -117,18 +130,21 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         """
         return actions[None] if self.critic.n_nets > 1 else actions[None].expand(self.n_agents, -1, -1, -1)
 
-    def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """Eq. (13) through relaxed policy actions (Gumbel-softmax or tanh), summed (or averaged) over agents."""
         raw, policy_actions = self._relaxed_policy_actions(obs)  # (batch, n, act_dim)
-        q_pi = self.critic.forward_own_action_replaced(obs, actions, policy_actions)  # (n, batch): row i by critic i
-        return self._agent_reduce(-q_pi.mean(dim=1) + self._logit_regulariser(raw))
+        critic_obs, actions = self._critic_view(obs, actions, alive)
+        if alive is not None:
+            policy_actions = policy_actions * alive.unsqueeze(-1)
+        q_pi = self.critic.forward_own_action_replaced(critic_obs, actions, policy_actions)  # (n, batch): row i by critic i
+        return self._agent_reduce(-self._batch_mean(q_pi, alive, dim=1) + self._logit_regulariser(raw, alive))
 
-    def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """Eq. (13) in expectation over agent i's categories (``discrete_gradient="expected"``): sum_k p_ik Q_i(..e_k..)."""
         raw = self.actor.raw(obs)  # (batch, n, k)
         with th.no_grad():
-            values = self.critic.forward_own_categories(obs, actions)  # (batch, n, k)
-        return self._agent_reduce(self._logit_regulariser(raw) - self._expected_objective(raw, values))
+            values = self.critic.forward_own_categories(*self._critic_view(obs, actions, alive))  # (batch, n, k)
+        return self._agent_reduce(self._logit_regulariser(raw, alive) - self._expected_objective(raw, values, alive))
 
     def learn(
         self: SelfMADDPG,

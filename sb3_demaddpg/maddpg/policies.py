@@ -25,6 +25,7 @@ class MADDPGPolicy(MultiAgentPolicy):
     :param share_parameters: One actor and one critic for all agents
     :param critic_agent_id: Give a shared critic the agent's one-hot id (needed when the agents' rewards differ)
     :param action_chart: See ``MultiAgentPolicy`` (None or ``"spherical"``)
+    :param alive_input: See ``MultiAgentPolicy``
     """
 
     critic: CentralCritics
@@ -42,6 +43,7 @@ class MADDPGPolicy(MultiAgentPolicy):
         share_parameters: bool = False,
         critic_agent_id: bool = False,
         action_chart: ActionChart | None = None,
+        alive_input: bool = False,
     ):
         self.critic_agent_id = critic_agent_id
         super().__init__(
@@ -54,13 +56,14 @@ class MADDPGPolicy(MultiAgentPolicy):
             optimizer_kwargs,
             share_parameters,
             action_chart,
+            alive_input,
         )
 
     def make_critic(self) -> CentralCritics:
         return CentralCritics(
             1 if self.share_parameters else self.n_agents,
             self.n_agents,
-            self.obs_dim,
+            self.critic_obs_dim,
             self.agent_action_dim,
             self.arch["qf"],
             self.activation_fn,
