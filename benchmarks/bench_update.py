@@ -17,12 +17,15 @@ The env is the UAV joint view, ``make_cluster_vec_env(1, n_uavs=n)``: observatio
 the replay buffer is pre-filled with random transitions (one-hot actions). Each cell is the median over
 ``--repeats`` interleaved repeats (batched, loop, batched, loop, ...) of the mean of ``--updates`` updates.
 
+``--masks`` times the update at the defaults with ``agents_leave=True`` (alive masks at s and s' in the buffer, a
+quarter of the agents departed in a random half of the transitions) beside the same model without masks, interleaved.
+
 ``--profile`` splits the batched update (``train``) into its phases instead: sampling the minibatch, the backward
 passes, gradient clipping, the optimiser steps, the Polyak update, and the rest (the forward passes of every
 network, the targets and losses, the logs), by timing the calls that make them (on a CPU every call is
 synchronous).
 
-Usage: ``python benchmarks/bench_update.py [--quick] [--threads 1] [--batched-only] [--profile]``
+Usage: ``python benchmarks/bench_update.py [--quick] [--threads 1] [--batched-only] [--profile] [--masks]``
 """
 
 from __future__ import annotations
@@ -73,6 +76,12 @@ def make_model(algo: type[Algo], n: int, buffer_transitions: int = 50_000, seed:
     buffer.local_rewards[:] = rng.normal(size=buffer.local_rewards.shape)
     buffer.global_rewards[:] = rng.normal(size=buffer.global_rewards.shape)
     buffer.dones[:] = rng.random(buffer.dones.shape) < 0.01
+    if buffer.agents_leave:  # a quarter of the agents departed in half of the transitions, rows zeroed as stored
+        departed = (rng.random((size, 1, 1)) < 0.5) & (rng.random((size, 1, n)) < 0.25)
+        buffer.alive[:] = ~departed
+        buffer.next_alive[:] = buffer.alive
+        for name in ("observations", "next_observations", "actions"):
+            getattr(buffer, name)[departed] = 0.0
     buffer.full, buffer.pos = True, 0
     return model
 
@@ -281,6 +290,26 @@ def profile_updates(args: argparse.Namespace) -> None:
                 print(f"| {algo.__name__} | {n} | {batch_size} | {cells} | {rest:.2f} | {total:.2f} |", flush=True)
 
 
+def mask_updates(args: argparse.Namespace) -> None:
+    """The update at the defaults with alive masks beside the same update without them, side by side."""
+    print(f"\n## ms per update at the defaults, with and without agents_leave, median of {args.repeats} interleaved repeats\n")
+    print("| algorithm | n | batch | without masks (ms) | agents_leave=True (ms) | with / without |")
+    print("|---|---|---|---|---|---|")
+    for algo in (MADDPG, DEMADDPG):
+        for n in args.n_agents:
+            models = {leave: make_model(algo, n, agents_leave=leave) for leave in (False, True)}
+            for batch_size in args.batch_sizes:
+                for model in models.values():  # warm-up
+                    time_updates(batched_update, model, batch_size, 2)
+                times: dict[bool, list[float]] = {False: [], True: []}
+                for _ in range(args.repeats):
+                    for leave, model in models.items():
+                        times[leave].append(time_updates(batched_update, model, batch_size, args.updates))
+                without, with_masks = (float(np.median(times[leave])) for leave in (False, True))
+                cells = f"{without:.2f} | {with_masks:.2f} | {with_masks / without:.2f}x"
+                print(f"| {algo.__name__} | {n} | {batch_size} | {cells} |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n-agents", type=int, nargs="+", default=[4, 8, 16, 32])
@@ -292,6 +321,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="n in {4, 8}, batch 256, 5 repeats of 3 updates")
     parser.add_argument("--defaults", action="store_true", help="time the batched update at the defaults (no loop)")
     parser.add_argument("--profile", action="store_true", help="split the batched update into its phases (no loop)")
+    parser.add_argument("--masks", action="store_true", help="the update with agents_leave=True beside the one without")
     args = parser.parse_args()
     if args.quick:
         args.n_agents, args.batch_sizes, args.repeats, args.updates = [4, 8], [256], 5, 3
@@ -299,9 +329,12 @@ def main() -> None:
     th.set_num_threads(args.threads)
     cpu = platform.processor() or platform.machine()
     print(f"torch {th.__version__}, {args.threads} thread(s), {cpu}, python {platform.python_version()}")
-    print("update: the defaults" if args.defaults else f"update: {PAPER_UPDATE}")
+    print("update: the defaults" if args.defaults or args.masks else f"update: {PAPER_UPDATE}")
     if args.profile:
         profile_updates(args)
+        return
+    if args.masks:
+        mask_updates(args)
         return
     if not args.batched_only:
         for algo in (MADDPG, DEMADDPG):
