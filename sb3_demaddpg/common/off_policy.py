@@ -26,6 +26,7 @@ from sb3_demaddpg.common.buffers import ALIVE_KEY, MultiAgentReplayBuffer, alive
 from sb3_demaddpg.common.charts import chart_actions, declared_action_chart
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
 from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, check_joint_spaces
+from sb3_demaddpg.common.sets import SetLayout
 from sb3_demaddpg.common.utils import check_range, declared_episode_flags, env_declaration
 
 if sys.version_info >= (3, 11):
@@ -217,6 +218,11 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         if self.env is not None and "action_chart" not in self.policy_kwargs:
             # An env whose actions are in coordinates with seams declares a chart to learn them in (charts.py)
             self.policy_kwargs = {**self.policy_kwargs, "action_chart": declared_action_chart(self.env)}
+        if self.policy_kwargs.get("set_encoder") is not None and self.policy_kwargs.get("observation_layout") is None:
+            # A set encoder reads the slots where the env lays them out (uav_cluster's ObservationLayout)
+            layout = env_declaration(self.env, "observation_layout")
+            if layout is not None:
+                self.policy_kwargs = {**self.policy_kwargs, "observation_layout": _layout_dict(layout)}
         self.critic_learning_rate = critic_learning_rate
         self.exploration_noise = exploration_noise
         self.gumbel_temperature = gumbel_temperature
@@ -255,6 +261,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.replay_buffer_kwargs["agents_leave"] = self.agents_leave
         self.policy_kwargs = {**self.policy_kwargs, **self._policy_specific_kwargs()}  # the user's dict stays as given
         super()._setup_model()
+        _check_vec_normalize(self._vec_normalize_env, self.policy.any_n)
         self.critic_lr_schedule = FloatSchedule(self.critic_learning_rate)
         for optimizer in self.policy.critic_optimizers():
             update_learning_rate(optimizer, self.critic_lr_schedule(1.0))
@@ -280,7 +287,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(env, force_reset)
-        _check_vec_normalize(self._vec_normalize_env)
+        _check_vec_normalize(self._vec_normalize_env, self.policy.any_n)
 
     def _setup_learn(
         self,
@@ -617,7 +624,21 @@ def _check_nobody_left(infos: list[dict[str, Any]]) -> None:
             )
 
 
-def _check_vec_normalize(vec_normalize: VecNormalize | None) -> None:
+def _layout_dict(layout: Any) -> dict[str, Any]:
+    """An env's declared observation layout as the plain dict a policy saves (``SetLayout``'s fields)."""
+    if isinstance(layout, dict):
+        return dict(layout)
+    return {name: getattr(layout, name) for name in SetLayout._fields if hasattr(layout, name)}
+
+
+def _check_vec_normalize(vec_normalize: VecNormalize | None, any_n: bool = False) -> None:
+    if vec_normalize is not None and any_n:
+        raise ValueError(
+            "VecNormalize is refused for a model that takes any number of agents (share_parameters with "
+            "critic_encoder='set'): its running statistics have the shape (n_agents, obs_dim) of the env it was fitted "
+            "on, so they do not apply at another n. Give the env normalised observations instead (uav_cluster's "
+            "observation_units='normalized', the default)"
+        )
     if vec_normalize is not None and vec_normalize.norm_reward:
         raise ValueError(
             "VecNormalize(norm_reward=True) is not supported: it rescales the team reward but not "

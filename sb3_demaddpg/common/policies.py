@@ -13,6 +13,15 @@ from sb3_demaddpg.common.buffers import action_dim_per_agent
 from sb3_demaddpg.common.charts import ActionChart, IdentityChart, make_chart
 from sb3_demaddpg.common.distributions import gumbel_softmax, onehot_from_logits
 from sb3_demaddpg.common.layers import BatchedMLP
+from sb3_demaddpg.common.sets import (
+    CRITIC_ENCODERS,
+    SET_ENCODERS,
+    CriticEncoder,
+    SetCritics,
+    SetEncoderKind,
+    SetLayout,
+    SlotEncoder,
+)
 
 # Paper, section 5.2: actor and global critic two hidden layers of 64, local critic one of 64, ReLU
 DEFAULT_NET_ARCH: dict[str, list[int]] = {"pi": [64, 64], "qf": [64, 64], "local_qf": [64]}
@@ -31,6 +40,7 @@ class MultiAgentActor(nn.Module):
     :param activation_fn: Activation function
     :param discrete: Discrete (logits) or continuous (tanh) actions
     :param share_parameters: One network for all agents
+    :param encoder: A set encoder of each agent's observation slots before the MLP (None: the MLP on the raw row)
     """
 
     optimizer: th.optim.Optimizer
@@ -44,16 +54,22 @@ class MultiAgentActor(nn.Module):
         activation_fn: type[nn.Module],
         discrete: bool,
         share_parameters: bool = False,
+        encoder: SlotEncoder | None = None,
     ):
         super().__init__()
         self.n_agents = n_agents
         self.discrete = discrete
         self.n_nets = 1 if share_parameters else n_agents
-        self.mu = BatchedMLP(self.n_nets, obs_dim, action_dim, net_arch, activation_fn)
+        self.encoder = encoder
+        input_dim = obs_dim if encoder is None else encoder.features_dim
+        self.mu = BatchedMLP(self.n_nets, input_dim, action_dim, net_arch, activation_fn)
 
     def raw(self, obs: th.Tensor) -> th.Tensor:
         """Logits / pre-tanh outputs: (batch, n_agents, obs_dim) -> (batch, n_agents, action_dim)."""
-        return self.mu(obs.transpose(0, 1)).transpose(0, 1)
+        x = obs.transpose(0, 1)
+        if self.encoder is not None:
+            x = self.encoder(x)
+        return self.mu(x).transpose(0, 1)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         """Deterministic actions in the buffer's encoding: one-hot (discrete) or in [-1, 1] (continuous)."""
@@ -267,7 +283,7 @@ class ExportedActor(nn.Module):
     low: th.Tensor
     high: th.Tensor
 
-    def __init__(self, net: nn.Sequential, discrete: bool, low: th.Tensor, high: th.Tensor, chart: nn.Module):
+    def __init__(self, net: nn.Module, discrete: bool, low: th.Tensor, high: th.Tensor, chart: nn.Module):
         super().__init__()
         self.net = net
         self.discrete = discrete
@@ -330,6 +346,15 @@ class MultiAgentPolicy(BasePolicy):
         :mod:`sb3_demaddpg.common.charts`). The algorithms take the chart the env declares where none is given
     :param alive_input: Agents may leave: each agent's block of a centralised critic's input is its observation and
         action zeroed where it is not in the episode, plus its alive bit (the algorithms set it from ``agents_leave``)
+    :param set_encoder: None, or a permutation-invariant encoder of each agent's observation slots before its actor's
+        MLP: ``"deepsets"`` (mean and max of the present slots' embeddings) or ``"attention"`` (attention pooling queried
+        by the agent's own features). It needs ``observation_layout``
+    :param observation_layout: How an observation row holds slots: a dict with ``own``, ``slots``, ``slot_dim``,
+        ``mask`` (:class:`~sb3_demaddpg.common.sets.SetLayout`). The algorithms take the env's declared
+        ``observation_layout`` where a set encoder is asked for and none is given
+    :param critic_encoder: ``"mlp"`` (the centralised critics on the concatenated joint input, whose size grows with
+        n) or ``"set"`` (order-free critics over the agents' pooled embeddings, :class:`~sb3_demaddpg.common.sets.SetCritics`)
+    :param set_dim: Width of the set encoders' embeddings (slots and agents)
     """
 
     actor: MultiAgentActor
@@ -347,8 +372,26 @@ class MultiAgentPolicy(BasePolicy):
         share_parameters: bool = False,
         action_chart: ActionChart | None = None,
         alive_input: bool = False,
+        set_encoder: SetEncoderKind | None = None,
+        observation_layout: dict[str, Any] | None = None,
+        critic_encoder: CriticEncoder = "mlp",
+        set_dim: int = 64,
     ):
         check_joint_spaces(observation_space, action_space)
+        if set_encoder is not None and set_encoder not in SET_ENCODERS:
+            raise ValueError(f"set_encoder must be None or one of {SET_ENCODERS}, got {set_encoder!r}")
+        if critic_encoder not in CRITIC_ENCODERS:
+            raise ValueError(f"critic_encoder must be one of {CRITIC_ENCODERS}, got {critic_encoder!r}")
+        if not isinstance(set_dim, int) or isinstance(set_dim, bool) or set_dim < 1:
+            raise ValueError(f"set_dim must be an int >= 1, got {set_dim!r}")
+        self.layout: SetLayout | None = None
+        if set_encoder is not None:
+            if observation_layout is None:
+                raise ValueError(
+                    "set_encoder needs the observation's layout: policy_kwargs['observation_layout'], or an env that "
+                    "declares observation_layout (uav_cluster's faces do)"
+                )
+            self.layout = SetLayout.parse(observation_layout, int(observation_space.shape[1]))
         chart = make_chart(action_chart, action_space)
         super().__init__(
             observation_space,
@@ -371,6 +414,10 @@ class MultiAgentPolicy(BasePolicy):
         self.alive_input = alive_input
         #: Size of one agent's observation block in a centralised critic's input
         self.critic_obs_dim = self.obs_dim + (1 if alive_input else 0)
+        self.set_encoder = set_encoder
+        self.observation_layout = None if self.layout is None else dict(self.layout._asdict())
+        self.critic_encoder = critic_encoder
+        self.set_dim = set_dim
         self._build(lr_schedule)
         self._mode_modules: tuple[nn.Module, ...] | None = None  # every submodule, for set_training_mode
 
@@ -391,6 +438,11 @@ class MultiAgentPolicy(BasePolicy):
         return arch
 
     def make_actor(self) -> MultiAgentActor:
+        encoder = None
+        if self.set_encoder is not None:
+            assert self.layout is not None
+            n_nets = 1 if self.share_parameters else self.n_agents
+            encoder = SlotEncoder(n_nets, self.layout, self.set_encoder, self.set_dim, self.activation_fn)
         return MultiAgentActor(
             self.n_agents,
             self.obs_dim,
@@ -399,7 +451,29 @@ class MultiAgentPolicy(BasePolicy):
             self.activation_fn,
             self.discrete,
             self.share_parameters,
+            encoder,
         ).to(self.device)
+
+    def make_set_critic(self, n_nets: int, self_input: bool) -> SetCritics:
+        """An order-free critic (``critic_encoder="set"``) with this policy's sizes."""
+        return SetCritics(
+            n_nets,
+            self.obs_dim,
+            self.agent_action_dim,
+            self.arch["qf"],
+            self.activation_fn,
+            self_input=self_input,
+            alive_column=self.alive_input,
+            hidden=self.set_dim,
+        ).to(self.device)
+
+    @property
+    def any_n(self) -> bool:
+        """
+        Whether the model takes any number of agents: one actor for all (``share_parameters``) and order-free critics
+        (``critic_encoder="set"``), so that no network's size depends on n.
+        """
+        return self.share_parameters and self.critic_encoder == "set"
 
     def make_optimizer(self, module: nn.Module, lr: float) -> th.optim.Optimizer:
         kwargs = dict(self.optimizer_kwargs)
@@ -456,6 +530,10 @@ class MultiAgentPolicy(BasePolicy):
                 "share_parameters": self.share_parameters,
                 "action_chart": self.action_chart,
                 "alive_input": self.alive_input,
+                "set_encoder": self.set_encoder,
+                "observation_layout": self.observation_layout,
+                "critic_encoder": self.critic_encoder,
+                "set_dim": self.set_dim,
                 "lr_schedule": self._dummy_schedule,
             }
         )
@@ -471,11 +549,50 @@ class MultiAgentPolicy(BasePolicy):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """SB3's ``predict``, refusing an observation that is not finite (a NaN would give every agent some action)."""
+        """
+        SB3's ``predict``, refusing an observation that is not finite (a NaN would give every agent some action).
+
+        A model that takes any number of agents (:attr:`any_n`) also predicts on an observation of another n,
+        ``(n, obs_dim)`` or ``(batch, n, obs_dim)``; any other model refuses one with a ``ValueError`` that says why.
+        """
         if isinstance(observation, np.ndarray) and not np.isfinite(observation).all():
             bad = np.argwhere(~np.isfinite(observation))[0].tolist()
             raise ValueError(f"observation must be finite; it holds {observation[tuple(bad)]} at index {bad}")
+        if (
+            isinstance(observation, np.ndarray)
+            and observation.ndim in (2, 3)
+            and observation.shape[-1] == self.obs_dim
+            and observation.shape[-2] != self.n_agents
+        ):
+            return self._predict_any_n(observation), state
         return super().predict(observation, state, episode_start, deterministic)
+
+    def _predict_any_n(self, observation: np.ndarray) -> np.ndarray:
+        """Actions for an observation of ``n != n_agents`` agents, (n, obs_dim) or (batch, n, obs_dim)."""
+        n = observation.shape[-2]
+        if not self.share_parameters:
+            raise ValueError(
+                f"this model has one actor per agent (share_parameters=False), built for n_agents={self.n_agents}; an "
+                f"observation of {n} agents needs a model with share_parameters=True and critic_encoder='set'"
+            )
+        if not self.any_n:
+            raise ValueError(
+                f"this model's critics take the joint input of n_agents={self.n_agents} (critic_encoder="
+                f"{self.critic_encoder!r}); an observation of {n} agents needs policy_kwargs critic_encoder='set'"
+            )
+        if not self.discrete:
+            assert isinstance(self.action_space, spaces.Box)
+            low, high = self.action_space.low, self.action_space.high
+            if not (np.all(low == low[0]) and np.all(high == high[0])):
+                raise ValueError("the agents' action bounds differ, so an observation of another n has no action space")
+        self.set_training_mode(False)
+        obs = th.as_tensor(observation.reshape(-1, n, self.obs_dim), device=self.device)
+        with th.no_grad():
+            actions = self._predict(obs).cpu().numpy()
+        if not self.discrete:
+            low, high = self.action_space.low[0], self.action_space.high[0]  # type: ignore[attr-defined]
+            actions = low + 0.5 * (actions + 1.0) * (high - low)
+        return actions.reshape(observation.shape[:-1] + actions.shape[2:])
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         # Decentralised: agent i's action from row i only. Always deterministic (exploration is the algorithm's).
@@ -504,7 +621,10 @@ class MultiAgentPolicy(BasePolicy):
         if not 0 <= agent < self.n_agents:
             raise ValueError(f"agent must be in [0, {self.n_agents}), got {agent}")
         index = 0 if self.share_parameters else agent
-        net = self.actor.mu.extract_net(index).cpu().eval().requires_grad_(False)
+        net: nn.Module = self.actor.mu.extract_net(index)
+        if self.actor.encoder is not None:
+            net = nn.Sequential(self.actor.encoder.export(index), net)
+        net = net.cpu().eval().requires_grad_(False)
         if self.discrete:
             low = high = th.zeros(self.agent_action_dim)
         else:

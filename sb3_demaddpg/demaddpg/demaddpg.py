@@ -11,6 +11,7 @@ from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.distributions import gumbel_max_onehot
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm
 from sb3_demaddpg.common.policies import CentralCritics, LocalCritics
+from sb3_demaddpg.common.sets import SetCritics
 from sb3_demaddpg.common.utils import check_range
 from sb3_demaddpg.demaddpg.policies import DEMADDPGPolicy, MlpPolicy
 
@@ -48,8 +49,8 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
     policy: DEMADDPGPolicy
-    global_critic: CentralCritics
-    global_critic_target: CentralCritics
+    global_critic: CentralCritics | SetCritics
+    global_critic_target: CentralCritics | SetCritics
     local_critic: LocalCritics
     local_critic_target: LocalCritics
 

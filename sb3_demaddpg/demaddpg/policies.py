@@ -9,6 +9,7 @@ from torch import nn
 
 from sb3_demaddpg.common.charts import ActionChart
 from sb3_demaddpg.common.policies import CentralCritics, LocalCritics, MultiAgentPolicy
+from sb3_demaddpg.common.sets import CriticEncoder, SetCritics, SetEncoderKind
 
 
 class DEMADDPGPolicy(MultiAgentPolicy):
@@ -26,10 +27,14 @@ class DEMADDPGPolicy(MultiAgentPolicy):
     :param n_local_critics: Local critics per agent (2 for TD3's clipped double-Q)
     :param action_chart: See ``MultiAgentPolicy`` (None or ``"spherical"``)
     :param alive_input: See ``MultiAgentPolicy``
+    :param set_encoder: See ``MultiAgentPolicy`` (the actors' slot encoder)
+    :param observation_layout: See ``MultiAgentPolicy``
+    :param critic_encoder: See ``MultiAgentPolicy`` (``"set"``: order-free centralised critics)
+    :param set_dim: See ``MultiAgentPolicy``
     """
 
-    global_critic: CentralCritics
-    global_critic_target: CentralCritics
+    global_critic: CentralCritics | SetCritics
+    global_critic_target: CentralCritics | SetCritics
     local_critic: LocalCritics
     local_critic_target: LocalCritics
 
@@ -46,6 +51,10 @@ class DEMADDPGPolicy(MultiAgentPolicy):
         n_local_critics: int = 1,
         action_chart: ActionChart | None = None,
         alive_input: bool = False,
+        set_encoder: SetEncoderKind | None = None,
+        observation_layout: dict[str, Any] | None = None,
+        critic_encoder: CriticEncoder = "mlp",
+        set_dim: int = 64,
     ):
         self.n_local_critics = n_local_critics
         super().__init__(
@@ -59,9 +68,15 @@ class DEMADDPGPolicy(MultiAgentPolicy):
             share_parameters,
             action_chart,
             alive_input,
+            set_encoder,
+            observation_layout,
+            critic_encoder,
+            set_dim,
         )
 
-    def make_global_critic(self) -> CentralCritics:
+    def make_global_critic(self) -> CentralCritics | SetCritics:
+        if self.critic_encoder == "set":
+            return self.make_set_critic(1, self_input=False)
         return CentralCritics(
             1, self.n_agents, self.critic_obs_dim, self.agent_action_dim, self.arch["qf"], self.activation_fn
         ).to(self.device)

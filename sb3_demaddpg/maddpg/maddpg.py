@@ -10,6 +10,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm
 from sb3_demaddpg.common.policies import CentralCritics
+from sb3_demaddpg.common.sets import SetCritics
 from sb3_demaddpg.maddpg.policies import MADDPGPolicy, MlpPolicy
 
 if sys.version_info >= (3, 11):
@@ -38,8 +39,8 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
     policy: MADDPGPolicy
-    critic: CentralCritics
-    critic_target: CentralCritics
+    critic: CentralCritics | SetCritics
+    critic_target: CentralCritics | SetCritics
 
     def __init__(
         self,
@@ -126,9 +127,12 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
     def _for_every_critic(self, actions: th.Tensor) -> th.Tensor:
         """
         One joint action for all agents' critics: (1, batch, n, act_dim) for per-agent critics, which evaluate it
-        with one broadcast first layer, or (n, batch, n, act_dim) for a shared critic, one evaluation per agent.
+        with one broadcast first layer, and for set critics, which value it for each agent; or (n, batch, n, act_dim)
+        for a shared MLP critic, one evaluation per agent.
         """
-        return actions[None] if self.critic.n_nets > 1 else actions[None].expand(self.n_agents, -1, -1, -1)
+        if self.critic.n_nets > 1 or isinstance(self.critic, SetCritics):  # a set critic gives each agent's value of one
+            return actions[None]
+        return actions[None].expand(self.n_agents, -1, -1, -1)
 
     def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """Eq. (13) through relaxed policy actions (Gumbel-softmax or tanh), summed (or averaged) over agents."""

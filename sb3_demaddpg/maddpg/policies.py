@@ -9,6 +9,7 @@ from torch import nn
 
 from sb3_demaddpg.common.charts import ActionChart
 from sb3_demaddpg.common.policies import CentralCritics, MultiAgentPolicy
+from sb3_demaddpg.common.sets import CriticEncoder, SetCritics, SetEncoderKind
 
 
 class MADDPGPolicy(MultiAgentPolicy):
@@ -26,10 +27,14 @@ class MADDPGPolicy(MultiAgentPolicy):
     :param critic_agent_id: Give a shared critic the agent's one-hot id (needed when the agents' rewards differ)
     :param action_chart: See ``MultiAgentPolicy`` (None or ``"spherical"``)
     :param alive_input: See ``MultiAgentPolicy``
+    :param set_encoder: See ``MultiAgentPolicy`` (the actors' slot encoder)
+    :param observation_layout: See ``MultiAgentPolicy``
+    :param critic_encoder: See ``MultiAgentPolicy`` (``"set"``: order-free centralised critics)
+    :param set_dim: See ``MultiAgentPolicy``
     """
 
-    critic: CentralCritics
-    critic_target: CentralCritics
+    critic: CentralCritics | SetCritics
+    critic_target: CentralCritics | SetCritics
 
     def __init__(
         self,
@@ -44,6 +49,10 @@ class MADDPGPolicy(MultiAgentPolicy):
         critic_agent_id: bool = False,
         action_chart: ActionChart | None = None,
         alive_input: bool = False,
+        set_encoder: SetEncoderKind | None = None,
+        observation_layout: dict[str, Any] | None = None,
+        critic_encoder: CriticEncoder = "mlp",
+        set_dim: int = 64,
     ):
         self.critic_agent_id = critic_agent_id
         super().__init__(
@@ -57,9 +66,15 @@ class MADDPGPolicy(MultiAgentPolicy):
             share_parameters,
             action_chart,
             alive_input,
+            set_encoder,
+            observation_layout,
+            critic_encoder,
+            set_dim,
         )
 
-    def make_critic(self) -> CentralCritics:
+    def make_critic(self) -> CentralCritics | SetCritics:
+        if self.critic_encoder == "set":  # agent j's own embedding tells a shared critic whose value it gives
+            return self.make_set_critic(1 if self.share_parameters else self.n_agents, self_input=True)
         return CentralCritics(
             1 if self.share_parameters else self.n_agents,
             self.n_agents,
