@@ -20,12 +20,15 @@ the replay buffer is pre-filled with random transitions (one-hot actions). Each 
 ``--masks`` times the update at the defaults with ``agents_leave=True`` (alive masks at s and s' in the buffer, a
 quarter of the agents departed in a random half of the transitions) beside the same model without masks, interleaved.
 
+``--set-critics`` times the update at the defaults with shared parameters, the MLP critics (``critic_encoder="mlp"``,
+the joint input of 9n values) beside the order-free set critics (``critic_encoder="set"``), interleaved.
+
 ``--profile`` splits the batched update (``train``) into its phases instead: sampling the minibatch, the backward
 passes, gradient clipping, the optimiser steps, the Polyak update, and the rest (the forward passes of every
 network, the targets and losses, the logs), by timing the calls that make them (on a CPU every call is
 synchronous).
 
-Usage: ``python benchmarks/bench_update.py [--quick] [--threads 1] [--batched-only] [--profile] [--masks]``
+Usage: ``python benchmarks/bench_update.py [--quick] [--threads 1] [--batched-only] [--profile] [--masks] [--set-critics]``
 """
 
 from __future__ import annotations
@@ -290,24 +293,30 @@ def profile_updates(args: argparse.Namespace) -> None:
                 print(f"| {algo.__name__} | {n} | {batch_size} | {cells} | {rest:.2f} | {total:.2f} |", flush=True)
 
 
-def mask_updates(args: argparse.Namespace) -> None:
-    """The update at the defaults with alive masks beside the same update without them, side by side."""
-    print(f"\n## ms per update at the defaults, with and without agents_leave, median of {args.repeats} interleaved repeats\n")
-    print("| algorithm | n | batch | without masks (ms) | agents_leave=True (ms) | with / without |")
+def side_by_side(args: argparse.Namespace, title: str, variants: dict[str, dict[str, Any]]) -> None:
+    """
+    The update at the defaults of two variants of each model (their keywords), interleaved, as a table.
+
+    :param args: The command line
+    :param title: What the table compares
+    :param variants: Two names and the model keywords of each; the ratio is the second over the first
+    """
+    (first, second) = variants
+    print(f"\n## ms per update at the defaults, {title}, median of {args.repeats} interleaved repeats\n")
+    print(f"| algorithm | n | batch | {first} (ms) | {second} (ms) | {second} / {first} |")
     print("|---|---|---|---|---|---|")
     for algo in (MADDPG, DEMADDPG):
         for n in args.n_agents:
-            models = {leave: make_model(algo, n, agents_leave=leave) for leave in (False, True)}
+            models = {name: make_model(algo, n, **kwargs) for name, kwargs in variants.items()}
             for batch_size in args.batch_sizes:
                 for model in models.values():  # warm-up
                     time_updates(batched_update, model, batch_size, 2)
-                times: dict[bool, list[float]] = {False: [], True: []}
+                times: dict[str, list[float]] = {name: [] for name in variants}
                 for _ in range(args.repeats):
-                    for leave, model in models.items():
-                        times[leave].append(time_updates(batched_update, model, batch_size, args.updates))
-                without, with_masks = (float(np.median(times[leave])) for leave in (False, True))
-                cells = f"{without:.2f} | {with_masks:.2f} | {with_masks / without:.2f}x"
-                print(f"| {algo.__name__} | {n} | {batch_size} | {cells} |", flush=True)
+                    for name, model in models.items():
+                        times[name].append(time_updates(batched_update, model, batch_size, args.updates))
+                a, b = (float(np.median(times[name])) for name in variants)
+                print(f"| {algo.__name__} | {n} | {batch_size} | {a:.2f} | {b:.2f} | {b / a:.2f}x |", flush=True)
 
 
 def main() -> None:
@@ -322,6 +331,7 @@ def main() -> None:
     parser.add_argument("--defaults", action="store_true", help="time the batched update at the defaults (no loop)")
     parser.add_argument("--profile", action="store_true", help="split the batched update into its phases (no loop)")
     parser.add_argument("--masks", action="store_true", help="the update with agents_leave=True beside the one without")
+    parser.add_argument("--set-critics", action="store_true", help="shared MLP critics beside shared set critics")
     args = parser.parse_args()
     if args.quick:
         args.n_agents, args.batch_sizes, args.repeats, args.updates = [4, 8], [256], 5, 3
@@ -329,12 +339,18 @@ def main() -> None:
     th.set_num_threads(args.threads)
     cpu = platform.processor() or platform.machine()
     print(f"torch {th.__version__}, {args.threads} thread(s), {cpu}, python {platform.python_version()}")
-    print("update: the defaults" if args.defaults or args.masks else f"update: {PAPER_UPDATE}")
+    at_defaults = args.defaults or args.masks or args.set_critics
+    print("update: the defaults" if at_defaults else f"update: {PAPER_UPDATE}")
     if args.profile:
         profile_updates(args)
         return
     if args.masks:
-        mask_updates(args)
+        side_by_side(args, "with and without agents_leave", {"without masks": {}, "agents_leave=True": {"agents_leave": True}})
+        return
+    if args.set_critics:
+        shared = {"share_parameters": True}
+        critics = {"MLP critics": shared, "set critics": {**shared, "policy_kwargs": {"critic_encoder": "set"}}}
+        side_by_side(args, "shared parameters, MLP and set critics", critics)
         return
     if not args.batched_only:
         for algo in (MADDPG, DEMADDPG):

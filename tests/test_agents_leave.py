@@ -205,6 +205,10 @@ SETTINGS = [
     (DEMADDPG, "discrete", {"joint_actions": "policy", "local_critic": "ddpg"}),
     (DEMADDPG, "cartesian", {}),
     (DEMADDPG, "cartesian", {"joint_actions": "policy", "share_parameters": True}),
+    # The order-free critics drop a departed agent from their pool
+    (MADDPG, "discrete", {"share_parameters": True, "reward": "individual", "policy_kwargs": {"critic_encoder": "set"}}),
+    (DEMADDPG, "cartesian", {"policy_kwargs": {"critic_encoder": "set"}}),
+    (DEMADDPG, "discrete", {"discrete_gradient": "gumbel", "policy_kwargs": {"critic_encoder": "set"}}),
 ]
 
 

@@ -354,7 +354,7 @@ class MultiAgentPolicy(BasePolicy):
         ``observation_layout`` where a set encoder is asked for and none is given
     :param critic_encoder: ``"mlp"`` (the centralised critics on the concatenated joint input, whose size grows with
         n) or ``"set"`` (order-free critics over the agents' pooled embeddings, :class:`~sb3_demaddpg.common.sets.SetCritics`)
-    :param set_dim: Width of the set encoders' embeddings (slots and agents)
+    :param set_dim: Width of the slot encoder's embeddings (a set critic's are the first layer of ``net_arch["qf"]``)
     """
 
     actor: MultiAgentActor
@@ -464,7 +464,6 @@ class MultiAgentPolicy(BasePolicy):
             self.activation_fn,
             self_input=self_input,
             alive_column=self.alive_input,
-            hidden=self.set_dim,
         ).to(self.device)
 
     @property

@@ -178,21 +178,21 @@ class SetCritics(nn.Module):
     """
     ``n_nets`` order-free critics over the agents, stacked, with the interface of ``CentralCritics``.
 
-    Each agent's token ``[o_j, a_j]`` is embedded by an MLP (``hidden`` wide). The embeddings of the agents in the
-    episode are averaged, and the pool, with log(1 + their number), is the critic's view of the team. With
-    ``self_input`` (MADDPG's Q_j), critic j also gets agent j's own embedding, so that a shared critic knows whose value
-    it gives at any n; without it (DE-MADDPG's global critic) the value is of the team alone. An agent that has left is
-    dropped from the pool, not fed as zeros. No input's size depends on n, so a critic shared by all agents
-    (``n_nets == 1``) takes any number of them.
+    Each agent's token ``[o_j, a_j]`` is embedded by the first layer of ``net_arch`` and its activation. The
+    embeddings of the agents in the episode are averaged, and the pool, with log(1 + their number), is the critic's
+    view of the team. With ``self_input`` (MADDPG's Q_j), critic j also gets agent j's own embedding, so that a
+    shared critic knows whose value it gives at any n; without it (DE-MADDPG's global critic) the value is of the
+    team alone. An agent that has left is dropped from the pool, not fed as zeros. No input's size depends on n, so
+    a critic shared by all agents (``n_nets == 1``) takes any number of them.
 
     :param n_nets: Stacked critics (n_agents for per-agent critics, 1 for a shared or global critic)
     :param obs_dim: Size of one agent's observation
     :param action_dim: Size of one agent's action row
-    :param net_arch: Hidden layers of the value MLP on the pooled features
+    :param net_arch: Hidden layers: the first embeds each token, the others are the value MLP's on the pooled features
+        (the same depth as an MLP critic of this ``net_arch``)
     :param activation_fn: Activation function
     :param self_input: Critic j also gets agent j's embedding
     :param alive_column: The observation rows end in the agent's alive bit (``_critic_view``): read it as the mask
-    :param hidden: Width of the embeddings (and of the embedding MLP's hidden layer)
     """
 
     optimizer: th.optim.Optimizer
@@ -206,14 +206,17 @@ class SetCritics(nn.Module):
         activation_fn: type[nn.Module],
         self_input: bool,
         alive_column: bool = False,
-        hidden: int = 64,
     ):
         super().__init__()
+        if len(net_arch) == 0:
+            raise ValueError("a set critic needs at least one hidden layer (net_arch['qf']), its token embedding")
         self.n_nets = n_nets
         self.self_input = self_input
         self.alive_column = alive_column
-        self.embed = BatchedMLP(n_nets, obs_dim + action_dim, hidden, [hidden], activation_fn)
-        self.value = BatchedMLP(n_nets, hidden * (2 if self_input else 1) + 1, 1, net_arch, activation_fn)
+        width = net_arch[0]
+        # The first layer embeds each token, as an MLP critic's first layer takes each agent's block; the rest is the value
+        self.embed = nn.Sequential(BatchedMLP(n_nets, obs_dim + action_dim, width, [], activation_fn), activation_fn())
+        self.value = BatchedMLP(n_nets, width * (2 if self_input else 1) + 1, 1, net_arch[1:], activation_fn)
 
     def _tokens(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Tokens [o_j, a_j] (..., n, obs_dim + action_dim) and the alive mask (..., n) of the (critic-view) inputs."""
@@ -257,34 +260,38 @@ class SetCritics(nn.Module):
 
     def _replaced(self, obs: th.Tensor, actions: th.Tensor, own_embedded: th.Tensor) -> th.Tensor:
         """
-        The values with agent j's embedding replaced by ``own_embedded`` in evaluation j: the pool corrected by agent
-        j's change only, O(n) rather than O(n^2) per sample.
+        The values with agent j's embedding replaced by ``own_embedded`` in evaluation j, in O(n) rather than O(n^2)
+        per sample: the pool is corrected by agent j's change only, and the value's first layer, which is linear, is
+        split so that the replayed part is computed once. With W = [W_pool; W_own; w_count]:
+        ``h_j = ((S - a_j E_j) / c) W_pool + log(1 + c) w_count + b + E'_j (a_j / c W_pool + W_own)``, S the sum of the
+        replayed embeddings of the agents in the episode, c their number, a_j agent j's alive bit.
 
         :param obs: (batch, n, obs_dim (+ 1))
         :param actions: Replayed joint actions, (batch, n, action_dim)
-        :param own_embedded: (n, batch, hidden), or (n, batch, k, hidden): agent j's new embedding(s) in evaluation j
+        :param own_embedded: (n, batch, width), or (n, batch, k, width): agent j's new embedding(s) in evaluation j
         :return: (n, batch) or (n, batch, k)
         """
         tokens, alive = self._tokens(obs[None], actions[None])
-        with th.no_grad():
-            embedded = self._embed(tokens)  # (1 or n_nets, batch, n, hidden)
-            total = (alive.unsqueeze(-1) * embedded).sum(dim=2)  # (1 or n, batch, hidden)
-            own_replayed = _own(embedded)  # (n, batch, hidden)
-        extra = own_embedded.dim() - 3  # the category dimension, if any, between the batch and the embedding
-
-        def view(t: th.Tensor) -> th.Tensor:  # (a, batch, c) -> (a, batch, 1 (extra), c)
-            return t.reshape((*t.shape[:2], *((1,) * extra), t.shape[-1]))
-
+        first = self.value.first_layer
+        width = own_embedded.shape[-1]
+        w_pool, w_count = first.weight[:, :width], first.weight[:, -1:]  # (n_nets, width, out), (n_nets, 1, out)
         alive_j = alive[0].T.unsqueeze(-1)  # (n, batch, 1)
-        pooled = view(total) + view(alive_j) * (own_embedded - view(own_replayed))
-        count = view(alive[0].sum(dim=-1).reshape(1, -1, 1)).expand((*pooled.shape[:-1], 1))
-        pooled = pooled / count.clamp(min=1.0)
-
-        def flat(t: th.Tensor) -> th.Tensor:
-            return t.reshape(t.shape[0], -1, t.shape[-1])
-
-        own = flat(own_embedded) if self.self_input else None
-        return self._values(flat(pooled), flat(count), own).reshape(pooled.shape[:-1])
+        count = alive[0].sum(dim=-1).reshape(1, -1, 1)  # (1, batch, 1)
+        scale = alive_j / count.clamp(min=1.0)  # (n, batch, 1)
+        with th.no_grad():
+            embedded = self._embed(tokens)  # (1 or n_nets, batch, n, width)
+            total = (alive.unsqueeze(-1) * embedded).sum(dim=2)  # (1 or n, batch, width)
+            pooled = total / count.clamp(min=1.0) - scale * _own(embedded)  # the pool without agent j's share
+            base = th.matmul(pooled, w_pool) + th.matmul(th.log1p(count), w_count) + first.bias  # (n, batch, out)
+        extra = own_embedded.dim() - 3  # the category dimension, if any, between the batch and the embedding
+        rows = own_embedded.reshape(own_embedded.shape[0], -1, width)  # (n, batch * k, width)
+        h = th.matmul(rows, w_pool).reshape((*own_embedded.shape[:-1], -1))
+        h = h * scale.reshape((*scale.shape[:2], *((1,) * extra), 1))
+        if self.self_input:
+            h = h + th.matmul(rows, first.weight[:, width : 2 * width]).reshape(h.shape)
+        h = h + base.reshape((*base.shape[:2], *((1,) * extra), base.shape[-1]))
+        values = self.value.forward_hidden(h.reshape(h.shape[0], -1, h.shape[-1]))  # (n, batch * k, 1)
+        return values.reshape(h.shape[:-1])
 
     def _own_embeddings(self, tokens: th.Tensor) -> th.Tensor:
         """Agent j's tokens (n, batch, ..., in) embedded by critic j (or the shared one): (n, batch, ..., hidden)."""
