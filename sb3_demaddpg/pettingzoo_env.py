@@ -37,7 +37,8 @@ class PettingZooJointEnv(gym.Env):
     reward of that step, and from the next observation on its row is zeros, its rewards 0 and its action ignored.
     ``info["alive"]`` (n_agents,) bool says who is still in the episode after each step (all True after a reset); the
     episode ends when the last agents finish (terminated if they all terminated). An agent that joins mid-episode
-    raises ``RuntimeError`` naming it. Pass ``agents_can_leave=True`` for an env whose agents leave: the algorithms
+    raises ``RuntimeError`` naming it. Pass ``agents_can_leave=True`` for an env whose agents leave, or are absent
+    from an episode's start (as ``uav_cluster``'s with ``min_uavs``: their rows are zeros from the start): the algorithms
     read that declaration and store the alive masks with each transition; a model built without them raises
     ``ValueError`` at the first agent that leaves.
 
@@ -136,14 +137,18 @@ class PettingZooJointEnv(gym.Env):
         super().reset(seed=seed)
         observations, infos = self.parallel_env.reset(seed=seed, options=options)
         agents = list(self.parallel_env.agents)
-        if agents != self.possible_agents:
-            absent = [agent for agent in self.possible_agents if agent not in agents]
-            name = absent[0] if absent else next(a for a in agents if a not in self.possible_agents)
+        unknown = [agent for agent in agents if agent not in self.possible_agents]
+        if unknown:
+            raise RuntimeError(f"after reset agent {unknown[0]!r} is in the episode but not in possible_agents")
+        present = np.array([agent in agents for agent in self.possible_agents])
+        if not present.all() and not self.agents_can_leave:
+            absent = [agent for agent, here in zip(self.possible_agents, present) if not here]
             raise RuntimeError(
-                f"after reset the agents are {agents}, not possible_agents {self.possible_agents} (agent {name!r})"
+                f"after reset the agents are {agents}, not possible_agents {self.possible_agents} (agent {absent[0]!r}); "
+                "an env whose agents may be absent from the start needs agents_can_leave=True"
             )
         self._running = True
-        self.alive = np.ones(self.n_agents, dtype=bool)
+        self.alive = present
         info = {"agent_infos": [infos.get(agent, {}) for agent in self.possible_agents], "alive": self.alive.copy()}
         return self._joint_obs(observations, self.alive), info
 

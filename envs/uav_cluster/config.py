@@ -55,7 +55,8 @@ class ClusterConfig:
     The one list of the task's fields: every face (``UAVClusterEnv``, ``parallel_env``, ``ClusterVecEnv``) takes them
     as keywords. The defaults, shown in the signature, are the task ``UAVCluster-v0``.
 
-    :param n_uavs: number of UAVs n (2..128; the paper uses 8, 10, 12)
+    :param n_uavs: number of UAVs n (2..128; the paper uses 8, 10, 12), or a pair ``(min, max)``: each episode then
+        has a number of UAVs drawn uniformly in [min, max] (``min_uavs = min``, ``n_uavs = max``)
     :param cube_size: edge of the cubic state space S in metres, centred on the virtual navigator
     :param v_max: maximum speed of a UAV relative to the navigator, m/s
     :param dt: duration of one step in seconds; ``v_max * dt`` may not exceed half the cube
@@ -116,6 +117,9 @@ class ClusterConfig:
     :param losses: UAVs lost per episode (0 .. n_uavs - 2), drawn from the disturbance stream
         with their steps uniform in ``loss_window``; a loss applies at the start of its step
     :param loss_window: (first, last) step of the losses, 1 <= first <= last <= max_steps
+    :param min_uavs: 0, every episode has ``n_uavs`` UAVs; else each episode draws its number of UAVs m uniformly in
+        [min_uavs, n_uavs] from the cluster's stream (2 <= min_uavs <= n_uavs): UAVs 0 .. m - 1 fly, the others are
+        absent from the start (arrays padded to n_uavs, alive 0, as a lost UAV)
     """
 
     n_uavs: int = 8
@@ -148,8 +152,14 @@ class ClusterConfig:
     jammer_offset: float = 10.0
     losses: int = 0
     loss_window: tuple[int, int] = (40, 120)
+    min_uavs: int = 0
 
     def __post_init__(self) -> None:
+        if isinstance(self.n_uavs, tuple | list):  # (min, max): a number of UAVs drawn per episode
+            if len(self.n_uavs) != 2 or self.min_uavs != 0:
+                self._fail("n_uavs", "an int, or a pair (min, max) of ints (then min_uavs must be left at 0)")
+            object.__setattr__(self, "min_uavs", self.n_uavs[0])
+            object.__setattr__(self, "n_uavs", self.n_uavs[1])
         self._check_geometry()
         self._check_modes()
         self._check_rewards()
@@ -241,9 +251,13 @@ class ClusterConfig:
             self._fail("jammer_offset", "a finite number >= 0 (metres)")
         for name in ("jammer_window", "loss_window"):
             object.__setattr__(self, name, self._window(name))
-        if not (_is_int(self.losses) and 0 <= self.losses <= self.n_uavs - 2):
-            self._fail("losses", f"an int in [0, n_uavs - 2] = [0, {self.n_uavs - 2}], so that two UAVs survive")
-        for name in ("neighbour_slots", "losses"):  # numpy integers are stored as ints
+        if not (_is_int(self.min_uavs) and (self.min_uavs == 0 or 2 <= self.min_uavs <= self.n_uavs)):
+            self._fail("min_uavs", f"0 (every episode has n_uavs UAVs) or an int in [2, n_uavs] = [2, {self.n_uavs}]")
+        fewest = self.min_uavs or self.n_uavs
+        if not (_is_int(self.losses) and 0 <= self.losses <= fewest - 2):
+            name = "min_uavs" if self.min_uavs else "n_uavs"
+            self._fail("losses", f"an int in [0, {name} - 2] = [0, {fewest - 2}], so that two UAVs survive")
+        for name in ("neighbour_slots", "losses", "min_uavs"):  # numpy integers are stored as ints
             object.__setattr__(self, name, int(getattr(self, name)))
         first, last = self.loss_window
         if self.losses and first < 1:

@@ -149,8 +149,11 @@ class UAVClusterEnv(gym.Env):
 
     @property
     def agents_can_leave(self) -> bool:
-        """For a learner: whether UAVs can be lost mid-episode (``losses > 0``); ``info["alive"]`` says which are in."""
-        return self.config.losses > 0
+        """
+        For a learner: whether some UAVs can be out of an episode, lost mid-episode (``losses > 0``) or absent from its
+        start (``min_uavs``); ``info["alive"]`` of the reset and of each step says which are in.
+        """
+        return self.config.losses > 0 or self.config.min_uavs > 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
@@ -160,7 +163,7 @@ class UAVClusterEnv(gym.Env):
             self.sim.disturbance_generators[0] = disturbance_stream(seed)
         obs = self.sim.reset()
         self._track = [self.sim.positions[0]]
-        info = {"world_positions": self.sim.world_positions()[0]}
+        info = {"world_positions": self.sim.world_positions()[0], "alive": self.sim.alive[0]}
         if self.render_mode == "human":
             self.render()
         return obs[0], info

@@ -221,10 +221,12 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
         if seed is not None:
             self.sim.disturbance_generators[0] = disturbance_stream(seed)
         obs = self.sim.reset()[0]
-        self.agents = self.possible_agents[:]
+        present = self.sim.alive[0]  # all of them, unless the episode's number of UAVs is drawn (min_uavs)
+        self.agents = [agent for agent, here in zip(self.possible_agents, present) if here]
         self._track = [self.sim.positions[0]]
         world = self.sim.world_positions()[0]
-        infos = {agent: {"world_position": world[i]} for i, agent in enumerate(self.agents)}
+        infos = {agent: {"world_position": world[self._index[agent]]} for agent in self.agents}
+        obs = obs[present]
         if self.render_mode == "human":
             self.render()
         return dict(zip(self.agents, obs)), infos

@@ -553,6 +553,11 @@ def _check_config(config: ClusterConfig) -> None:
             f"the planner plans connected formations: ClusterConfig.connectivity must be 'connected', "
             f"got {config.connectivity!r}"
         )
+    if config.min_uavs:
+        raise ValueError(
+            f"the planner plans episodes of n_uavs UAVs: ClusterConfig.min_uavs must be 0, got {config.min_uavs} "
+            "(plan each number of UAVs with its own config)"
+        )
     if config.action_mode == "discrete" and config.link_range <= 2.0 * config.v_max * config.dt:
         raise ValueError(
             f"discrete plans shorten links by 2 v_max dt = {2 * config.v_max * config.dt}: the link range "

@@ -86,13 +86,21 @@ class Disturbance:
         """The disturbance a config asks for, or None where its field leaves it off."""
         raise NotImplementedError
 
-    def reset(self, indices: np.ndarray, generators: Sequence[np.random.Generator], positions: np.ndarray) -> None:
+    def reset(
+        self,
+        indices: np.ndarray,
+        generators: Sequence[np.random.Generator],
+        positions: np.ndarray,
+        present: np.ndarray | None = None,
+    ) -> None:
         """
         Draw what the new episodes of the listed clusters need (jammer placements, loss schedules, ...).
 
         :param indices: the clusters that start an episode
         :param generators: their disturbance streams, one per listed cluster
         :param positions: their initial positions, ``(len(indices), n, 3)`` metres, cluster frame
+        :param present: ``(len(indices), n)`` bool, the UAVs of each episode where their number is drawn
+            (``min_uavs``; UAVs 0 .. m - 1), or None for all of them
         """
 
     def copy_episodes(self, source: Disturbance, source_indices: np.ndarray, indices: np.ndarray) -> None:
@@ -180,10 +188,17 @@ class UAVLoss(Disturbance):
     def from_config(cls, config: ClusterConfig, num_clusters: int) -> UAVLoss | None:
         return cls(config.losses, config.loss_window, config.n_uavs, num_clusters) if config.losses else None
 
-    def reset(self, indices: np.ndarray, generators: Sequence[np.random.Generator], positions: np.ndarray) -> None:
+    def reset(
+        self,
+        indices: np.ndarray,
+        generators: Sequence[np.random.Generator],
+        positions: np.ndarray,
+        present: np.ndarray | None = None,
+    ) -> None:
         first, last = self.window
-        for i, rng in zip(indices, generators):
-            lost = rng.choice(self.n_uavs, size=self.count, replace=False)
+        for row, (i, rng) in enumerate(zip(indices, generators)):
+            among = self.n_uavs if present is None else int(present[row].sum())  # the episode's UAVs are 0 .. m - 1
+            lost = rng.choice(among, size=self.count, replace=False)
             self.loss_steps[i] = self.NEVER
             self.loss_steps[i, lost] = rng.integers(first, last + 1, size=self.count)
 
@@ -263,11 +278,30 @@ class Jammer(Disturbance):
         placement[:, 0] += self.speed * t_j
         return placement
 
-    def reset(self, indices: np.ndarray, generators: Sequence[np.random.Generator], positions: np.ndarray) -> None:
+    def reset(
+        self,
+        indices: np.ndarray,
+        generators: Sequence[np.random.Generator],
+        positions: np.ndarray,
+        present: np.ndarray | None = None,
+    ) -> None:
+        if present is not None:  # the certificate of m UAVs, for each number m of UAVs among the episodes
+            counts = present.sum(axis=1)
+            for m in np.unique(counts):
+                rows = np.flatnonzero(counts == m)
+                self._reset_formations(indices[rows], [generators[int(r)] for r in rows], positions[rows, :m], int(m))
+            return
+        self._reset_formations(indices, generators, positions, self.config.n_uavs)
+
+    def _reset_formations(
+        self, indices: np.ndarray, generators: Sequence[np.random.Generator], positions: np.ndarray, n_uavs: int
+    ) -> None:
+        """:meth:`reset` of episodes of ``n_uavs`` UAVs each (``positions`` (k, n_uavs, 3))."""
+        config = self.config if n_uavs == self.config.n_uavs else self.config.replace(n_uavs=n_uavs, min_uavs=0, losses=0)
         pending = np.arange(len(indices))  # the listed clusters still without a placement
         for _ in range(0, MAX_JAMMER_DRAWS, JAMMER_DRAW_CHUNK):
             placements = np.stack([self._draw(generators[int(k)], JAMMER_DRAW_CHUNK) for k in pending])  # (k, chunk, 3)
-            solvable = rally_certificate(positions[pending], self.config, placements).steps > 0  # (k, chunk)
+            solvable = rally_certificate(positions[pending], config, placements).steps > 0  # (k, chunk)
             found = solvable.any(axis=1)
             first = np.argmax(solvable, axis=1)
             self.start[np.asarray(indices)[pending[found]]] = placements[found, first[found]]

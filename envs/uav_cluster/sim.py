@@ -182,6 +182,8 @@ class ClusterSim:
         self._dist = np.zeros((n, b))  # (n, B) distance to the navigator at the last step
         self._alive = np.ones((b, n), dtype=bool)  # (B, n)
         self._all_alive = True
+        #: (B, n) the UAVs of each episode (min_uavs): the others are absent from its start, as lost ones
+        self._present = np.ones((b, n), dtype=bool)
         self._steps = np.zeros(b, dtype=np.int64)
         self._no_metric = np.full(b, np.nan)  # algebraic connectivity where not computed
         self._needs_reset = np.ones(b, dtype=bool)
@@ -253,7 +255,8 @@ class ClusterSim:
 
         UAVs are placed uniformly in the cube; a cluster whose draw already meets the connectivity
         target is drawn again (up to ``MAX_RESET_DRAWS`` times). Then each disturbance draws the episode's own
-        randomness from the disturbance streams.
+        randomness from the disturbance streams. With ``min_uavs``, the episode's number of UAVs m is drawn first,
+        uniformly in [min_uavs, n_uavs]; UAVs m .. n - 1 are absent (placed, but alive 0 from the start).
 
         :param seed: reseed those clusters first (see :meth:`seed`); None keeps their streams
         :param indices: clusters to reset; None means all
@@ -265,12 +268,16 @@ class ClusterSim:
         h, n = self._h, self.n_uavs
         if idx.size == 0:
             return self.observations()
+        if self.config.min_uavs:
+            counts = np.array([self.generators[i].integers(self.config.min_uavs, n + 1) for i in idx])
+            self._present = self._present.copy()
+            self._present[idx] = np.arange(n) < counts[:, None]
         pending = idx
         for _ in range(MAX_RESET_DRAWS):
             draws = np.stack([self.generators[i].uniform(-h, h, size=(n, 3)) for i in pending], axis=-1)  # (n, 3, k)
             draws = draws.transpose(1, 0, 2)  # (3, n, k)
             self._pos[:, :, pending] = draws
-            again = self._start_met(draws)
+            again = self._start_met(draws, self._present[pending].T if self.config.min_uavs else None)
             pending = pending[again]
             if pending.size == 0:
                 break
@@ -323,7 +330,8 @@ class ClusterSim:
             shape (len(indices), n, 3), inside the cube
         :param indices: clusters to set; None means all
         :param copy_from: a simulator of the same task and its clusters (one per listed cluster) whose
-            disturbances' episodes (jammers, losses) these episodes take instead of drawing their own
+            disturbances' episodes (jammers, losses) and UAVs (``min_uavs``) these episodes take instead of drawing
+            their own; without it each cluster keeps the UAVs of its last reset
         :return: the observations of all clusters, (B, n, obs_dim) float32
         """
         idx = self._indices(indices)
@@ -337,13 +345,20 @@ class ClusterSim:
         self._steps[idx] = 0
         self._needs_reset[idx] = False
         self._velocities[:, :, idx] = 0.0
+        if copy_from is not None:  # the origin's episodes, with their UAVs
+            self._present = self._present.copy()
+            self._present[idx] = copy_from[0]._present[np.asarray(copy_from[1], dtype=np.int64)]
         self._alive = self._alive.copy()
-        self._alive[idx] = True
+        self._alive[idx] = self._present[idx]
         self._all_alive = bool(self._alive.all())
         self._last_moves = None
         if copy_from is None:
+            streams = [self.disturbance_generators[i] for i in idx]
             for disturbance in self.scenario.disturbances:
-                disturbance.reset(idx, [self.disturbance_generators[i] for i in idx], p)
+                if self.config.min_uavs:  # the episodes' UAVs; a disturbance of fixed n is called as before
+                    disturbance.reset(idx, streams, p, self._present[idx])
+                else:
+                    disturbance.reset(idx, streams, p)
         else:
             origin, origin_indices = copy_from
             if len(origin.scenario.disturbances) != len(self.scenario.disturbances):
@@ -366,6 +381,9 @@ class ClusterSim:
         interference = self._interference(self._pos, self._steps)
         if interference is not None:
             adj &= self._sinr_links(squared, interference[:, idx])
+        if not self._alive[idx].all():  # an absent UAV has no link, so nobody hears it at the start
+            alive_bl = self._alive[idx].T
+            adj &= alive_bl[:, None, :] & alive_bl[None, :, :]
         self._links[:, :, idx] = adj
 
     def _indices(self, indices: Sequence[int] | np.ndarray | None) -> np.ndarray:
@@ -661,8 +679,17 @@ class ClusterSim:
         # per-cluster fields as Python scalars (.item()), per-UAV ones as arrays
         return ClusterStep._make(field[0].item() if field.ndim == 1 else field[0] for field in r)
 
-    def _start_met(self, pos_bl: np.ndarray) -> np.ndarray:
-        """Whether random starts (3, n, k) already meet the target, by eq. (11) alone (the same on every task)."""
+    def _start_met(self, pos_bl: np.ndarray, present_bl: np.ndarray | None = None) -> np.ndarray:
+        """
+        Whether random starts (3, n, k) already meet the target, by eq. (11) alone (the same on every task).
+
+        :param present_bl: (n, k) the UAVs of each episode (``min_uavs``), or None for all of them
+        """
+        if present_bl is not None:
+            adj = graph.adjacency_bl(pos_bl, self._range)
+            if self.config.connectivity == "biconnected":
+                return graph.biconnected_bl(adj, present_bl)
+            return graph.connected_bl(adj, present_bl)
         if self.config.connectivity == "biconnected":
             return graph.biconnected_bl(graph.adjacency_bl(pos_bl, self._range))
         if self.n_uavs >= graph.SPARSE_MIN_N and pos_bl.shape[2] >= graph.PAIR_MIN_M:  # many starts at once

@@ -76,8 +76,8 @@ class ClusterVecEnv(VecEnv):
 
     @property
     def agents_can_leave(self) -> bool:
-        """Whether UAVs can be lost mid-episode, as ``UAVClusterEnv.agents_can_leave``."""
-        return self.config.losses > 0
+        """Whether UAVs can be lost mid-episode or absent from its start, as ``UAVClusterEnv.agents_can_leave``."""
+        return self.config.losses > 0 or self.config.min_uavs > 0
 
     # ------------------------------------------------------------------ VecEnv API
 
@@ -90,8 +90,8 @@ class ClusterVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self._episode_returns[:] = 0.0
-        world = self.sim.world_positions()
-        self.reset_infos = [{"world_positions": world[i]} for i in range(self.num_envs)]
+        world, alive = self.sim.world_positions(), self.sim.alive
+        self.reset_infos = [{"world_positions": world[i], "alive": alive[i]} for i in range(self.num_envs)]
         self._tracks = [self.sim.positions[self.render_index]]
         return obs
 
@@ -127,6 +127,9 @@ class ClusterVecEnv(VecEnv):
                 }
             self._episode_returns[done_idx] = 0.0
             obs = self.sim.reset(indices=done_idx)
+            world, alive = self.sim.world_positions(), self.sim.alive
+            for i in done_idx:  # as SB3's VecEnvs, the reset infos of the episodes that start
+                self.reset_infos[i] = {"world_positions": world[i], "alive": alive[i]}
             if dones[self.render_index]:
                 self._tracks = [self.sim.positions[self.render_index]]
         return obs, rewards.astype(np.float32), dones, infos

@@ -361,14 +361,21 @@ def make_shared_ppo_env(n_envs: int, seed: int, **env_kwargs: Any) -> VecEnv:
     """
     ``n_envs`` clusters of ``uav_cluster.parallel_env(**env_kwargs)`` as one SB3 VecEnv with one entry per UAV
     (``n_envs * n_uavs`` entries; cluster c holds entries ``c * n .. c * n + n - 1``), through SuperSuit; with
-    ``black_death_v3`` where UAVs are lost (``losses > 0``).
+    ``black_death_v3`` where UAVs are lost (``losses > 0``). A number of UAVs drawn per episode (``min_uavs``) is
+    refused: SuperSuit needs every agent at each reset.
 
     :param n_envs: clusters
     :param seed: cluster c starts from seed ``seed + c``
     :param env_kwargs: ClusterConfig fields
     """
     parallel_env = uav_cluster.parallel_env(**env_kwargs)
-    return shared_policy_vec_env(parallel_env, n_envs, seed, black_death=parallel_env.config.losses > 0)
+    config = parallel_env.config
+    if config.min_uavs:
+        raise ValueError(
+            f"min_uavs={config.min_uavs}: SuperSuit's per-agent VecEnv needs every agent at each reset, and black_death_v3 "
+            "keeps agents that leave, not agents absent from the start; train shared PPO at one n_uavs"
+        )
+    return shared_policy_vec_env(parallel_env, n_envs, seed, black_death=config.losses > 0)
 
 
 class SharedPPOAdapter(SB3Adapter):
