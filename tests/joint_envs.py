@@ -1,5 +1,9 @@
 """A tiny joint-view env for the algorithm tests: agents on a plane gather at the origin."""
 
+import json
+import os
+import subprocess
+import sys
 from typing import Any
 
 import gymnasium as gym
@@ -121,3 +125,10 @@ class LeavingParallelEnv(ParallelEnv):
         truncations = dict.fromkeys(stepped, self.t == 4)
         self.agents = [a for a in self.agents if not (terminations[a] or truncations[a])]
         return obs, rewards, terminations, truncations, {agent: {} for agent in stepped}
+
+
+def fresh_process_json(script: str, *args: str) -> Any:
+    """Run ``script`` in a fresh Python process (this one's import path) and read the JSON its last line prints."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    out = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, check=True, env=env)
+    return json.loads(out.stdout.strip().splitlines()[-1])

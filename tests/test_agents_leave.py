@@ -1,16 +1,12 @@
 """Agents that leave mid-episode: alive masks through the replay buffer, per-agent ends, and every loss masked."""
 
-import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 import torch as th
-from joint_envs import LeavingParallelEnv
+from joint_envs import LeavingParallelEnv, fresh_process_json
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -327,15 +323,7 @@ def test_save_and_load_in_a_fresh_process_keep_the_masks(tmp_path: Path):
     import hashlib
 
     digest = lambda a: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()  # noqa: E731
-    env_vars = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    out = subprocess.run(
-        [sys.executable, "-c", _LOAD_SCRIPT, str(tmp_path / "model.zip"), str(tmp_path / "buffer.pkl")],
-        capture_output=True,
-        text=True,
-        check=True,
-        env=env_vars,
-    )
-    loaded = json.loads(out.stdout.strip().splitlines()[-1])
+    loaded = fresh_process_json(_LOAD_SCRIPT, str(tmp_path / "model.zip"), str(tmp_path / "buffer.pkl"))
     assert loaded == {
         "agents_leave": True,
         "alive_input": True,

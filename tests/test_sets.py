@@ -1,16 +1,12 @@
 """Set encoders of an agent's neighbour slots, order-free critics, and models that take any number of agents."""
 
 import dataclasses
-import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch as th
-from joint_envs import make_gather_vec_env, own_action_replaced
+from joint_envs import fresh_process_json, make_gather_vec_env, own_action_replaced
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_demaddpg import DEMADDPG, MADDPG, make_cluster_vec_env
@@ -195,15 +191,7 @@ def test_save_and_load_in_a_fresh_process_keep_the_options_and_the_predictions(t
     model.save(tmp_path / "model.zip")
     observations = {str(n): sensing_env(n_envs=2, seed=6, n_uavs=n).reset() for n in (4, 6, 10)}
     np.savez(tmp_path / "obs.npz", **observations)
-    env_vars = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    out = subprocess.run(
-        [sys.executable, "-c", _PREDICT, str(tmp_path / "model.zip"), str(tmp_path / "obs.npz")],
-        capture_output=True,
-        text=True,
-        check=True,
-        env=env_vars,
-    )
-    loaded = json.loads(out.stdout.strip().splitlines()[-1])
+    loaded = fresh_process_json(_PREDICT, str(tmp_path / "model.zip"), str(tmp_path / "obs.npz"))
     assert loaded["kwargs"] == {"set_encoder": "deepsets", "critic_encoder": "set", "set_dim": 16}
     for n, obs in observations.items():
         assert loaded["actions"][n] == model.predict(obs, deterministic=True)[0].tolist()

@@ -24,7 +24,8 @@ class MADDPGPolicy(MultiAgentPolicy):
     :param optimizer_class: Optimizer of every network
     :param optimizer_kwargs: Extra optimizer arguments
     :param share_parameters: One actor and one critic for all agents
-    :param critic_agent_id: Give a shared critic the agent's one-hot id (needed when the agents' rewards differ)
+    :param critic_agent_id: Give a shared MLP critic the agent's one-hot id (needed when the agents' rewards differ);
+        a set critic (``critic_encoder="set"``) tells the agents apart by their own embedding instead
     :param action_chart: See ``MultiAgentPolicy`` (None or ``"spherical"``)
     :param alive_input: See ``MultiAgentPolicy``
     :param set_encoder: See ``MultiAgentPolicy`` (the actors' slot encoder)
