@@ -37,10 +37,10 @@ class PettingZooJointEnv(gym.Env):
     reward of that step, and from the next observation on its row is zeros, its rewards 0 and its action ignored.
     ``info["alive"]`` (n_agents,) bool says who is still in the episode after each step (all True after a reset); the
     episode ends when the last agents finish (terminated if they all terminated). An agent that joins mid-episode
-    raises ``RuntimeError`` naming it. Pass ``agents_can_leave=True`` for an env whose agents leave, or are absent
-    from an episode's start (as ``uav_cluster``'s with ``min_uavs``: their rows are zeros from the start): the algorithms
-    read that declaration and store the alive masks with each transition; a model built without them raises
-    ``ValueError`` at the first agent that leaves.
+    raises ``RuntimeError`` naming it. Agents may leave, or be absent from an episode's start (as ``uav_cluster``'s
+    with ``min_uavs``: their rows are zeros from the start), only with ``agents_can_leave=True``: the algorithms read
+    that declaration and store the alive masks with each transition. Without it an agent that leaves raises
+    ``RuntimeError`` naming it.
 
     Example, the UAV cluster's PettingZoo face, whose agents' rewards are ``local_i + global`` (the decomposition
     then equals ``UAVClusterEnv``'s)::
@@ -57,8 +57,9 @@ class PettingZooJointEnv(gym.Env):
         the agents' rewards
     :param local_rewards: ``f(rewards, infos) -> (n_agents,)``, the local rewards of a step, same arguments. None:
         the agents' rewards. Give it when the agents' rewards already include the global reward
-    :param agents_can_leave: Declare that agents may leave before the episode ends (the learners' ``agents_leave``
-        follows it)
+    :param agents_can_leave: Declare that agents may leave before the episode ends, or be absent from its start (the
+        learners' ``agents_leave`` follows it); False refuses both. None: the ParallelEnv's own ``agents_can_leave``
+        attribute where it has one (``uav_cluster.parallel_env``'s), else False
     """
 
     def __init__(
@@ -66,11 +67,13 @@ class PettingZooJointEnv(gym.Env):
         parallel_env: ParallelEnv,
         global_reward: GlobalRewardFn | None = None,
         local_rewards: LocalRewardsFn | None = None,
-        agents_can_leave: bool = False,
+        agents_can_leave: bool | None = None,
     ) -> None:
         super().__init__()
+        if agents_can_leave is None:  # as the ParallelEnv declares (uav_cluster's does), else no
+            agents_can_leave = bool(getattr(parallel_env, "agents_can_leave", False))
         if not isinstance(agents_can_leave, bool):
-            raise ValueError(f"agents_can_leave must be a bool, got {agents_can_leave!r}")
+            raise ValueError(f"agents_can_leave must be None or a bool, got {agents_can_leave!r}")
         self.agents_can_leave = agents_can_leave
         self.parallel_env = parallel_env
         self.global_reward_fn = global_reward
@@ -181,6 +184,12 @@ class PettingZooJointEnv(gym.Env):
         finished = self.alive & (terminated_flags | truncated_flags)
         remaining = self.alive & ~finished
         episode_over = not remaining.any()
+        if finished.any() and not episode_over and not self.agents_can_leave:
+            raise RuntimeError(
+                f"agent {self.possible_agents[int(np.argmax(finished))]!r} left the episode before the others, but this "
+                "PettingZooJointEnv was made with agents_can_leave=False: pass agents_can_leave=True, so that the "
+                "learners store who is in the episode"
+            )
         last = self.alive  # the agents that were in this step
         terminated = episode_over and bool(terminated_flags[last].all())
         truncated = episode_over and not terminated

@@ -27,12 +27,21 @@ class GatherEnv(gym.Env):
     :param discrete: MultiDiscrete or Box actions
     :param max_steps: Truncation
     :param decomposed: Put ``local_rewards`` / ``global_reward`` in the infos
+    :param leave_at: Agent 0 leaves in this step (``info["alive"]``, declared nowhere); None: nobody leaves
     """
 
     episode_flags = {"exceeded": "exceed_rate"}  # logged by the algorithms as rollout/exceed_rate
 
-    def __init__(self, n_agents: int = 3, discrete: bool = True, max_steps: int = 25, decomposed: bool = True):
+    def __init__(
+        self,
+        n_agents: int = 3,
+        discrete: bool = True,
+        max_steps: int = 25,
+        decomposed: bool = True,
+        leave_at: int | None = None,
+    ):
         self.n_agents = n_agents
+        self.leave_at = leave_at
         self.discrete = discrete
         self.max_steps = max_steps
         self.decomposed = decomposed
@@ -65,6 +74,8 @@ class GatherEnv(gym.Env):
         glob = 5.0 if success else 0.0
         self.t += 1
         info: dict[str, Any] = {"is_success": success, "exceeded": exceeded}
+        if self.leave_at is not None:
+            info["alive"] = np.arange(self.n_agents) != 0 if self.t >= self.leave_at else np.ones(self.n_agents, dtype=bool)
         if self.decomposed:
             info["local_rewards"] = local
             info["global_reward"] = glob

@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch as th
-from joint_envs import LeavingParallelEnv, fresh_process_json
+from joint_envs import LeavingParallelEnv, fresh_process_json, make_gather_vec_env
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -49,15 +49,24 @@ def test_agents_leave_follows_the_env_declaration():
     assert de.global_critic.q_net.input_dim == 4 * (obs_dim + 1 + 6) and de.local_critic.q_net.input_dim == obs_dim + 6
     with pytest.raises(ValueError, match="agents_leave must be None"):
         DEMADDPG("MlpPolicy", make_cluster_vec_env(1, n_uavs=4), agents_leave=1)
-    with pytest.raises(ValueError, match="agents_can_leave must be a bool"):
+    with pytest.raises(ValueError, match="agents_can_leave must be None or a bool"):
         PettingZooJointEnv(LeavingParallelEnv(), agents_can_leave="yes")
 
 
-def test_an_agent_that_leaves_a_model_without_masks_is_refused():
-    env = make_vec_env(lambda: PettingZooJointEnv(LeavingParallelEnv()), n_envs=1)
-    model = DEMADDPG("MlpPolicy", env, learning_starts=10)
-    with pytest.raises(ValueError, match=r"agent 1 of env 0 left the episode.*agents_leave=False"):
+def test_an_agent_that_leaves_where_nobody_said_it_could_is_refused():
+    # An env that declares nothing is watched: a model without masks refuses the first agent that leaves
+    model = DEMADDPG("MlpPolicy", make_gather_vec_env(leave_at=3), learning_starts=10)
+    with pytest.raises(ValueError, match=r"agent 0 of env 0 left the episode.*agents_leave=False"):
         model.learn(20)
+    # PettingZooJointEnv keeps its declaration: agents that leave need agents_can_leave=True
+    joint = PettingZooJointEnv(LeavingParallelEnv())
+    joint.reset(seed=0)
+    joint.step(np.zeros(3, dtype=np.int64))
+    with pytest.raises(RuntimeError, match=r"agent 'b' left the episode before the others.*agents_can_leave=True"):
+        joint.step(np.zeros(3, dtype=np.int64))
+    # agents_leave=False given on an env whose agents leave trains without masks (an ablation): rows as they come
+    unmasked = DEMADDPG("MlpPolicy", make_cluster_vec_env(2, seed=0, **LOSSES), agents_leave=False, **SMALL).learn(200)
+    assert not unmasked.replay_buffer.agents_leave and not unmasked.policy.alive_input
 
 
 def test_buffer_stores_and_samples_the_masks_and_refuses_bad_ones():

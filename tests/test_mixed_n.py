@@ -105,12 +105,12 @@ def test_the_faces_publish_who_is_in_from_the_reset():
         uav_cluster.parallel_env(**MIXED),
         global_reward=lambda rewards, infos: next(info["global_reward"] for info in infos if info),
         local_rewards=lambda rewards, infos: [info.get("local_reward", 0.0) for info in infos],
-        agents_can_leave=True,
     )
+    assert joint.agents_can_leave  # as the UAV PettingZoo face declares
     obs, info = joint.reset(seed=6)
     assert (~info["alive"]).any() and (obs[~info["alive"]] == 0).all()
     with pytest.raises(RuntimeError, match="absent from the start needs agents_can_leave=True"):
-        PettingZooJointEnv(uav_cluster.parallel_env(**MIXED)).reset(seed=6)
+        PettingZooJointEnv(uav_cluster.parallel_env(**MIXED), agents_can_leave=False).reset(seed=6)
 
 
 def test_what_cannot_take_a_drawn_number_says_so():

@@ -135,7 +135,7 @@ class _Heterogeneous(ParallelEnv):
 
 
 def test_agents_that_leave_become_zero_rows_with_reward_zero():
-    env = PettingZooJointEnv(LeavingParallelEnv())
+    env = PettingZooJointEnv(LeavingParallelEnv(), agents_can_leave=True)
     obs, info = env.reset(seed=0)
     assert info["alive"].tolist() == [True, True, True] and (obs == 1.0).all()
     steps = [env.step(np.zeros(3, dtype=np.int64)) for _ in range(4)]

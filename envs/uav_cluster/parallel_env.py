@@ -204,6 +204,11 @@ class UAVClusterParallelEnv(ParallelEnv[str, np.ndarray, AgentAction]):
         """How each agent's observation is laid out (own part, neighbour slots, masks)."""
         return self.sim.observation_layout
 
+    @property
+    def agents_can_leave(self) -> bool:
+        """Whether agents can be lost mid-episode or absent from its start, as ``UAVClusterEnv.agents_can_leave``."""
+        return self.config.losses > 0 or self.config.min_uavs > 0
+
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:

@@ -94,7 +94,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     its later transitions are masked out of its actor's, its local critic's and its centralised critic's losses, as
     means over the samples in which it is in the episode. The centralised critics see a departed agent's
     observation and action as zeros plus its alive bit. A departed agent's action is not explored, and is stored as
-    zeros. Without ``agents_leave`` nothing of this runs, and an agent that leaves raises ``ValueError``.
+    zeros. Without ``agents_leave`` nothing of this runs.
 
     :param policy: The policy model to use (``"MlpPolicy"``)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -121,7 +121,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         apart get the agent's one-hot id)
     :param agents_leave: Whether agents may leave mid-episode (masks through the buffer and every loss, above).
         None: as the env declares through an ``agents_can_leave`` attribute (``uav_cluster``'s faces with
-        ``losses > 0``, ``PettingZooJointEnv(agents_can_leave=True)``), False where it declares nothing
+        ``losses > 0`` or ``min_uavs``, ``PettingZooJointEnv(agents_can_leave=True)``); False where it declares
+        nothing, and then an agent that leaves raises ``ValueError``. False given on an env whose agents leave trains
+        without masks (their rows are fed as they come), e.g. as an ablation
     :param replay_buffer_class: A ``MultiAgentReplayBuffer`` subclass (default: ``MultiAgentReplayBuffer``)
     :param replay_buffer_kwargs: Keyword arguments of the replay buffer
     :param policy_kwargs: Keyword arguments of the policy (``net_arch``, ``activation_fn``, ``optimizer_class``...)
@@ -302,6 +304,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         if self.agents_leave and (env_reset or self._last_alive is None):
             self._last_alive = self._reset_alive(np.arange(self.n_envs))
+        # An env that declares whether its agents can leave keeps its word (uav_cluster's, PettingZooJointEnv);
+        # one that declares nothing is watched, and one that leaves a model without masks is refused
+        self._watch_leaving = not self.agents_leave and env_declaration(self.env, "agents_can_leave") is None
         # Episode accumulators of the decomposed rewards and of the env's declared episode flags, like ep_info_buffer
         self._episode_flags = declared_episode_flags(self.env)
         if reset_num_timesteps or getattr(self, "ep_global_reward_buffer", None) is None:
@@ -327,6 +332,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             "_ep_local",
             "_ep_flagged",
             "_episode_flags",
+            "_watch_leaving",
         ]
 
     @classmethod
@@ -397,7 +403,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     ) -> None:
         """SB3's ``_store_transition``, with the alive masks at s and s' where agents leave (refused where they may not)."""
         if not self.agents_leave:
-            _check_nobody_left(infos)
+            if self._watch_leaving:
+                _check_nobody_left(infos)
             super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
             return
         assert self._last_alive is not None, "_setup_learn sets the alive mask of the first observation"
