@@ -293,6 +293,22 @@ def profile_updates(args: argparse.Namespace) -> None:
                 print(f"| {algo.__name__} | {n} | {batch_size} | {cells} | {rest:.2f} | {total:.2f} |", flush=True)
 
 
+def interleaved_medians(
+    runs: dict[str, tuple[Callable[[Algo, int], None], Algo]], batch_size: int, args: argparse.Namespace
+) -> dict[str, float]:
+    """
+    Median ms per update of each (update, model) run: a warm-up, then ``args.repeats`` rounds of ``args.updates``
+    updates of every run in turn.
+    """
+    for update, model in runs.values():  # warm-up
+        time_updates(update, model, batch_size, 2)
+    times: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(args.repeats):
+        for name, (update, model) in runs.items():
+            times[name].append(time_updates(update, model, batch_size, args.updates))
+    return {name: float(np.median(t)) for name, t in times.items()}
+
+
 def side_by_side(args: argparse.Namespace, title: str, variants: dict[str, dict[str, Any]]) -> None:
     """
     The update at the defaults of two variants of each model (their keywords), interleaved, as a table.
@@ -307,15 +323,9 @@ def side_by_side(args: argparse.Namespace, title: str, variants: dict[str, dict[
     print("|---|---|---|---|---|---|")
     for algo in (MADDPG, DEMADDPG):
         for n in args.n_agents:
-            models = {name: make_model(algo, n, **kwargs) for name, kwargs in variants.items()}
+            runs = {name: (batched_update, make_model(algo, n, **kwargs)) for name, kwargs in variants.items()}
             for batch_size in args.batch_sizes:
-                for model in models.values():  # warm-up
-                    time_updates(batched_update, model, batch_size, 2)
-                times: dict[str, list[float]] = {name: [] for name in variants}
-                for _ in range(args.repeats):
-                    for name, model in models.items():
-                        times[name].append(time_updates(batched_update, model, batch_size, args.updates))
-                a, b = (float(np.median(times[name])) for name in variants)
+                a, b = interleaved_medians(runs, batch_size, args).values()
                 print(f"| {algo.__name__} | {n} | {batch_size} | {a:.2f} | {b:.2f} | {b / a:.2f}x |", flush=True)
 
 
@@ -366,13 +376,7 @@ def main() -> None:
         for n in args.n_agents:
             model = make_model(algo, n, **({} if args.defaults else PAPER_UPDATE[algo.__name__]))
             for batch_size in args.batch_sizes:
-                for update in variants.values():  # warm-up
-                    time_updates(update, model, batch_size, 2)
-                times: dict[str, list[float]] = {v: [] for v in variants}
-                for _ in range(args.repeats):
-                    for name, update in variants.items():
-                        times[name].append(time_updates(update, model, batch_size, args.updates))
-                med = {name: float(np.median(t)) for name, t in times.items()}
+                med = interleaved_medians({name: (update, model) for name, update in variants.items()}, batch_size, args)
                 cells = " | ".join(f"{med[v]:.2f}" for v in variants)
                 ratio = f" | {med['loop'] / med['batched']:.2f}x |" if "loop" in med else " |"
                 print(f"| {algo.__name__} | {n} | {batch_size} | {cells}{ratio}", flush=True)
