@@ -6,6 +6,7 @@ The defaults define the task ``UAVCluster-v0``; they never change. A different t
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal, get_args
 
@@ -61,7 +62,7 @@ class ClusterConfig:
     :param v_max: maximum speed of a UAV relative to the navigator, m/s
     :param dt: duration of one step in seconds; ``v_max * dt`` may not exceed half the cube
     :param comm_range: link range d_max in metres, or a :class:`RadioModel` whose
-        ``max_range()`` (eq. 10) gives it
+        ``max_range()`` (eq. 10) gives it (or a mapping of its fields, as JSON and YAML write one)
     :param shaping_radius: l_max of the shaping reward (eq. 18) in metres; ``None`` means the
         link range
     :param shaping: ``"progress"``: eq. (18) with the approach reward weighted by the fraction of
@@ -160,6 +161,14 @@ class ClusterConfig:
                 self._fail("n_uavs", "an int, or a pair (min, max) of ints (then min_uavs must be left at 0)")
             object.__setattr__(self, "min_uavs", self.n_uavs[0])
             object.__setattr__(self, "n_uavs", self.n_uavs[1])
+        if isinstance(self.comm_range, Mapping):  # a RadioModel's fields, as JSON and YAML write it
+            unknown = set(self.comm_range) - {f.name for f in fields(RadioModel)}
+            if unknown:
+                raise ValueError(
+                    f"ClusterConfig.comm_range as a mapping takes RadioModel's fields "
+                    f"{[f.name for f in fields(RadioModel)]}, got unknown {sorted(unknown)}"
+                )
+            object.__setattr__(self, "comm_range", RadioModel(**self.comm_range))
         self._check_geometry()
         self._check_modes()
         self._check_rewards()

@@ -7,12 +7,13 @@ collision ends the episode as a failure).
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from typing import Any
 
 from uav_cluster.config import ClusterConfig, make_config
 from uav_cluster.radio import RadioModel
 
-__all__ = ["HOLDING", "JAMMING", "TASKS", "task_config"]
+__all__ = ["HOLDING", "JAMMING", "TASKS", "task_config", "task_fields"]
 
 #: UAVCluster-v0's geometry with a jammer that crosses the cluster where it gathers, a 5 m separation and neighbour
 #: sensing. The noise power makes the radio's range 30 m, as ``comm_range`` is on UAVCluster-v0.
@@ -58,3 +59,18 @@ def task_config(env_id: str, **overrides: Any) -> ClusterConfig:
     if env_id not in TASKS:
         raise ValueError(f"env_id must be one of {sorted(TASKS)}, got {env_id!r}")
     return make_config(ClusterConfig(**TASKS[env_id]), **overrides)
+
+
+def task_fields(env_id: str) -> dict[str, Any]:
+    """
+    The fields of a registered task as JSON values: a RadioModel as a dict of its fields, pairs as lists.
+    ``make_config(**task_fields(env_id))`` equals ``task_config(env_id)``.
+
+    :param env_id: one of :data:`TASKS`
+    """
+    if env_id not in TASKS:
+        raise ValueError(f"env_id must be one of {sorted(TASKS)}, got {env_id!r}")
+    return {
+        key: asdict(value) if isinstance(value, RadioModel) else list(value) if isinstance(value, tuple) else value
+        for key, value in TASKS[env_id].items()
+    }

@@ -29,11 +29,22 @@ def success_score(evaluation: ClusterEvaluation, max_steps: int) -> float:
     :param evaluation: the result of ``evaluate_cluster``
     :param max_steps: the episode step limit (``ClusterConfig.max_steps``)
     """
+    return score_of(evaluation.success_rate, evaluation.mean_steps_to_connect, evaluation.n_episodes, max_steps)
+
+
+def score_of(success_rate: float, mean_steps_to_connect: float, n_episodes: int, max_steps: int) -> float:
+    """
+    :func:`success_score` from an evaluation's numbers (as the experiment runner stores them).
+
+    :param success_rate: fraction of successful test episodes
+    :param mean_steps_to_connect: over the successful ones; NaN where none succeeded
+    :param n_episodes: test episodes
+    :param max_steps: the episode step limit
+    """
     if not (isinstance(max_steps, int | np.integer) and max_steps >= 1):
         raise ValueError(f"max_steps must be an int >= 1, got {max_steps!r}")
-    steps = evaluation.mean_steps_to_connect
-    steps_fraction = 1.0 if math.isnan(steps) else min(steps / max_steps, 1.0)
-    return float(evaluation.success_rate - steps_fraction / (evaluation.n_episodes + 1))
+    steps_fraction = 1.0 if math.isnan(mean_steps_to_connect) else min(mean_steps_to_connect / max_steps, 1.0)
+    return float(success_rate - steps_fraction / (n_episodes + 1))
 
 
 class _NormalizedPredictor:

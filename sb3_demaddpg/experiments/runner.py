@@ -216,6 +216,9 @@ class _Session:
             "exceed_rate": result.exceed_rate,
             "mean_team_return": round(result.mean_team_return, 4),
             "std_team_return": round(result.std_team_return, 4),
+            "collision_rate": result.collision_rate,
+            "mean_held_fraction": round(result.mean_held_fraction, 4),
+            "mean_distance_flown": round(result.mean_distance_flown, 4),
         }
         write_rows(self.run_dir / "evaluations.csv", EVAL_COLUMNS, [row], append=True)
         self.eval_rows.append({k: str(v) for k, v in row.items()})

@@ -29,8 +29,11 @@ EVAL_COLUMNS = (
     "exceed_rate",
     "mean_team_return",
     "std_team_return",
+    "collision_rate",  # test episodes that ended in a collision (tasks with a separation)
+    "mean_held_fraction",  # fraction of the steps at the target from its first step on (the hold task)
+    "mean_distance_flown",  # energy: world-frame metres per UAV per episode
 )
-"""Columns of ``evaluations.csv``."""
+"""Columns of ``evaluations.csv`` (runs written before the last three have them empty)."""
 
 EPISODE_COLUMNS = (
     "episode",  # 1, 2, ... over all clusters, in the order they finished
@@ -63,7 +66,8 @@ class RunSpec:
     :param seed: the run's seed (model, training env; its clusters start from seeds ``seed .. seed + n_envs - 1``)
     :param budget: env steps to train (SB3 ``num_timesteps``; one step moves every UAV of a cluster once);
         a multiple of ``n_envs``. Ignored by scripted algorithms, which are evaluated once at 0 steps
-    :param eval_interval: evaluate every ``eval_interval`` env steps (a multiple of ``n_envs``), and at the end
+    :param eval_interval: evaluate every ``eval_interval`` env steps, and at the end; where it is not a multiple of
+        ``n_envs``, at the first vectorised step at or after each multiple of it
     :param label: the variant's name (letters, digits, ``_.+-``), part of the run folder
     :param hyperparams: keyword arguments of the algorithm (JSON values; rl-zoo strings for Python objects); the
         algorithm's runner defaults (``default_hyperparams``) are filled in
@@ -108,7 +112,7 @@ class RunSpec:
             low = 0 if name == "budget" else 1
             if not (is_int(value) and value >= low):
                 raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
-            if adapter.trains and value % n_envs:
+            if adapter.trains and name == "budget" and value % n_envs:
                 raise ValueError(
                     f"{name} must be a multiple of n_envs={n_envs} (one vectorised step moves every cluster once), got {value}"
                 )

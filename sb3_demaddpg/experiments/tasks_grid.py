@@ -1,0 +1,222 @@
+"""The learning grid of the new tasks: each learner tuned on the jamming task, then trained on every task over seeds.
+
+Tasks: ``UAVClusterJam-v0``, ``UAVClusterHold-v0`` and ``UAVCluster-v0`` (:data:`GRID_TASKS`). Learners: DE-MADDPG,
+MADDPG and shared PPO (SuperSuit, ``black_death_v3`` where UAVs are lost). ``tasks_report`` evaluates the references
+(the planner, ``FlyToNavigator``, random) on the same test episodes and writes the results page.
+
+Two stages, each a resumable call of the experiment runner (rerun the same command after an interruption):
+
+1. ``tune``: one Optuna study per learner (a journal file, ``<out>/tune/<learner>.log``) whose trials are that
+   learner's :data:`CANDIDATES`, the same number for each, trained on the jamming task with the tuning seed
+   (:data:`TUNING_SEED`) and scored as the zoo's sweep scores a trial (:func:`~sb3_demaddpg.cluster.success_score` at
+   the last evaluation). A finished trial is never run again.
+2. ``grid``: every learner with its best candidate on the jamming and hold tasks, and with its defaults on
+   ``UAVCluster-v0`` (whose defaults were tuned there), over :data:`GRID_SEEDS`, which tuning never used.
+
+Usage::
+
+    python -m sb3_demaddpg.experiments.tasks_grid tune --workers 2 --out results/tasks_learning
+    python -m sb3_demaddpg.experiments.tasks_grid grid --workers 2 --out results/tasks_learning
+    python -m sb3_demaddpg.experiments.tasks_grid plan --out results/tasks_learning
+
+``--dry-run`` prints the runs a stage would make. The runs are counted against :data:`MAX_TRAINING_RUNS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import optuna
+from optuna.storages.journal import JournalFileBackend
+from optuna.trial import TrialState
+
+from sb3_demaddpg.cluster.callbacks import score_of
+from sb3_demaddpg.experiments.files import read_rows
+from sb3_demaddpg.experiments.grid import run_grid
+from sb3_demaddpg.experiments.spec import RunSpec
+from uav_cluster.config import make_config
+from uav_cluster.tasks import task_fields
+
+GRID_TASKS: dict[str, str] = {"jam": "UAVClusterJam-v0", "hold": "UAVClusterHold-v0", "v0": "UAVCluster-v0"}
+"""The tasks of the grid by their short name (the runs' label)."""
+LEARNERS = ("demaddpg", "maddpg", "ppo")
+TUNING_TASK = "jam"
+TUNING_SEED = 105
+GRID_SEEDS = (500, 501, 502, 503, 504)
+BUDGET = 200_000
+EVAL_INTERVAL = 5_000
+EVAL_EPISODES = 100
+N_UAVS = 8
+MAX_TRAINING_RUNS = 80
+
+_SETS = {"share_parameters": True, "policy_kwargs": {"set_encoder": "deepsets", "critic_encoder": "set"}}
+_JOINT = {
+    "defaults": {},
+    # one network for every UAV that reads the neighbour slots as a set, with order-free critics (on a development
+    # seed it reached 0.95 on the jamming task at 560,000 env steps, where the defaults reached 0.83)
+    "sets": _SETS,
+    # the same with twice the updates per env step
+    "sets,tf1": {**_SETS, "train_freq": 1},
+    # the defaults' networks with four times the updates per env step (one per 8 env steps, not per 32)
+    "tf1,gs2": {"train_freq": 1, "gradient_steps": 2},
+}
+CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
+    "demaddpg": _JOINT,
+    "maddpg": _JOINT,
+    # Shared PPO: the runner's defaults (gamma 0.99); the joint algorithms' discount; with it a larger step; and
+    # with it twice the epochs per rollout.
+    "ppo": {
+        "defaults": {},
+        "g0.95": {"gamma": 0.95},
+        "g0.95,lr1e-3": {"gamma": 0.95, "learning_rate": 1e-3},
+        "g0.95,ep20": {"gamma": 0.95, "n_epochs": 20},
+    },
+}
+"""Each learner's tuning candidates (hyperparameters over the runner's defaults): the same number for each."""
+
+
+def _spec(algo: str, task: str, seed: int, label: str, hyperparams: Mapping[str, Any], budget: int) -> RunSpec:
+    return RunSpec(
+        algo,
+        seed=seed,
+        budget=budget,
+        eval_interval=EVAL_INTERVAL,
+        label=label,
+        hyperparams=dict(hyperparams),
+        env_kwargs={**task_fields(GRID_TASKS[task]), "n_uavs": N_UAVS},
+        eval_episodes=EVAL_EPISODES,
+    )
+
+
+def tuning_specs(budget: int = BUDGET) -> list[RunSpec]:
+    """The tuning runs: every candidate of every learner on the tuning task and seed (label ``tune-<candidate>``)."""
+    return [
+        _spec(algo, TUNING_TASK, TUNING_SEED, tuning_label(name), params, budget)
+        for algo in LEARNERS
+        for name, params in CANDIDATES[algo].items()
+    ]
+
+
+def tuning_label(candidate: str) -> str:
+    """The run label of a tuning candidate."""
+    return "tune-" + candidate.replace(",", "+")
+
+
+def storage_of(out: Path, algo: str) -> optuna.storages.JournalStorage:
+    """The journal storage of ``algo``'s tuning study under ``out``."""
+    (out / "tune").mkdir(parents=True, exist_ok=True)
+    return optuna.storages.JournalStorage(JournalFileBackend(str(out / "tune" / f"{algo}.log")))
+
+
+def trial_score(run_dir: Path) -> tuple[float, dict[str, float]]:
+    """The zoo's score of a finished run (its last evaluation), and that evaluation's row."""
+    rows = read_rows(run_dir / "evaluations.csv")
+    if not rows:
+        raise RuntimeError(f"{run_dir} has no evaluations")
+    last = {key: float(value) for key, value in rows[-1].items() if value != ""}
+    spec = json.loads((run_dir / "spec.json").read_text())
+    max_steps = make_config(**spec["env_kwargs"]).max_steps
+    return score_of(last["success_rate"], last["mean_steps_to_connect"], int(spec["eval_episodes"]), max_steps), last
+
+
+def tune(out: Path, workers: int, budget: int = BUDGET, verbose: int = 1) -> dict[str, str]:
+    """
+    Run the tuning stage (resumable) and record each candidate as a trial of its learner's study.
+
+    :param out: the experiment's folder (runs under ``<out>/runs``, studies under ``<out>/tune``)
+    :param workers: worker processes
+    :param budget: env steps per trial
+    :return: each learner's best candidate
+    """
+    specs = tuning_specs(budget)
+    run_grid(specs, out / "runs", workers=workers, keep_buffer=False, verbose=verbose)
+    best: dict[str, str] = {}
+    for algo in LEARNERS:
+        study = optuna.create_study(
+            study_name=f"{algo}-{TUNING_TASK}", storage=storage_of(out, algo), load_if_exists=True, direction="maximize"
+        )
+        recorded = {t.params["candidate"] for t in study.get_trials(states=[TrialState.COMPLETE])}
+        names = list(CANDIDATES[algo])
+        for name in names:
+            if name in recorded:
+                continue
+            spec = next(s for s in specs if s.algo == algo and s.label == tuning_label(name))
+            value, last = trial_score(spec.run_dir(out / "runs"))
+            study.enqueue_trial({"candidate": name})
+            trial = study.ask()
+            trial.suggest_categorical("candidate", names)
+            for key in ("success_rate", "mean_steps_to_connect", "wall_time_s"):
+                trial.set_user_attr(key, last.get(key))
+            study.tell(trial, value)
+        best[algo] = study.best_trial.params["candidate"]
+    return best
+
+
+def best_candidates(out: Path) -> dict[str, str]:
+    """Each learner's best candidate, from the studies of a finished tuning stage."""
+    best = {}
+    for algo in LEARNERS:
+        try:
+            study = optuna.load_study(study_name=f"{algo}-{TUNING_TASK}", storage=storage_of(out, algo))
+            trials = study.get_trials(states=[TrialState.COMPLETE])
+        except KeyError:
+            trials = []
+        if len(trials) < len(CANDIDATES[algo]):
+            raise RuntimeError(f"the tuning of {algo} under {out} is not finished: run the tune stage first")
+        best[algo] = study.best_trial.params["candidate"]
+    return best
+
+
+def grid_specs(
+    best: Mapping[str, str], seeds: Sequence[int] = GRID_SEEDS, budgets: Mapping[str, int] | None = None
+) -> list[RunSpec]:
+    """
+    The grid's runs, task by task (jamming first), seed by seed.
+
+    :param best: each learner's candidate on the jamming and hold tasks
+    :param seeds: training seeds
+    :param budgets: env steps per trained run of each task (default :data:`BUDGET`)
+    """
+    budgets = {**dict.fromkeys(GRID_TASKS, BUDGET), **(budgets or {})}
+    specs = []
+    for task in GRID_TASKS:
+        for seed in seeds:
+            for algo in LEARNERS:
+                name = best[algo] if task != "v0" else "defaults"
+                specs.append(_spec(algo, task, seed, task, CANDIDATES[algo][name], budgets[task]))
+    return specs
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("stage", choices=("tune", "grid"))
+    parser.add_argument("--out", type=Path, default=Path("results/tasks_learning"))
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--hold-budget", type=int, default=BUDGET, help="env steps per run on the hold task")
+    parser.add_argument("--dry-run", action="store_true", help="print the runs and stop")
+    args = parser.parse_args(argv)
+    if args.stage == "tune":
+        specs = tuning_specs()
+    else:
+        specs = grid_specs(best_candidates(args.out), budgets={"hold": args.hold_budget})
+    trained = len(tuning_specs()) + len(grid_specs(dict.fromkeys(LEARNERS, "defaults")))
+    if trained > MAX_TRAINING_RUNS:
+        raise SystemExit(f"the grid and its tuning make {trained} training runs, more than {MAX_TRAINING_RUNS}")
+    if args.dry_run:
+        for spec in specs:
+            print(spec.run_dir(args.out / "runs"), spec.budget, json.dumps(spec.hyperparams))
+        print(f"{len(specs)} runs in this stage; {trained} training runs in the tuning and the grid together")
+        return
+    if args.stage == "tune":
+        for algo, name in tune(args.out, args.workers).items():
+            print(f"{algo}: best candidate {name!r} ({CANDIDATES[algo][name]})")
+    else:
+        run_grid(specs, args.out / "runs", workers=args.workers, keep_buffer=False, verbose=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,355 @@
+"""The results page of the new tasks' learning grid (``tasks_grid``): tables with 95% intervals, targets and curves.
+
+For each task of the grid it evaluates the references on the learners' test episodes (100 from ``EVAL_SEED``, test
+env): the planner (:class:`uav_cluster.CentralPlanner`), ``FlyToNavigator`` and random (5 seeds), one row per episode
+in ``<out>/reference_episodes.csv``. Every finished run's final model is evaluated again on the same episodes, one row
+per episode in ``<out>/final_episodes.csv``, for the optimality gap. Both files are reused when they hold a run or a
+reference already. The page gives, per task and method:
+
+- final success rate, steps to connect, fraction of steps held, energy (metres flown per UAV), collisions;
+- the optimality gap: mean steps to connect over the episodes both a method and the planner connect, over the
+  planner's;
+- env steps and wall time to a test success rate of 0.95 (the first evaluation at or above it), over the seeds that
+  reach it;
+- learners: means over seeds with 95% t-intervals; references: rates over episodes with 95% Wilson intervals.
+
+Usage::
+
+    python -m sb3_demaddpg.experiments.tasks_report --out results/tasks_learning --page docs/TASKS_RESULTS.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sb3_demaddpg.experiments import tasks_grid
+from sb3_demaddpg.experiments.algorithms import get_algorithm
+from sb3_demaddpg.experiments.readers import find_runs, read_evaluations
+from sb3_demaddpg.experiments.runner import EVAL_SEED
+from sb3_demaddpg.experiments.spec import RunSpec
+from sb3_demaddpg.experiments.stats import Interval, t_interval, wilson_interval
+from uav_cluster import CentralPlanner, FlyToNavigator, RandomController, evaluate_cluster
+from uav_cluster.config import make_config
+from uav_cluster.evaluation import ClusterEvaluation
+from uav_cluster.gym_env import action_space
+from uav_cluster.planner import steps_ratio
+from uav_cluster.tasks import task_fields
+
+EPISODE_COLUMNS = (
+    "task",
+    "method",
+    "seed",
+    "episode",
+    "success",
+    "connect_steps",
+    "held_fraction",
+    "distance_flown",
+    "collided",
+)
+"""Columns of ``reference_episodes.csv`` and ``final_episodes.csv`` (``method``: the algorithm or reference)."""
+REFERENCES = ("planner", "fly_to_navigator", "random")
+RANDOM_SEEDS = (0, 1, 2, 3, 4)
+TARGET = 0.95
+NAMES = {
+    "demaddpg": "DE-MADDPG",
+    "maddpg": "MADDPG",
+    "ppo": "shared PPO",
+    "planner": "planner",
+    "fly_to_navigator": "FlyToNavigator",
+    "random": "random",
+}
+
+
+def episode_rows(task: str, method: str, seed: int, result: ClusterEvaluation) -> pd.DataFrame:
+    """One row per test episode of an evaluation (:data:`EPISODE_COLUMNS`)."""
+    return pd.DataFrame(
+        {
+            "task": task,
+            "method": method,
+            "seed": seed,
+            "episode": np.arange(result.n_episodes),
+            "success": result.success.astype(int),
+            "connect_steps": result.connect_steps,
+            "held_fraction": result.held_fraction,
+            "distance_flown": result.distance_flown,
+            "collided": result.collided.astype(int),
+        },
+        columns=list(EPISODE_COLUMNS),
+    )
+
+
+def _test_kwargs(task: str) -> dict[str, Any]:
+    return {**task_fields(tasks_grid.GRID_TASKS[task]), "n_uavs": tasks_grid.N_UAVS, "boundary": "fail"}
+
+
+def _cached(
+    path: Path, keys: Sequence[tuple[str, str, int]], compute: Callable[[str, str, int], pd.DataFrame]
+) -> pd.DataFrame:
+    """The rows of ``path``, with those of every missing (task, method, seed) computed and appended."""
+    frame = pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=list(EPISODE_COLUMNS))
+    have = set(frame[["task", "method", "seed"]].itertuples(index=False, name=None))
+    for key in keys:
+        if key not in have:
+            rows = compute(*key)
+            frame = rows if frame.empty else pd.concat([frame, rows], ignore_index=True)
+            frame.to_csv(path, index=False)
+            print(f"evaluated {key}", flush=True)
+    return frame
+
+
+def reference_episodes(out: Path, tasks: Sequence[str], episodes: int) -> pd.DataFrame:
+    """The planner, FlyToNavigator and random on every task's test episodes (cached in ``reference_episodes.csv``)."""
+
+    def compute(task: str, method: str, seed: int) -> pd.DataFrame:
+        kwargs = _test_kwargs(task)
+        space = action_space(make_config(**kwargs))
+        policy = {"planner": CentralPlanner(), "fly_to_navigator": FlyToNavigator(space)}.get(method)
+        if policy is None:
+            policy = RandomController(space, seed=seed)
+        return episode_rows(task, method, seed, evaluate_cluster(policy, episodes, seed=EVAL_SEED, **kwargs))
+
+    keys = [(t, m, s) for t in tasks for m in REFERENCES for s in (RANDOM_SEEDS if m == "random" else (0,))]
+    return _cached(out / "reference_episodes.csv", keys, compute)
+
+
+def final_episodes(out: Path, runs: Sequence[tuple[RunSpec, Path]]) -> pd.DataFrame:
+    """Every finished run's final model on its test episodes (cached in ``final_episodes.csv``)."""
+    by_key = {(spec.label, spec.algo, spec.seed): (spec, run_dir) for spec, run_dir in runs}
+
+    def compute(task: str, method: str, seed: int) -> pd.DataFrame:
+        spec, run_dir = by_key[(task, method, seed)]
+        adapter = get_algorithm(spec.algo)
+        model = adapter.load_model(run_dir / "model.zip", None, spec.hyperparams)
+        policy = adapter.predictor(model, spec.n_uavs)
+        result = evaluate_cluster(policy, spec.eval_episodes, seed=EVAL_SEED, deterministic=True, **spec.test_env_kwargs)
+        last = read_evaluations_of(run_dir).iloc[-1]
+        if result.success_rate != last["success_rate"]:
+            raise RuntimeError(
+                f"{run_dir}: model.zip succeeds in {result.success_rate} of the test episodes, its last evaluation in "
+                f"{last['success_rate']}: the model is not the one evaluated"
+            )
+        return episode_rows(task, method, seed, result)
+
+    return _cached(out / "final_episodes.csv", list(by_key), compute)
+
+
+def read_evaluations_of(run_dir: Path) -> pd.DataFrame:
+    """One run's ``evaluations.csv``, by env steps."""
+    return pd.read_csv(run_dir / "evaluations.csv").sort_values("steps")
+
+
+def finished_runs(out: Path) -> list[tuple[RunSpec, Path]]:
+    """The grid's finished runs under ``<out>/runs`` (tuning runs left out)."""
+    runs = []
+    for spec, run_dir in find_runs(out / "runs"):
+        state = run_dir / "state.json"
+        if spec.label in tasks_grid.GRID_TASKS and state.is_file() and json.loads(state.read_text()).get("finished"):
+            runs.append((spec, run_dir))
+    return runs
+
+
+def _fmt(interval: Interval, digits: int) -> str:
+    if math.isnan(interval.mean):
+        return "-"
+    if math.isnan(interval.low):
+        return f"{interval.mean:.{digits}f}"
+    return f"{interval.mean:.{digits}f} [{interval.low:.{digits}f}, {interval.high:.{digits}f}]"
+
+
+def _gap(method: pd.DataFrame, planner: pd.DataFrame) -> float:
+    merged = method.merge(planner, on="episode", suffixes=("", "_planner"))
+    planner_steps = np.where(merged["success_planner"] > 0, merged["connect_steps_planner"], -1)
+    return steps_ratio(merged["connect_steps"].to_numpy(), merged["success"].to_numpy() > 0, planner_steps)
+
+
+def _mean_steps(frame: pd.DataFrame) -> float:
+    won = frame[frame["success"] > 0]
+    return float(won["connect_steps"].mean()) if len(won) else math.nan
+
+
+def learner_rows(task: str, evaluations: pd.DataFrame, finals: pd.DataFrame, planner: pd.DataFrame) -> list[dict[str, Any]]:
+    """The table rows of the learners on ``task``: one value per seed, then a t-interval over seeds."""
+    rows = []
+    for algo in tasks_grid.LEARNERS:
+        runs = evaluations[(evaluations["label"] == task) & (evaluations["algo"] == algo)]
+        if runs.empty:
+            continue
+        per_seed = []
+        for seed, curve in runs.groupby("seed"):
+            curve = curve.sort_values("steps")
+            last = curve.iloc[-1]
+            episodes = finals[(finals["task"] == task) & (finals["method"] == algo) & (finals["seed"] == seed)]
+            reached = curve[curve["success_rate"] >= TARGET]
+            per_seed.append(
+                {
+                    "success": last["success_rate"],
+                    "steps": last["mean_steps_to_connect"],
+                    "held": last["mean_held_fraction"],
+                    "energy": last["mean_distance_flown"],
+                    "collisions": last["collision_rate"],
+                    "gap": _gap(episodes, planner) if len(episodes) else math.nan,
+                    "to_target": reached["steps"].iloc[0] if len(reached) else math.nan,
+                    "wall_to_target": reached["wall_time_s"].iloc[0] if len(reached) else math.nan,
+                    "budget": last["steps"],
+                    "wall": last["wall_time_s"],
+                }
+            )
+        seeds = pd.DataFrame(per_seed)
+        reached = f"{int(seeds['to_target'].notna().sum())}/{len(seeds)}"
+        rows.append(
+            {
+                "method": NAMES[algo],
+                "n": f"{len(seeds)} seeds",
+                **{
+                    key: _fmt(t_interval(seeds[key]), 3 if key == "success" else 2)
+                    for key in ("success", "held", "collisions")
+                },
+                **{key: _fmt(t_interval(seeds[key]), 1) for key in ("steps", "energy")},
+                "gap": _fmt(t_interval(seeds["gap"]), 2),
+                "to_target": f"{reached}: {_fmt(t_interval(seeds['to_target']), 0)}",
+                "wall_to_target": _fmt(t_interval(seeds["wall_to_target"]), 0),
+                "wall": _fmt(t_interval(seeds["wall"]), 0),
+                "budget": f"{int(seeds['budget'].max()):,}",
+                "_success": float(seeds["success"].mean()),
+                "_steps": float(seeds["steps"].mean()),
+            }
+        )
+    return rows
+
+
+def reference_rows(task: str, references: pd.DataFrame) -> list[dict[str, Any]]:
+    """The table rows of the references on ``task``: rates over every episode, Wilson intervals."""
+    planner = references[(references["task"] == task) & (references["method"] == "planner")]
+    rows = []
+    for method in REFERENCES:
+        frame = references[(references["task"] == task) & (references["method"] == method)]
+        won = frame["success"] > 0
+        rows.append(
+            {
+                "method": NAMES[method],
+                "n": f"{len(frame)} episodes",
+                "success": _fmt(wilson_interval(won), 3),
+                "steps": _fmt(t_interval(frame.loc[won, "connect_steps"]), 1),
+                "held": f"{frame['held_fraction'].mean():.2f}",
+                "energy": f"{frame['distance_flown'].mean():.1f}",
+                "collisions": _fmt(wilson_interval(frame["collided"] > 0), 2),
+                "gap": "1" if method == "planner" else f"{_gap(frame[frame['seed'] == frame['seed'].min()], planner):.2f}",
+                "to_target": "-",
+                "wall_to_target": "-",
+                "wall": "-",
+                "budget": "-",
+                "_success": float(won.mean()),
+                "_steps": _mean_steps(frame),
+            }
+        )
+    return rows
+
+
+HEADERS = (
+    ("method", "method"),
+    ("n", "over"),
+    ("success", "final success"),
+    ("steps", "steps to connect"),
+    ("held", "fraction held"),
+    ("energy", "energy (m per UAV)"),
+    ("collisions", "collisions"),
+    ("gap", "gap to planner"),
+    ("to_target", "seeds at 0.95: env steps"),
+    ("wall_to_target", "wall time to 0.95 (s)"),
+    ("budget", "env steps"),
+    ("wall", "wall time (s)"),
+)
+
+
+def table(rows: Sequence[dict[str, Any]]) -> str:
+    """A markdown table of learner and reference rows."""
+    lines = ["| " + " | ".join(h for _, h in HEADERS) + " |", "|" + "---|" * len(HEADERS)]
+    lines += ["| " + " | ".join(str(row[k]) for k, _ in HEADERS) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def plot_curves(evaluations: pd.DataFrame, references: pd.DataFrame, path: Path) -> Path:
+    """Test success against env steps per task: the learners' mean over seeds with a 95% t band, the references' rates."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = [t for t in tasks_grid.GRID_TASKS if (evaluations["label"] == t).any()]
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 4), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        for algo in tasks_grid.LEARNERS:
+            runs = evaluations[(evaluations["label"] == task) & (evaluations["algo"] == algo)]
+            if runs.empty:
+                continue
+            stats = [(steps, t_interval(g["success_rate"])) for steps, g in runs.groupby("steps")]
+            x = np.array([s for s, _ in stats])
+            mean = np.array([i.mean for _, i in stats])
+            ax.plot(x, mean, label=f"{NAMES[algo]} ({runs['seed'].nunique()} seeds)")
+            low = np.array([i.low if np.isfinite(i.low) else i.mean for _, i in stats])
+            high = np.array([i.high if np.isfinite(i.high) else i.mean for _, i in stats])
+            ax.fill_between(x, np.clip(low, 0, 1), np.clip(high, 0, 1), alpha=0.2)
+        for method, style in (("planner", ":"), ("fly_to_navigator", "--")):
+            frame = references[(references["task"] == task) & (references["method"] == method)]
+            if len(frame):
+                ax.axhline(frame["success"].mean(), linestyle=style, color="grey", label=NAMES[method])
+        ax.set_title(tasks_grid.GRID_TASKS[task])
+        ax.set_xlabel("env steps")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("test success rate (100 episodes)")
+    axes[0][-1].legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def report(out: Path, figure: Path) -> tuple[str, dict[str, list[dict[str, Any]]]]:
+    """
+    Evaluate what is missing and return the markdown tables (one per task) and their rows.
+
+    :param out: the grid's folder
+    :param figure: where the curves go
+    """
+    runs = finished_runs(out)
+    evaluations = read_evaluations(out / "runs")
+    evaluations = evaluations[evaluations["label"].isin(list(tasks_grid.GRID_TASKS))]
+    tasks = [t for t in tasks_grid.GRID_TASKS if (evaluations["label"] == t).any()]
+    references = reference_episodes(out, tasks, tasks_grid.EVAL_EPISODES)
+    finals = final_episodes(out, runs)
+    finished = {(spec.label, spec.algo, spec.seed) for spec, _ in runs}
+    keep = [(t, a, s) in finished for t, a, s in evaluations[["label", "algo", "seed"]].itertuples(index=False, name=None)]
+    evaluations = evaluations[keep]
+    sections, all_rows = [], {}
+    for task in tasks:
+        planner = references[(references["task"] == task) & (references["method"] == "planner")]
+        rows = learner_rows(task, evaluations, finals, planner) + reference_rows(task, references)
+        all_rows[task] = rows
+        sections.append(f"### {tasks_grid.GRID_TASKS[task]}\n\n{table(rows)}")
+    plot_curves(evaluations, references, figure)
+    return "\n\n".join(sections), all_rows
+
+
+def main(argv: Sequence[str] | None = None) -> str:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("results/tasks_learning"))
+    parser.add_argument("--figure", type=Path, default=None, help="the curves' PNG (default: <out>/curves.png)")
+    args = parser.parse_args(argv)
+    text, _ = report(args.out, args.figure or args.out / "curves.png")
+    (args.out / "tables.md").write_text(text + "\n")
+    print(text)
+    return text
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,183 @@
+"""The learning grid of the new tasks: task fields as JSON, the runner's off-grid evaluation points and new columns, the
+grid's runs, and the tuning stage's studies, on tiny budgets."""
+
+import json
+
+import optuna
+import pandas as pd
+import pytest
+import torch as th
+
+from sb3_demaddpg.cluster.callbacks import score_of, success_score
+from sb3_demaddpg.experiments import RunSpec, read_evaluations, run
+from sb3_demaddpg.experiments import tasks_grid as grid
+from sb3_demaddpg.experiments.runner import EVAL_SEED
+from uav_cluster import TASKS, CentralPlanner, FlyToNavigator, evaluate_cluster, task_config
+from uav_cluster.config import make_config
+from uav_cluster.gym_env import action_space
+from uav_cluster.radio import RadioModel
+from uav_cluster.tasks import task_fields
+
+th.set_num_threads(1)
+FAST_JOINT = {"learning_starts": 40, "batch_size": 32}
+FAST_PPO = {"n_steps": 16, "batch_size": 64}
+
+
+@pytest.mark.parametrize("env_id", sorted(TASKS))
+def test_task_fields_are_json_and_give_the_task(env_id):
+    fields = task_fields(env_id)
+    assert json.loads(json.dumps(fields)) == fields
+    assert make_config(**json.loads(json.dumps(fields))) == task_config(env_id)
+
+
+def test_comm_range_mapping_builds_the_radio_and_refuses_unknown_fields():
+    radio = RadioModel.with_range(25.0)
+    config = make_config(comm_range={"noise_power_w": radio.noise_power_w})
+    assert config.radio == radio
+    with pytest.raises(ValueError, match=r"comm_range.*noise_power"):
+        make_config(comm_range={"noise_power": 1e-9})
+    with pytest.raises(ValueError, match="unknown task"):
+        task_fields("unknown task")
+
+
+def test_score_of_is_success_score():
+    result = evaluate_cluster(FlyToNavigator(action_space(make_config(n_uavs=3))), 3, n_uavs=3)
+    for rate, steps in ((0.5, 12.0), (1.0, float("nan")), (0.0, 300.0)):
+        assert score_of(rate, steps, 3, 200) == success_score(
+            result._replace(success_rate=rate, mean_steps_to_connect=steps), 200
+        )
+    assert score_of(1.0, 30.0, 100, 200) < score_of(1.0, 20.0, 100, 200) < score_of(0.99, 20.0, 100, 200) + 0.02
+    assert score_of(0.99, 1.0, 100, 200) < score_of(1.0, 199.0, 100, 200)
+
+
+def test_evaluation_points_off_the_vectorised_grid_and_task_metrics(tmp_path):
+    # 90 is no multiple of 4 envs: the runner evaluates at the first vectorised step at or after each multiple of it
+    env = {**task_fields("UAVClusterHold-v0"), "n_uavs": 4}
+    spec = RunSpec(
+        "demaddpg",
+        seed=0,
+        budget=240,
+        eval_interval=90,
+        hyperparams={"learning_starts": 40, "batch_size": 32},
+        env_kwargs=env,
+        n_envs=4,
+        eval_episodes=4,
+    )
+    run(spec, tmp_path)
+    evaluations = read_evaluations(tmp_path)
+    assert evaluations["steps"].tolist() == [0, 92, 180, 240]
+    for column in ("collision_rate", "mean_held_fraction", "mean_distance_flown"):
+        assert evaluations[column].notna().all() and (evaluations[column] >= 0).all()
+    assert (evaluations["mean_distance_flown"] > 0).all()  # every UAV flies with the navigator
+    with pytest.raises(ValueError, match="budget must be a multiple of n_envs=4"):
+        RunSpec("demaddpg", seed=0, budget=242, eval_interval=90, n_envs=4)
+
+
+def test_grid_specs_use_fresh_seeds_the_best_candidates_and_the_run_cap(tmp_path):
+    best = {"demaddpg": "sets", "maddpg": "defaults", "ppo": "g0.95"}
+    specs = grid.grid_specs(best)
+    assert len({s.run_dir("x") for s in specs}) == len(specs)
+    assert {s.seed for s in specs} == set(grid.GRID_SEEDS) and grid.TUNING_SEED not in grid.GRID_SEEDS
+    assert {len(c) for c in grid.CANDIDATES.values()} == {len(grid.CANDIDATES["demaddpg"])}
+    trained = specs
+    assert len(trained) == len(grid.GRID_TASKS) * len(grid.LEARNERS) * len(grid.GRID_SEEDS)
+    assert len(trained) + len(grid.tuning_specs()) <= grid.MAX_TRAINING_RUNS
+    for s in trained:
+        expected = grid.CANDIDATES[s.algo][best[s.algo] if s.label != "v0" else "defaults"]
+        assert {k: s.hyperparams[k] for k in expected} == expected
+        assert s.budget == grid.BUDGET and s.eval_interval == grid.EVAL_INTERVAL
+        assert make_config(**s.env_kwargs) == task_config(grid.GRID_TASKS[s.label], n_uavs=grid.N_UAVS)
+    hold = grid.grid_specs(best, budgets={"hold": 400_000})
+    assert {s.budget for s in hold if s.label == "hold"} == {400_000}
+    with pytest.raises(RuntimeError, match=r"tuning of demaddpg.*not finished"):
+        grid.best_candidates(tmp_path)
+
+
+def test_tuning_records_one_trial_per_candidate_and_resumes(tmp_path, monkeypatch):
+    candidates = {
+        "demaddpg": {
+            "defaults": {"learning_starts": 40, "batch_size": 32},
+            "lr": {"learning_starts": 40, "batch_size": 32, "learning_rate": 1e-3},
+        },
+        "ppo": {"defaults": {"n_steps": 16, "batch_size": 64}, "g0.9": {"n_steps": 16, "batch_size": 64, "gamma": 0.9}},
+    }
+    monkeypatch.setattr(grid, "CANDIDATES", candidates)
+    monkeypatch.setattr(grid, "LEARNERS", ("demaddpg", "ppo"))
+    monkeypatch.setattr(grid, "N_UAVS", 3)
+    monkeypatch.setattr(grid, "EVAL_INTERVAL", 64)
+    monkeypatch.setattr(grid, "EVAL_EPISODES", 3)
+    best = grid.tune(tmp_path, workers=1, budget=128, verbose=0)
+    assert best == grid.best_candidates(tmp_path)
+    for algo in ("demaddpg", "ppo"):
+        study = optuna.load_study(study_name=f"{algo}-jam", storage=grid.storage_of(tmp_path, algo))
+        trials = study.get_trials()
+        assert sorted(t.params["candidate"] for t in trials) == sorted(candidates[algo])
+        for trial in trials:
+            run_dir = tmp_path / "runs" / algo / grid.tuning_label(trial.params["candidate"]) / "n3" / "seed105"
+            assert trial.value == grid.trial_score(run_dir)[0]
+            assert not (run_dir / "replay_buffer.pkl").exists()
+        assert best[algo] == max(trials, key=lambda t: t.value).params["candidate"]
+    grid.tune(tmp_path, workers=1, budget=128, verbose=0)  # finished: nothing is run or recorded again
+    assert len(optuna.load_study(study_name="ppo-jam", storage=grid.storage_of(tmp_path, "ppo")).get_trials()) == 2
+
+
+def test_report_tables_references_and_final_models(tmp_path, monkeypatch):
+    from sb3_demaddpg.experiments import run_grid, tasks_report
+
+    monkeypatch.setattr(grid, "GRID_TASKS", {"hold": "UAVClusterHold-v0"})
+    monkeypatch.setattr(grid, "LEARNERS", ("demaddpg", "ppo"))
+    monkeypatch.setattr(grid, "CANDIDATES", {"demaddpg": {"defaults": FAST_JOINT}, "ppo": {"defaults": FAST_PPO}})
+    monkeypatch.setattr(grid, "N_UAVS", 4)
+    monkeypatch.setattr(grid, "EVAL_INTERVAL", 64)
+    monkeypatch.setattr(grid, "EVAL_EPISODES", 3)
+    monkeypatch.setattr(tasks_report, "RANDOM_SEEDS", (0, 1))
+    specs = grid.grid_specs({"demaddpg": "defaults", "ppo": "defaults"}, seeds=(7, 8), budgets={"hold": 128})
+    run_grid(specs, tmp_path / "runs", keep_buffer=False)
+    text, rows = tasks_report.report(tmp_path, tmp_path / "curves.png")
+    assert (tmp_path / "curves.png").stat().st_size > 0
+    assert [r["method"] for r in rows["hold"]] == ["DE-MADDPG", "shared PPO", "planner", "FlyToNavigator", "random"]
+    assert "### UAVClusterHold-v0" in text and "| DE-MADDPG | 2 seeds |" in text
+    finals = pd.read_csv(tmp_path / "final_episodes.csv")
+    evaluations = read_evaluations(tmp_path / "runs")
+    for (algo, seed), episodes in finals.groupby(["method", "seed"]):
+        last = evaluations[(evaluations["algo"] == algo) & (evaluations["seed"] == seed)].sort_values("steps").iloc[-1]
+        assert episodes["success"].mean() == last["success_rate"] and len(episodes) == 3
+    references = pd.read_csv(tmp_path / "reference_episodes.csv")
+    assert sorted(references.groupby(["method", "seed"]).groups) == [
+        ("fly_to_navigator", 0), ("planner", 0), ("random", 0), ("random", 1)
+    ]  # fmt: skip
+    planner = references[references["method"] == "planner"]
+    direct = evaluate_cluster(CentralPlanner(), 3, seed=EVAL_SEED, **{**task_fields("UAVClusterHoldTest-v0"), "n_uavs": 4})
+    assert planner["success"].tolist() == direct.success.astype(int).tolist()
+    # cached: a second report evaluates nothing again
+    before = (tmp_path / "final_episodes.csv").stat().st_mtime_ns, (tmp_path / "reference_episodes.csv").stat().st_mtime_ns
+    tasks_report.report(tmp_path, tmp_path / "curves.png")
+    after = (tmp_path / "final_episodes.csv").stat().st_mtime_ns, (tmp_path / "reference_episodes.csv").stat().st_mtime_ns
+    assert before == after
+
+
+def test_learner_rows_steps_to_target_and_gap():
+    from sb3_demaddpg.experiments import tasks_report
+
+    curve = {"label": "jam", "algo": "demaddpg", "mean_held_fraction": 0.0, "mean_distance_flown": 1.0, "collision_rate": 0.0}
+    rows = []
+    for seed, rates in ((1, (0.2, 0.96, 0.9)), (2, (0.5, 0.7, 0.95)), (3, (0.1, 0.2, 0.3))):
+        for k, rate in enumerate(rates):
+            rows.append({**curve, "seed": seed, "steps": 5000 * k, "success_rate": rate, "mean_steps_to_connect": 40.0,
+                         "wall_time_s": 10.0 * k})  # fmt: skip
+    planner = pd.DataFrame({"episode": [0, 1, 2], "success": [1, 1, 0], "connect_steps": [10, 20, -1]})
+    finals = pd.DataFrame(
+        {
+            "task": "jam",
+            "method": "demaddpg",
+            "seed": 1,
+            "episode": [0, 1, 2],
+            "success": [1, 0, 1],
+            "connect_steps": [15, -1, 30],
+        }
+    )
+    (row,) = tasks_report.learner_rows("jam", pd.DataFrame(rows), finals, planner)
+    assert row["to_target"].startswith("2/3: 7500 [")  # seeds 1 and 2 reach 0.95 at 5,000 and 10,000 env steps
+    assert row["success"].startswith("0.717 [")  # final rates 0.9, 0.95, 0.3
+    assert row["gap"] == "1.50"  # episode 0 only: 15 / 10, from the one seed with a final evaluation
+    assert row["wall_to_target"].startswith("15 [")
