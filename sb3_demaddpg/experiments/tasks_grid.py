@@ -53,8 +53,8 @@ EVAL_EPISODES = 100
 N_UAVS = 8
 MAX_TRAINING_RUNS = 80
 
-_SETS = {"share_parameters": True, "policy_kwargs": {"set_encoder": "deepsets", "critic_encoder": "set"}}
-_JOINT = {
+_SETS: dict[str, Any] = {"share_parameters": True, "policy_kwargs": {"set_encoder": "deepsets", "critic_encoder": "set"}}
+_JOINT: dict[str, dict[str, Any]] = {
     "defaults": {},
     # one network for every UAV that reads the neighbour slots as a set, with order-free critics (on a development
     # seed it reached 0.95 on the jamming task at 560,000 env steps, where the defaults reached 0.83)

@@ -38,7 +38,7 @@ from sb3_demaddpg.experiments.spec import RunSpec
 from sb3_demaddpg.experiments.stats import Interval, t_interval, wilson_interval
 from uav_cluster import CentralPlanner, FlyToNavigator, RandomController, evaluate_cluster
 from uav_cluster.config import make_config
-from uav_cluster.evaluation import ClusterEvaluation
+from uav_cluster.evaluation import ClusterEvaluation, Predictor, PrivilegedController
 from uav_cluster.gym_env import action_space
 from uav_cluster.planner import steps_ratio
 from uav_cluster.tasks import task_fields
@@ -111,8 +111,12 @@ def reference_episodes(out: Path, tasks: Sequence[str], episodes: int) -> pd.Dat
     def compute(task: str, method: str, seed: int) -> pd.DataFrame:
         kwargs = _test_kwargs(task)
         space = action_space(make_config(**kwargs))
-        policy = {"planner": CentralPlanner(), "fly_to_navigator": FlyToNavigator(space)}.get(method)
-        if policy is None:
+        policy: Predictor | PrivilegedController
+        if method == "planner":
+            policy = CentralPlanner()
+        elif method == "fly_to_navigator":
+            policy = FlyToNavigator(space)
+        else:
             policy = RandomController(space, seed=seed)
         return episode_rows(task, method, seed, evaluate_cluster(policy, episodes, seed=EVAL_SEED, **kwargs))
 
