@@ -14,11 +14,12 @@ LOCKED := --constraint $(LOCK_PATH) --build-constraint $(LOCK_PATH)
 # torch first, as the local CPU build: a bare `torch` requirement would resolve a multi-GB CUDA build
 TORCH := torch==2.13.0
 
-.PHONY: help install test pytest demo lint format type check-codestyle commit-checks lock check-unlocked clean
+.PHONY: help install test pytest demo demo-task lint format type check-codestyle commit-checks lock check-unlocked clean
 
 help:
 	@echo "make test    create .venv if missing, install from the lock, run the test suite"
 	@echo "make demo    the same set-up, then the main job"
+	@echo "make demo-task TASK=jam|hold   the same on a new task, with the jammer or the lost UAVs drawn"
 	@echo "make lint    ruff"
 	@echo "make type    mypy"
 	@echo "make lock    resolve setup.cfg's ranges anew (newest releases) and write $(LOCK)"
@@ -43,6 +44,11 @@ test: pytest
 
 demo: install
 	$(PYTHON) -m sb3_demaddpg.demo
+
+# A new task (TASK=jam or TASK=hold): the references, DE-MADDPG with the learning grid's settings, the tracks
+TASK ?= jam
+demo-task: install
+	$(PYTHON) -m sb3_demaddpg.demo --task $(TASK) --out runs/demo_$(TASK)
 
 # A fresh venv at the newest releases that setup.cfg's ranges (every extra) allow, frozen into the lock.
 lock:

@@ -15,6 +15,9 @@ Usage::
 
     python benchmarks/any_n.py --seeds 400 401 402 403 404 --budget 200000 --workers 2 --out results/sets/any_n
 
+``--task jam`` or ``--task hold`` trains on that task's fields (``UAVClusterJam-v0``, ``UAVClusterHold-v0``) with
+n_uavs=(4, 16) instead; ``--hyperparams`` adds DEMADDPG keywords as JSON (e.g. ``'{"train_freq": 1}'``).
+
 Prints one table: per n, the success rate (mean and 95% t interval over the seeds) and the mean steps to connect of
 the model, and FlyToNavigator's.
 """
@@ -30,13 +33,25 @@ from typing import Any
 
 import numpy as np
 
-#: The training env's fields besides n_uavs=(4, 16)
+#: The training env's fields besides n_uavs=(4, 16), per --task
 FIELDS: dict[str, Any] = {"observation": "neighbours"}
+TASK_IDS = {"jam": "UAVClusterJam-v0", "hold": "UAVClusterHold-v0"}
+
+
+def task_env_fields(task: str) -> dict[str, Any]:
+    """The fields of ``--task``: UAVCluster-v0's geometry with neighbour sensing, or a registered task's."""
+    if task == "v0":
+        return dict(FIELDS)
+    from uav_cluster.tasks import task_fields
+
+    return task_fields(TASK_IDS[task])
+
+
 POLICY_KWARGS = {"set_encoder": "deepsets", "critic_encoder": "set"}
 EVAL_SEED = 1_000_000
 
 
-def train(seed: int, budget: int, out: Path) -> float:
+def train(seed: int, budget: int, out: Path, fields: dict[str, Any], hyperparams: dict[str, Any]) -> float:
     """Train the seed's model unless it exists; the wall time of the training (0 where skipped)."""
     import torch as th
 
@@ -46,18 +61,21 @@ def train(seed: int, budget: int, out: Path) -> float:
     if path.exists():
         return 0.0
     th.set_num_threads(1)
-    env = make_cluster_vec_env(16, seed=seed, n_uavs=(4, 16), **FIELDS)
-    model = DEMADDPG("MlpPolicy", env, share_parameters=True, policy_kwargs=POLICY_KWARGS, seed=seed)
+    env = make_cluster_vec_env(16, seed=seed, n_uavs=(4, 16), **fields)
+    model = DEMADDPG("MlpPolicy", env, share_parameters=True, policy_kwargs=POLICY_KWARGS, seed=seed, **hyperparams)
     start = time.perf_counter()
     model.learn(budget)
     wall = time.perf_counter() - start
     path.parent.mkdir(parents=True, exist_ok=True)
     model.save(path)
-    (path.parent / "train.json").write_text(json.dumps({"seed": seed, "budget": budget, "wall_s": round(wall, 1)}))
+    record = {"seed": seed, "budget": budget, "wall_s": round(wall, 1), "fields": fields, "hyperparams": hyperparams}
+    (path.parent / "train.json").write_text(json.dumps(record))
     return wall
 
 
-def evaluate(seed: int, n_values: list[int], episodes: int, out: Path) -> dict[int, tuple[float, float]]:
+def evaluate(
+    seed: int, n_values: list[int], episodes: int, out: Path, fields: dict[str, Any]
+) -> dict[int, tuple[float, float]]:
     """The seed's model at each n: (success rate, mean steps to connect over its successful episodes)."""
     import torch as th
 
@@ -68,12 +86,12 @@ def evaluate(seed: int, n_values: list[int], episodes: int, out: Path) -> dict[i
     model = DEMADDPG.load(out / f"seed{seed}" / "model.zip", device="cpu")
     results = {}
     for n in n_values:
-        e = evaluate_cluster(model, n_episodes=episodes, seed=EVAL_SEED, n_uavs=n, **FIELDS)
+        e = evaluate_cluster(model, n_episodes=episodes, seed=EVAL_SEED, n_uavs=n, **fields)
         results[n] = (e.success_rate, e.mean_steps_to_connect)
     return results
 
 
-def scripted(n_values: list[int], episodes: int) -> dict[int, tuple[float, float]]:
+def scripted(n_values: list[int], episodes: int, fields: dict[str, Any]) -> dict[int, tuple[float, float]]:
     """FlyToNavigator on the same test episodes."""
     from uav_cluster import FlyToNavigator, evaluate_cluster
     from uav_cluster.config import make_config
@@ -81,7 +99,7 @@ def scripted(n_values: list[int], episodes: int) -> dict[int, tuple[float, float
 
     results = {}
     for n in n_values:
-        config = make_config(n_uavs=n, **FIELDS)
+        config = make_config(n_uavs=n, **{**fields, "boundary": "fail"})
         e = evaluate_cluster(FlyToNavigator(action_space(config)), n_episodes=episodes, seed=EVAL_SEED, config=config)
         results[n] = (e.success_rate, e.mean_steps_to_connect)
     return results
@@ -97,21 +115,20 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("results/sets/any_n"))
+    parser.add_argument("--task", choices=("v0", *TASK_IDS), default="v0")
+    parser.add_argument("--hyperparams", type=json.loads, default={}, help="more DEMADDPG keywords, JSON")
     args = parser.parse_args()
+    fields = task_env_fields(args.task)
+    k = len(args.seeds)
     with ProcessPoolExecutor(args.workers) as pool:
-        walls = list(pool.map(train, args.seeds, [args.budget] * len(args.seeds), [args.out] * len(args.seeds)))
+        walls = list(pool.map(train, args.seeds, [args.budget] * k, [args.out] * k, [fields] * k, [args.hyperparams] * k))
         evaluations = list(
-            pool.map(
-                evaluate,
-                args.seeds,
-                [args.eval_n] * len(args.seeds),
-                [args.episodes] * len(args.seeds),
-                [args.out] * len(args.seeds),
-            )
+            pool.map(evaluate, args.seeds, [args.eval_n] * k, [args.episodes] * k, [args.out] * k, [fields] * k)
         )
-    reference = scripted(args.eval_n, args.episodes)
+    reference = scripted(args.eval_n, args.episodes, fields)
     trained = [w for w in walls if w > 0]
-    print(f"seeds {args.seeds}, {args.budget:,} env steps each, trained now: {len(trained)}", end="")
+    task = "UAVCluster-v0's geometry with neighbour sensing" if args.task == "v0" else TASK_IDS[args.task]
+    print(f"{task}; seeds {args.seeds}, {args.budget:,} env steps each, trained now: {len(trained)}", end="")
     print(f" (median wall {np.median(trained):.0f} s)" if trained else "")
     print(f"\n## Success on the test env, {args.episodes} episodes per n (DE-MADDPG: mean and 95% t interval over seeds)\n")
     print("| n | DE-MADDPG success | DE-MADDPG steps to connect | FlyToNavigator success | FlyToNavigator steps |")

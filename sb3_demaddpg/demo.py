@@ -7,7 +7,12 @@
    beside the controllers'.
 4. Saves the model, agent 0's exported actor (TorchScript) and track plots under the output folder.
 
-Usage: ``python -m sb3_demaddpg.demo [--timesteps 200000] [--seed 0] [--out runs/demo]``
+``--task jam`` or ``--task hold`` (``make demo-task TASK=...``) does the same on ``UAVClusterJam-v0`` or
+``UAVClusterHold-v0`` with n = 8 and the hyperparameters the tasks' learning grid chose
+(:data:`sb3_demaddpg.experiments.tasks_grid.TUNED`), compares it with the planner as well, and draws the tracks
+with the jammer's path or the lost UAVs.
+
+Usage: ``python -m sb3_demaddpg.demo [--task v0|jam|hold] [--timesteps 200000] [--seed 0] [--out runs/demo]``
 """
 
 from __future__ import annotations
@@ -32,6 +37,71 @@ def _row(name: str, n: int, result: ClusterEvaluation) -> str:
     )
 
 
+def task_demo(task: str, timesteps: int, n_envs: int, seed: int, episodes: int, out: Path, progress_bar: bool) -> None:
+    """
+    ``--task jam`` / ``--task hold``: the references, DEMADDPG trained with the grid's settings, and the tracks.
+
+    :param task: a key of :data:`sb3_demaddpg.experiments.tasks_grid.GRID_TASKS` other than ``"v0"``
+    """
+    from sb3_demaddpg.experiments.configs import build_hyperparams
+    from sb3_demaddpg.experiments.tasks_grid import GRID_TASKS, tuned_hyperparams
+    from uav_cluster import CentralPlanner
+    from uav_cluster.evaluation import rollout_scene
+    from uav_cluster.tasks import task_fields
+
+    env_id = GRID_TASKS[task]
+    fields = {**task_fields(env_id), "n_uavs": 8}
+    test = {**fields, "boundary": "fail"}
+    config = UAVClusterEnv(**test).config
+    space = UAVClusterEnv(**test).action_space
+    header = (
+        "| policy | success rate | steps to connect | fraction held | collision rate | energy (m per UAV) |\n"
+        "|---|---|---|---|---|---|"
+    )
+
+    def row(name: str, result: ClusterEvaluation) -> str:
+        return (
+            f"| {name} | {result.success_rate:.2f} | {result.mean_steps_to_connect:.1f} | {result.mean_held_fraction:.2f} | "
+            f"{result.collision_rate:.2f} | {result.mean_distance_flown:.1f} |"
+        )
+
+    rows = [
+        row(name, evaluate_cluster(policy, episodes, seed=EVAL_SEED, **test))
+        for name, policy in (
+            ("planner", CentralPlanner()),
+            ("FlyToNavigator", FlyToNavigator(space)),
+            ("random", RandomController(space, seed=seed)),
+        )
+    ]
+    print(f"{env_id}, n = 8, references on the test env ({episodes} episodes):\n{header}\n" + "\n".join(rows))
+    scenes = {"FlyToNavigator": rollout_scene(FlyToNavigator(space), seed=EVAL_SEED, **test)}
+
+    hyperparams = tuned_hyperparams("demaddpg", task)
+    env = make_cluster_vec_env(n_envs, seed=seed, **fields)
+    model = DEMADDPG("MlpPolicy", env, seed=seed, tensorboard_log=str(out / "tensorboard"), **build_hyperparams(hyperparams))
+    start = time.time()
+    model.learn(timesteps, progress_bar=progress_bar, tb_log_name=f"DEMADDPG_{task}")
+    wall = time.time() - start
+    trained = evaluate_cluster(model, episodes, seed=EVAL_SEED, **test)
+    rows.insert(0, row(f"DEMADDPG ({timesteps:,} steps, {wall:.0f} s)", trained))
+    print(f"\nAfter training ({hyperparams or 'defaults'}), on the test env:\n{header}\n" + "\n".join(rows))
+    model_path = out / f"demaddpg_{task}.zip"
+    model.save(model_path)
+    scenes["DEMADDPG"] = rollout_scene(model, seed=EVAL_SEED, **test)
+    pictures = []
+    for name, scene in scenes.items():
+        outcome = "success" if scene.info["is_success"] else "failure"
+        path = out / f"tracks_{task}_{name.lower()}.png"
+        lost = int((~scene.alive[-1]).sum())
+        what = f"{lost} lost" if scene.jammer is None else "jammer dashed"
+        plot_tracks(
+            scene.track, config, path=path, alive=scene.alive, jammer=scene.jammer, links=scene.links,
+            title=f"{name}, {env_id}\n{outcome} in {len(scene.track) - 1} steps, {what}",
+        )  # fmt: skip
+        pictures.append(str(path))
+    print(f"\nSaved:\n  model   {model_path}\n  tracks  {', '.join(pictures)}\n  TensorBoard --logdir {out / 'tensorboard'}")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--timesteps", type=int, default=200_000, help="training env steps (one step moves every UAV once)")
@@ -40,10 +110,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=100, help="test episodes of each evaluation")
     parser.add_argument("--out", type=Path, default=Path("runs/demo"))
     parser.add_argument("--no-progress-bar", action="store_true")
+    parser.add_argument("--task", choices=("v0", "jam", "hold"), default="v0", help="UAVCluster-v0 or a new task")
     args = parser.parse_args(argv)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     th.set_num_threads(1)
+    if args.task != "v0":
+        task_demo(args.task, args.timesteps, args.n_envs, args.seed, args.episodes, out, not args.no_progress_bar)
+        return
 
     header = (
         "| policy | n | success rate | mean steps to connect | exceed rate | mean team return |\n|---|---|---|---|---|---|"

@@ -2,23 +2,38 @@
 grid's runs, and the tuning stage's studies, on tiny budgets."""
 
 import json
+from pathlib import Path
 
+import numpy as np
 import optuna
 import pandas as pd
 import pytest
 import torch as th
 
+from sb3_demaddpg import DEMADDPG, demo
 from sb3_demaddpg.cluster.callbacks import score_of, success_score
 from sb3_demaddpg.experiments import RunSpec, read_evaluations, run
 from sb3_demaddpg.experiments import tasks_grid as grid
 from sb3_demaddpg.experiments.runner import EVAL_SEED
-from uav_cluster import TASKS, CentralPlanner, FlyToNavigator, evaluate_cluster, task_config
+from uav_cluster import (
+    TASKS,
+    CentralPlanner,
+    ClusterSim,
+    FlyToNavigator,
+    RandomController,
+    evaluate_cluster,
+    graph,
+    task_config,
+)
 from uav_cluster.config import make_config
+from uav_cluster.evaluation import rollout_scene, rollout_track
 from uav_cluster.gym_env import action_space
 from uav_cluster.radio import RadioModel
+from uav_cluster.render import plot_tracks
 from uav_cluster.tasks import task_fields
 
 th.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[1]
 FAST_JOINT = {"learning_starts": 40, "batch_size": 32}
 FAST_PPO = {"n_steps": 16, "batch_size": 64}
 
@@ -181,3 +196,68 @@ def test_learner_rows_steps_to_target_and_gap():
     assert row["success"].startswith("0.717 [")  # final rates 0.9, 0.95, 0.3
     assert row["gap"] == "1.50"  # episode 0 only: 15 / 10, from the one seed with a final evaluation
     assert row["wall_to_target"].startswith("15 [")
+
+
+def _collections_segments(figure) -> list[int]:
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    figure.canvas.draw()  # a 3D collection projects its segments when drawn
+    (ax,) = figure.axes
+    return [len(c.get_segments()) for c in ax.collections if isinstance(c, Line3DCollection)]
+
+
+def test_rollout_scene_records_losses_jammer_and_links(tmp_path):
+    hold = {**task_fields("UAVClusterHold-v0"), "n_uavs": 6, "loss_window": [2, 4]}
+    space = action_space(make_config(**hold))
+    scene = rollout_scene(RandomController(space, seed=0), seed=EVAL_SEED, **hold)
+    assert scene.alive.shape == scene.track.shape[:2] and scene.alive[0].all()
+    assert (~scene.alive[-1]).sum() == 2 and scene.jammer is None
+    assert not scene.links[~scene.alive[-1]].any()  # a lost UAV has no link
+    track, _ = rollout_track(RandomController(space, seed=0), seed=EVAL_SEED, **hold)
+    np.testing.assert_array_equal(track, scene.track)  # the same episode
+    figure = plot_tracks(scene.track, make_config(**hold), alive=scene.alive, links=scene.links)
+    _cube, _arrow, tracks, *links = _collections_segments(figure)
+    steps = len(scene.track) - 1
+    assert tracks == int((scene.alive[:-1] & scene.alive[1:]).sum()) < steps * 6  # lost UAVs' lines end
+    assert links == ([int(np.triu(scene.links, 1).sum())] if scene.links.any() else [])
+
+    jam = {**task_fields("UAVClusterJam-v0"), "n_uavs": 6}
+    scene = rollout_scene(FlyToNavigator(action_space(make_config(**jam))), seed=EVAL_SEED, **jam)
+    assert scene.jammer.shape == (len(scene.track), 3)
+    speed = float(np.linalg.norm(make_config(**jam).navigator_velocity))
+    np.testing.assert_allclose(np.diff(scene.jammer, axis=0), [[-speed, 0.0, 0.0]] * (len(scene.track) - 1))
+    sim_links = make_config(**jam)  # the links under jamming are fewer than those in range at the end
+    in_range = graph.adjacency(scene.track[-1], sim_links.link_range)
+    assert (scene.links <= in_range).all()
+    figure = plot_tracks(scene.track, make_config(**jam), path=tmp_path / "jam.png", jammer=scene.jammer, links=scene.links)
+    assert (tmp_path / "jam.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="jammer must have shape"):
+        plot_tracks(scene.track, make_config(**jam), jammer=scene.jammer[:-1])
+    with pytest.raises(ValueError, match="alive must be a bool array"):
+        plot_tracks(scene.track, make_config(**jam), alive=np.ones(scene.track.shape[:2]))
+    with pytest.raises(ValueError, match="links must be a bool array"):
+        plot_tracks(scene.track, make_config(**jam), links=np.ones((6, 5), dtype=bool))
+
+
+def test_sim_links_are_the_observed_links_or_none():
+    v0 = ClusterSim(make_config(n_uavs=5), 2)
+    v0.reset(seed=0)
+    assert v0.links is None
+    sim = ClusterSim(make_config(**{**task_fields("UAVClusterJam-v0"), "n_uavs": 5}), 2)
+    sim.reset(seed=0)
+    for _ in range(20):
+        sim.step(np.zeros(sim.action_shape, dtype=np.int64))
+    links = sim.links
+    assert links.shape == (2, 5, 5) and (links == links.transpose(0, 2, 1)).all()
+    for b in range(2):
+        assert (links[b] <= graph.adjacency(sim.positions[b], sim.config.link_range)).all()
+
+
+def test_task_demo_trains_and_draws(tmp_path, capsys):
+    demo.main(["--task", "hold", "--timesteps", "640", "--n-envs", "4", "--episodes", "2", "--out", str(tmp_path),
+               "--no-progress-bar"])  # fmt: skip
+    printed = capsys.readouterr().out
+    assert "UAVClusterHold-v0" in printed and "| planner | 1.00" in printed and "DEMADDPG (640 steps" in printed
+    assert DEMADDPG.load(tmp_path / "demaddpg_hold.zip").num_timesteps == 640
+    for name in ("flytonavigator", "demaddpg"):
+        assert (tmp_path / f"tracks_hold_{name}.png").stat().st_size > 0

@@ -232,3 +232,42 @@ def rollout_track(policy: Predictor, seed: int, **config_kwargs: Any) -> tuple[n
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
     return env.track, info
+
+
+class EpisodeScene(NamedTuple):
+    """One test episode as :func:`rollout_scene` records it, for :func:`uav_cluster.render.plot_tracks`."""
+
+    track: np.ndarray  # (T, n, 3) positions in the cluster frame, metres (T = steps + 1)
+    alive: np.ndarray  # (T, n) bool: which UAVs are in the cluster
+    jammer: np.ndarray | None  # (T, 3) the jammer in the cluster frame, metres; None without one
+    links: np.ndarray | None  # (n, n) bool: the links up at the end (ClusterSim.links; None where it has none)
+    info: dict[str, Any]  # the last step's info
+
+
+def rollout_scene(policy: Predictor, seed: int, **config_kwargs: Any) -> EpisodeScene:
+    """
+    :func:`rollout_track` with what a task adds to the picture: which UAVs are lost, and where the jammer is.
+
+    :param policy: anything with SB3's ``predict``, acting deterministically
+    :param seed: the episode's seed
+    :param config_kwargs: ClusterConfig fields (``boundary`` is always ``"fail"``)
+    """
+    from uav_cluster.gym_env import UAVClusterEnv
+    from uav_cluster.scenario import Jammer
+
+    env = UAVClusterEnv(**{**config_kwargs, "boundary": "fail"})
+    obs, info = env.reset(seed=seed)
+    alive = [np.asarray(info["alive"], dtype=bool)]
+    done = False
+    while not done:
+        action, _ = policy.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action)
+        alive.append(np.asarray(info["alive"], dtype=bool))
+        done = terminated or truncated
+    jammers = [d for d in env.sim.scenario.disturbances if isinstance(d, Jammer)]
+    track = env.track
+    jammer = None
+    if jammers:
+        jammer = np.stack([jammers[0].positions(np.array([t]))[0] for t in range(len(track))])
+    links = env.sim.links
+    return EpisodeScene(track, np.stack(alive), jammer, None if links is None else links[0], info)

@@ -102,9 +102,15 @@ def _draw_static(ax: Any, config: ClusterConfig) -> None:
 
 
 def _draw_dynamic(
-    ax: Any, positions: np.ndarray, config: ClusterConfig, track: np.ndarray | None, uav_size: float
+    ax: Any,
+    positions: np.ndarray,
+    config: ClusterConfig,
+    track: np.ndarray | None,
+    uav_size: float,
+    alive: np.ndarray | None = None,
+    links: np.ndarray | None = None,
 ) -> list[Any]:
-    """Draw tracks, links and UAVs on a 3D axes; return the artists added."""
+    """Draw tracks, links and UAVs on a 3D axes (only those alive, where ``alive`` (T, n) is given); return the artists."""
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
     colors = _uav_colors(config.n_uavs)
@@ -112,14 +118,28 @@ def _draw_dynamic(
     if track is not None and track.shape[0] > 1:
         # One collection for every step of every UAV: segment (t, i) goes from track[t, i] to track[t + 1, i].
         segments = np.stack([track[:-1], track[1:]], axis=2).reshape(-1, 2, 3)  # ((T - 1) * n, 2, 3)
-        tracks = Line3DCollection(segments, colors=np.tile(colors, (track.shape[0] - 1, 1)), linewidths=1.0)
+        segment_colors = np.tile(colors, (track.shape[0] - 1, 1))
+        if alive is not None:  # a UAV's track ends where it was lost
+            flown = (alive[:-1] & alive[1:]).reshape(-1)
+            segments, segment_colors = segments[flown], segment_colors[flown]
+        tracks = Line3DCollection(segments, colors=segment_colors, linewidths=1.0)
         artists.append(ax.add_collection3d(tracks, autolim=False))
-    links = _link_segments(positions, config)
-    if len(links):
-        link_lines = Line3DCollection(links, colors=_LINK_COLOR, linewidths=1.2, alpha=0.7)
+    present = np.ones(config.n_uavs, dtype=bool) if alive is None else alive[-1]
+    if links is None:
+        segments_up = _link_segments(positions[present], config)
+    else:
+        i, j = np.nonzero(np.triu(links, 1))
+        segments_up = np.stack([positions[i], positions[j]], axis=1)
+    if len(segments_up):
+        link_lines = Line3DCollection(segments_up, colors=_LINK_COLOR, linewidths=1.2, alpha=0.7)
         artists.append(ax.add_collection3d(link_lines, autolim=False))
-    x, y, z = positions.T
-    artists.append(ax.scatter(x, y, z, c=colors, s=uav_size, depthshade=False, edgecolors="black", linewidths=0.4))
+    x, y, z = positions[present].T
+    artists.append(ax.scatter(x, y, z, c=colors[present], s=uav_size, depthshade=False, edgecolors="black", linewidths=0.4))
+    if alive is not None and track is not None and not present.all():
+        # each lost UAV: a cross where it was last in the cluster
+        last = np.array([np.flatnonzero(alive[:, i]).max(initial=0) for i in np.flatnonzero(~present)])
+        lx, ly, lz = track[last, np.flatnonzero(~present)].T
+        artists.append(ax.scatter(lx, ly, lz, marker="x", c="black", s=uav_size * 1.5, depthshade=False, label="lost UAV"))
     return artists
 
 
@@ -232,10 +252,18 @@ def plot_tracks(
     path: str | Path | None = None,
     title: str | None = None,
     ax: Any = None,
+    alive: np.ndarray | None = None,
+    jammer: np.ndarray | None = None,
+    links: np.ndarray | None = None,
 ) -> Figure:
     """
     Plot the tracks of one episode as in the paper's Fig. 7: a line per UAV, a dot at its final
     position and the links of the final positions, in the cluster frame.
+
+    With ``alive``, a lost UAV's line ends where it was lost, at a black cross, and it has no dot or
+    links. With ``jammer``, the jammer's path in the cluster frame is a dashed red line, with a red
+    triangle where it comes closest to the navigator. ``links`` draws the links given (e.g. those up under
+    the jamming, :attr:`ClusterSim.links`) instead of those in range.
 
     Without ``ax`` the figure is a standalone Agg figure, not registered with pyplot (so drawing
     many in a loop leaks nothing): save it with ``path`` or ``figure.savefig``, or show it in a
@@ -247,10 +275,30 @@ def plot_tracks(
     :param path: where to save a PNG (parent folders are created); None saves nothing
     :param title: a title above the plot
     :param ax: a 3D axes (``projection="3d"``) to draw on instead of a new figure
+    :param alive: which UAVs are in the cluster at each step of ``tracks``, (T, n) bool; None: all of them
+    :param jammer: the jammer's position at each step of ``tracks`` in the cluster frame, metres, (T, 3)
+    :param links: the links of the final positions, (n, n) bool; None: those within the link range
     :return: the figure drawn on
     """
     t = _check_track(tracks, config)
     assert t is not None
+    if alive is not None:
+        alive = np.asarray(alive)
+        if alive.shape != t.shape[:2] or alive.dtype != bool:
+            raise ValueError(
+                f"alive must be a bool array of shape (T, n_uavs) = {t.shape[:2]}, got {alive.dtype} {alive.shape}"
+            )
+    if jammer is not None:
+        jammer = np.asarray(jammer, dtype=np.float64)
+        if jammer.shape != (t.shape[0], 3):
+            raise ValueError(f"jammer must have shape (T, 3) = ({t.shape[0]}, 3), got {jammer.shape}")
+    if links is not None:
+        links = np.asarray(links)
+        if links.shape != (config.n_uavs, config.n_uavs) or links.dtype != bool:
+            n = config.n_uavs
+            raise ValueError(
+                f"links must be a bool array of shape (n_uavs, n_uavs) = ({n}, {n}), got {links.dtype} {links.shape}"
+            )
     if ax is None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -263,7 +311,14 @@ def plot_tracks(
             raise ValueError(f"ax must be a 3D axes (projection='3d'), got {type(ax).__name__}")
         figure = ax.figure
     _draw_static(ax, config)
-    _draw_dynamic(ax, t[-1], config, t, uav_size=40.0)
+    _draw_dynamic(ax, t[-1], config, t, uav_size=40.0, alive=alive, links=links)
+    if jammer is not None:
+        h = config.half_extent
+        inside = np.all(np.abs(jammer) <= h, axis=1)  # the part of its path inside the cube
+        jammer_path = np.where(inside[:, None], jammer, np.nan)
+        ax.plot(*jammer_path.T, linestyle="--", color="red", linewidth=1.2, label="jammer")
+        closest = int(np.argmin(np.linalg.norm(jammer, axis=1)))
+        ax.scatter(*jammer[closest], marker="^", c="red", s=80, depthshade=False)
     if title is not None:
         ax.set_title(title)
     if path is not None:

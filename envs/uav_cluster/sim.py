@@ -721,6 +721,14 @@ class ClusterSim:
         return self._alive.copy()
 
     @property
+    def links(self) -> np.ndarray | None:
+        """
+        The links up now, (B, n, n) bool, with everything the task takes down (interference, lost UAVs), where the
+        observation reads them (neighbour sensing); None otherwise.
+        """
+        return self._links.transpose(2, 0, 1).copy() if self._keep_links else None
+
+    @property
     def positions(self) -> np.ndarray:
         """Positions relative to the navigator in the cluster frame, metres, (B, n, 3)."""
         return self._pos.transpose(2, 1, 0).copy()

@@ -78,6 +78,24 @@ CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
 }
 """Each learner's tuning candidates (hyperparameters over the runner's defaults): the same number for each."""
 
+TUNED: dict[str, str] = {"demaddpg": "defaults", "maddpg": "defaults", "ppo": "defaults"}
+"""Each learner's best candidate in the committed tuning studies (``results/tasks_learning/tune``), as the grid ran it."""
+
+
+def tuned_hyperparams(algo: str, task: str) -> dict[str, Any]:
+    """
+    The hyperparameters the grid trains ``algo`` with on ``task``: its :data:`TUNED` candidate on the jamming and hold
+    tasks, its defaults on ``UAVCluster-v0``.
+
+    :param algo: one of :data:`LEARNERS`
+    :param task: a key of :data:`GRID_TASKS`
+    """
+    if algo not in CANDIDATES:
+        raise ValueError(f"algo must be one of {sorted(CANDIDATES)}, got {algo!r}")
+    if task not in GRID_TASKS:
+        raise ValueError(f"task must be one of {sorted(GRID_TASKS)}, got {task!r}")
+    return dict(CANDIDATES[algo][TUNED[algo] if task != "v0" else "defaults"])
+
 
 def _spec(algo: str, task: str, seed: int, label: str, hyperparams: Mapping[str, Any], budget: int) -> RunSpec:
     return RunSpec(
