@@ -95,13 +95,15 @@ def test_grid_specs_use_fresh_seeds_the_best_candidates_and_the_run_cap(tmp_path
     assert {s.seed for s in specs} == set(grid.GRID_SEEDS) and grid.TUNING_SEED not in grid.GRID_SEEDS
     assert {len(c) for c in grid.CANDIDATES.values()} == {len(grid.CANDIDATES["demaddpg"])}
     trained = specs
-    assert len(trained) == len(grid.GRID_TASKS) * len(grid.LEARNERS) * len(grid.GRID_SEEDS)
+    assert len(trained) == sum(len(grid.learners_of(t)) for t in grid.GRID_TASKS) * len(grid.GRID_SEEDS)
+    assert {s.algo for s in specs if s.label == "v0n"} == {"demaddpg"}
     assert len(trained) + len(grid.tuning_specs()) <= grid.MAX_TRAINING_RUNS
     for s in trained:
         expected = grid.CANDIDATES[s.algo][best[s.algo] if s.label != "v0" else "defaults"]
         assert {k: s.hyperparams[k] for k in expected} == expected
         assert s.budget == grid.BUDGET and s.eval_interval == grid.EVAL_INTERVAL
-        assert make_config(**s.env_kwargs) == task_config(grid.GRID_TASKS[s.label], n_uavs=grid.N_UAVS)
+        overrides = {"observation": "neighbours"} if s.label == "v0n" else {}
+        assert make_config(**s.env_kwargs) == task_config(grid.GRID_TASKS[s.label], n_uavs=grid.N_UAVS, **overrides)
     hold = grid.grid_specs(best, budgets={"hold": 400_000})
     assert {s.budget for s in hold if s.label == "hold"} == {400_000}
     with pytest.raises(RuntimeError, match=r"tuning of demaddpg.*not finished"):

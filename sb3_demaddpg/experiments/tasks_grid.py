@@ -1,8 +1,9 @@
 """The learning grid of the new tasks: each learner tuned on the jamming task, then trained on every task over seeds.
 
-Tasks: ``UAVClusterJam-v0``, ``UAVClusterHold-v0`` and ``UAVCluster-v0`` (:data:`GRID_TASKS`). Learners: DE-MADDPG,
-MADDPG and shared PPO (SuperSuit, ``black_death_v3`` where UAVs are lost). ``tasks_report`` evaluates the references
-(the planner, ``FlyToNavigator``, random) on the same test episodes and writes the results page.
+Tasks: ``UAVClusterJam-v0``, ``UAVClusterHold-v0`` and ``UAVCluster-v0`` (:data:`GRID_TASKS`), and DE-MADDPG alone
+on UAVCluster-v0 with neighbour sensing (``v0n``). Learners: DE-MADDPG, MADDPG and shared PPO (SuperSuit,
+``black_death_v3`` where UAVs are lost). ``tasks_report`` evaluates the references (the planner, ``FlyToNavigator``,
+random) on the same test episodes and writes the results page.
 
 Two stages, each a resumable call of the experiment runner (rerun the same command after an interruption):
 
@@ -10,8 +11,9 @@ Two stages, each a resumable call of the experiment runner (rerun the same comma
    learner's :data:`CANDIDATES`, the same number for each, trained on the jamming task with the tuning seed
    (:data:`TUNING_SEED`) and scored as the zoo's sweep scores a trial (:func:`~sb3_demaddpg.cluster.success_score` at
    the last evaluation). A finished trial is never run again.
-2. ``grid``: every learner with its best candidate on the jamming and hold tasks, and with its defaults on
-   ``UAVCluster-v0`` (whose defaults were tuned there), over :data:`GRID_SEEDS`, which tuning never used.
+2. ``grid``: every learner with its best candidate on the jamming and hold tasks (and ``v0n``), and with its
+   defaults on ``UAVCluster-v0`` (whose defaults were tuned there), over :data:`GRID_SEEDS`, which tuning never
+   used.
 
 Usage::
 
@@ -41,9 +43,19 @@ from sb3_demaddpg.experiments.spec import RunSpec
 from uav_cluster.config import make_config
 from uav_cluster.tasks import task_fields
 
-GRID_TASKS: dict[str, str] = {"jam": "UAVClusterJam-v0", "hold": "UAVClusterHold-v0", "v0": "UAVCluster-v0"}
-"""The tasks of the grid by their short name (the runs' label)."""
+GRID_TASKS: dict[str, str] = {
+    "jam": "UAVClusterJam-v0",
+    "hold": "UAVClusterHold-v0",
+    "v0": "UAVCluster-v0",
+    "v0n": "UAVCluster-v0",
+}
+"""The tasks of the grid by their short name (the runs' label) and the registered id they start from."""
+TASK_OVERRIDES: dict[str, dict[str, Any]] = {"v0n": {"observation": "neighbours"}}
+"""Fields a task changes from its id: ``v0n`` is UAVCluster-v0's geometry with neighbour sensing (K = 4)."""
+TASK_TITLES = {"v0n": "UAVCluster-v0 with neighbour sensing"}
 LEARNERS = ("demaddpg", "maddpg", "ppo")
+TASK_LEARNERS: dict[str, tuple[str, ...]] = {"v0n": ("demaddpg",)}
+"""The learners of a task where not all: ``v0n`` answers one question (DE-MADDPG's steps against the references)."""
 TUNING_TASK = "jam"
 TUNING_SEED = 105
 GRID_SEEDS = (500, 501, 502, 503, 504)
@@ -97,6 +109,21 @@ def tuned_hyperparams(algo: str, task: str) -> dict[str, Any]:
     return dict(CANDIDATES[algo][TUNED[algo] if task != "v0" else "defaults"])
 
 
+def task_env_kwargs(task: str) -> dict[str, Any]:
+    """The training env's fields of ``task`` (a key of :data:`GRID_TASKS`) at the grid's n, as JSON values."""
+    return {**task_fields(GRID_TASKS[task]), **TASK_OVERRIDES.get(task, {}), "n_uavs": N_UAVS}
+
+
+def task_title(task: str) -> str:
+    """The heading of ``task`` in tables and figures."""
+    return TASK_TITLES.get(task, GRID_TASKS[task])
+
+
+def learners_of(task: str) -> tuple[str, ...]:
+    """The learners the grid trains on ``task``."""
+    return tuple(a for a in TASK_LEARNERS.get(task, LEARNERS) if a in LEARNERS)
+
+
 def _spec(algo: str, task: str, seed: int, label: str, hyperparams: Mapping[str, Any], budget: int) -> RunSpec:
     return RunSpec(
         algo,
@@ -105,7 +132,7 @@ def _spec(algo: str, task: str, seed: int, label: str, hyperparams: Mapping[str,
         eval_interval=EVAL_INTERVAL,
         label=label,
         hyperparams=dict(hyperparams),
-        env_kwargs={**task_fields(GRID_TASKS[task]), "n_uavs": N_UAVS},
+        env_kwargs=task_env_kwargs(task),
         eval_episodes=EVAL_EPISODES,
     )
 
@@ -203,7 +230,7 @@ def grid_specs(
     specs = []
     for task in GRID_TASKS:
         for seed in seeds:
-            for algo in LEARNERS:
+            for algo in learners_of(task):
                 name = best[algo] if task != "v0" else "defaults"
                 specs.append(_spec(algo, task, seed, task, CANDIDATES[algo][name], budgets[task]))
     return specs

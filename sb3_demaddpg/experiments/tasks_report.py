@@ -41,7 +41,6 @@ from uav_cluster.config import make_config
 from uav_cluster.evaluation import ClusterEvaluation, Predictor, PrivilegedController
 from uav_cluster.gym_env import action_space
 from uav_cluster.planner import steps_ratio
-from uav_cluster.tasks import task_fields
 
 EPISODE_COLUMNS = (
     "task",
@@ -87,7 +86,7 @@ def episode_rows(task: str, method: str, seed: int, result: ClusterEvaluation) -
 
 
 def _test_kwargs(task: str) -> dict[str, Any]:
-    return {**task_fields(tasks_grid.GRID_TASKS[task]), "n_uavs": tasks_grid.N_UAVS, "boundary": "fail"}
+    return {**tasks_grid.task_env_kwargs(task), "boundary": "fail"}
 
 
 def _cached(
@@ -305,7 +304,7 @@ def plot_curves(evaluations: pd.DataFrame, references: pd.DataFrame, path: Path)
             frame = references[(references["task"] == task) & (references["method"] == method)]
             if len(frame):
                 ax.axhline(frame["success"].mean(), linestyle=style, color="grey", label=NAMES[method])
-        ax.set_title(tasks_grid.GRID_TASKS[task])
+        ax.set_title(tasks_grid.task_title(task))
         ax.set_xlabel("env steps")
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
@@ -339,7 +338,7 @@ def report(out: Path, figure: Path) -> tuple[str, dict[str, list[dict[str, Any]]
         planner = references[(references["task"] == task) & (references["method"] == "planner")]
         rows = learner_rows(task, evaluations, finals, planner) + reference_rows(task, references)
         all_rows[task] = rows
-        sections.append(f"### {tasks_grid.GRID_TASKS[task]}\n\n{table(rows)}")
+        sections.append(f"### {tasks_grid.task_title(task)}\n\n{table(rows)}")
     plot_curves(evaluations, references, figure)
     return "\n\n".join(sections), all_rows
 
