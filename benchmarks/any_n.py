@@ -19,7 +19,7 @@ Usage::
 n_uavs=(4, 16) instead; ``--hyperparams`` adds DEMADDPG keywords as JSON (e.g. ``'{"train_freq": 1}'``).
 
 Prints one table: per n, the success rate (mean and 95% t interval over the seeds) and the mean steps to connect of
-the model, and FlyToNavigator's.
+the model, and FlyToNavigator's; ``<out>/summary.json`` holds the model's figures.
 """
 
 from __future__ import annotations
@@ -133,14 +133,19 @@ def main() -> None:
     print(f"\n## Success on the test env, {args.episodes} episodes per n (DE-MADDPG: mean and 95% t interval over seeds)\n")
     print("| n | DE-MADDPG success | DE-MADDPG steps to connect | FlyToNavigator success | FlyToNavigator steps |")
     print("|---|---|---|---|---|")
+    summary = {}
     for n in args.eval_n:
         success = t_interval(e[n][0] for e in evaluations)
         steps = t_interval(e[n][1] for e in evaluations)
         fly_success, fly_steps = reference[n]
+        summary[n] = {"success": success.mean, "success_low": success.low, "steps": steps.mean, "seeds": success.n}
         print(
             f"| {n} | {success.mean:.3f} [{success.low:.3f}, {success.high:.3f}] | {steps.mean:.1f} | "
             f"{fly_success:.3f} | {fly_steps:.1f} |"
         )
+    (args.out / "summary.json").write_text(
+        json.dumps({"task": args.task, "seeds": args.seeds, "budget": args.budget, "n": summary})
+    )
 
 
 if __name__ == "__main__":

@@ -150,6 +150,8 @@ def test_report_tables_references_and_final_models(tmp_path, monkeypatch):
     monkeypatch.setattr(tasks_report, "RANDOM_SEEDS", (0, 1))
     specs = grid.grid_specs({"demaddpg": "defaults", "ppo": "defaults"}, seeds=(7, 8), budgets={"hold": 128})
     run_grid(specs, tmp_path / "runs", keep_buffer=False)
+    generated = tasks_report.main(["--out", str(tmp_path), "--page", str(tmp_path / "page.md")])
+    assert "## Targets" in generated and generated in (tmp_path / "page.md").read_text()
     text, rows = tasks_report.report(tmp_path, tmp_path / "curves.png")
     assert (tmp_path / "curves.png").stat().st_size > 0
     assert [r["method"] for r in rows["hold"]] == ["DE-MADDPG", "shared PPO", "planner", "FlyToNavigator", "random"]
@@ -263,3 +265,35 @@ def test_task_demo_trains_and_draws(tmp_path, capsys):
     assert DEMADDPG.load(tmp_path / "demaddpg_hold.zip").num_timesteps == 640
     for name in ("flytonavigator", "demaddpg"):
         assert (tmp_path / f"tracks_hold_{name}.png").stat().st_size > 0
+
+
+def test_targets_and_page_markers(tmp_path):
+    from sb3_demaddpg.experiments import tasks_report
+
+    def row(algo, success, first):
+        return {"_algo": algo, "_success": success, "_first_connection": first}
+
+    rows = {
+        "jam": [row("demaddpg", 0.93, 40.0), row("ppo", 0.95, 41.0), row("fly_to_navigator", 0.005, 44.0)],
+        "hold": [row("demaddpg", 0.97, 20.0), row("ppo", 0.90, 22.0), row("fly_to_navigator", 0.0, float("nan"))],
+        "v0n": [row("demaddpg", 1.0, 20.0), row("fly_to_navigator", 1.0, 25.0), row("planner", 1.0, 12.0)],
+    }
+    any_n = {"jam": {"seeds": [1], "budget": 1000, "n": {"4": {"success": 0.99}, "64": {"success": 0.9}}}}
+    text = tasks_report.targets(rows, any_n)
+    lines = {line.split(" | ")[0]: line for line in text.splitlines()}
+    assert lines["| jamming: DE-MADDPG >= 0.90 where FlyToNavigator <= 0.50"].endswith("**met** |")
+    assert "lowest 0.900 (n = 64" in text and "any n (UAVClusterHold-v0)" in text
+    assert "**not met**" in lines["| any n (UAVClusterJam-v0): one mixed-n model >= 0.95 at n = 4, 64"]
+    assert lines["| against PPO (UAVClusterJam-v0): DE-MADDPG's final success >= shared PPO's"].endswith("**not met** |")
+    assert lines["| against PPO (UAVClusterHold-v0): DE-MADDPG's final success >= shared PPO's"].endswith("**met** |")
+    assert "20.0 against never connects | **met**" in text
+    assert "20.0 against 18.5 (25.0 and 12.0) | **not met**" in text
+
+    page = tmp_path / "page.md"
+    page.write_text("# Title\n\nNotes before.\n")
+    tasks_report.write_page(page, "first")
+    page.write_text(page.read_text() + "\nNotes after.\n")
+    tasks_report.write_page(page, "second")
+    assert (
+        page.read_text() == f"# Title\n\nNotes before.\n\n{tasks_report.BEGIN}\nsecond\n{tasks_report.END}\n\nNotes after.\n"
+    )

@@ -16,6 +16,9 @@ reference already. The page gives, per task and method:
 Usage::
 
     python -m sb3_demaddpg.experiments.tasks_report --out results/tasks_learning --page docs/TASKS_RESULTS.md
+
+It also writes the targets (with ``benchmarks/any_n.py``'s ``summary.json`` from ``<out>/any_n/<task>/`` where it ran)
+and the tuning studies' table, to ``<out>/tables.md`` and between the page's markers.
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import optuna
 import pandas as pd
+from optuna.trial import TrialState
 
 from sb3_demaddpg.experiments import tasks_grid
 from sb3_demaddpg.experiments.algorithms import get_algorithm
@@ -57,6 +62,8 @@ EPISODE_COLUMNS = (
 REFERENCES = ("planner", "fly_to_navigator", "random")
 RANDOM_SEEDS = (0, 1, 2, 3, 4)
 TARGET = 0.95
+TARGET_TASKS = {"jam": "UAVClusterJam-v0", "hold": "UAVClusterHold-v0"}
+"""The tasks the issue sets targets on (and tunes on: ``tasks_grid.TUNING_TASK``)."""
 NAMES = {
     "demaddpg": "DE-MADDPG",
     "maddpg": "MADDPG",
@@ -173,11 +180,6 @@ def _gap(method: pd.DataFrame, planner: pd.DataFrame) -> float:
     return steps_ratio(merged["connect_steps"].to_numpy(), merged["success"].to_numpy() > 0, planner_steps)
 
 
-def _mean_steps(frame: pd.DataFrame) -> float:
-    won = frame[frame["success"] > 0]
-    return float(won["connect_steps"].mean()) if len(won) else math.nan
-
-
 def learner_rows(task: str, evaluations: pd.DataFrame, finals: pd.DataFrame, planner: pd.DataFrame) -> list[dict[str, Any]]:
     """The table rows of the learners on ``task``: one value per seed, then a t-interval over seeds."""
     rows = []
@@ -221,11 +223,27 @@ def learner_rows(task: str, evaluations: pd.DataFrame, finals: pd.DataFrame, pla
                 "wall_to_target": _fmt(t_interval(seeds["wall_to_target"]), 0),
                 "wall": _fmt(t_interval(seeds["wall"]), 0),
                 "budget": f"{int(seeds['budget'].max()):,}",
+                "_algo": algo,
                 "_success": float(seeds["success"].mean()),
-                "_steps": float(seeds["steps"].mean()),
+                "_success_interval": t_interval(seeds["success"]),
+                "_first_connection": _first_connection(episodes_of(finals, task, algo)),
             }
         )
     return rows
+
+
+def episodes_of(frame: pd.DataFrame, task: str, method: str) -> pd.DataFrame:
+    """The episode rows of one method on one task."""
+    return frame[(frame["task"] == task) & (frame["method"] == method)]
+
+
+def _first_connection(episodes: pd.DataFrame) -> float:
+    """Mean over seeds of the mean first step at which the target was met, over the episodes where it was at all."""
+    if episodes.empty:
+        return math.nan
+    met = episodes[episodes["connect_steps"] >= 0]
+    per_seed = met.groupby("seed")["connect_steps"].mean()
+    return float(per_seed.mean()) if len(per_seed) else math.nan
 
 
 def reference_rows(task: str, references: pd.DataFrame) -> list[dict[str, Any]]:
@@ -249,8 +267,10 @@ def reference_rows(task: str, references: pd.DataFrame) -> list[dict[str, Any]]:
                 "wall_to_target": "-",
                 "wall": "-",
                 "budget": "-",
+                "_algo": method,
                 "_success": float(won.mean()),
-                "_steps": _mean_steps(frame),
+                "_success_interval": wilson_interval(won),
+                "_first_connection": _first_connection(frame),
             }
         )
     return rows
@@ -317,6 +337,120 @@ def plot_curves(evaluations: pd.DataFrame, references: pd.DataFrame, path: Path)
     return path
 
 
+def _row_of(rows: Sequence[dict[str, Any]], algo: str) -> dict[str, Any] | None:
+    return next((r for r in rows if r["_algo"] == algo), None)
+
+
+def _met(ok: bool | None) -> str:
+    return "not measured" if ok is None else "**met**" if ok else "**not met**"
+
+
+def targets(rows: dict[str, list[dict[str, Any]]], any_n: dict[str, dict[str, Any]]) -> str:
+    """
+    The issue's targets as measured: one markdown table row each.
+
+    :param rows: the tables' rows per task (:func:`report`)
+    :param any_n: ``summary.json`` of ``benchmarks/any_n.py`` per task, where it ran
+    """
+    lines = ["| target | measured | |", "|---|---|---|"]
+
+    def value(task: str, algo: str, key: str) -> float | None:
+        row = _row_of(rows.get(task, []), algo)
+        return None if row is None else row[key]
+
+    de_jam, fly_jam = value("jam", "demaddpg", "_success"), value("jam", "fly_to_navigator", "_success")
+    ok = None if de_jam is None or fly_jam is None else de_jam >= 0.90 and fly_jam <= 0.50
+    lines.append(
+        f"| jamming: DE-MADDPG >= 0.90 where FlyToNavigator <= 0.50 | "
+        f"{'-' if de_jam is None else f'{de_jam:.3f}'} / {'-' if fly_jam is None else f'{fly_jam:.3f}'} | {_met(ok)} |"
+    )
+    de_hold = value("hold", "demaddpg", "_success")
+    ok = None if de_hold is None else de_hold >= 0.95
+    lines.append(
+        f"| hold: DE-MADDPG's survivors connected at the horizon in >= 0.95 of the test episodes | "
+        f"{'-' if de_hold is None else f'{de_hold:.3f}'} | {_met(ok)} |"
+    )
+    for task in ("jam", "hold"):
+        summary = any_n.get(task)
+        if summary is None:
+            lines.append(f"| any n ({TARGET_TASKS[task]}): one mixed-n model >= 0.95 at n = 4-64 | - | {_met(None)} |")
+            continue
+        worst_n, worst = min(((int(n), v["success"]) for n, v in summary["n"].items()), key=lambda item: item[1])
+        seeds = len(summary["seeds"])
+        lines.append(
+            f"| any n ({TARGET_TASKS[task]}): one mixed-n model >= 0.95 at n = "
+            f"{', '.join(str(n) for n in summary['n'])} | lowest {worst:.3f} (n = {worst_n}; {seeds} seed(s), "
+            f"{summary['budget']:,} env steps) | {_met(worst >= 0.95)} |"
+        )
+    for task in rows:
+        de, fly = value(task, "demaddpg", "_first_connection"), value(task, "fly_to_navigator", "_first_connection")
+        ok = None if de is None or fly is None or math.isnan(de) else math.isnan(fly) or de < fly
+        fly_text = "never connects" if fly is not None and math.isnan(fly) else "-" if fly is None else f"{fly:.1f}"
+        lines.append(
+            f"| optimality ({tasks_grid.task_title(task)}): DE-MADDPG's steps to connect below FlyToNavigator's | "
+            f"{'-' if de is None else f'{de:.1f}'} against {fly_text} | {_met(ok)} |"
+        )
+    de, fly, planner = (value("v0n", a, "_first_connection") for a in ("demaddpg", "fly_to_navigator", "planner"))
+    if de is not None and fly is not None and planner is not None:
+        midpoint = (fly + planner) / 2
+        lines.append(
+            f"| optimality with neighbour sensing on UAVCluster-v0: at most the midpoint of FlyToNavigator's and the "
+            f"planner's steps | {de:.1f} against {midpoint:.1f} ({fly:.1f} and {planner:.1f}) | {_met(de <= midpoint)} |"
+        )
+    for task in ("jam", "hold"):
+        de, ppo = value(task, "demaddpg", "_success"), value(task, "ppo", "_success")
+        ok = None if de is None or ppo is None else de >= ppo
+        lines.append(
+            f"| against PPO ({TARGET_TASKS[task]}): DE-MADDPG's final success >= shared PPO's | "
+            f"{'-' if de is None else f'{de:.3f}'} against {'-' if ppo is None else f'{ppo:.3f}'} | {_met(ok)} |"
+        )
+    return "\n".join(lines)
+
+
+def tuning_table(out: Path) -> str:
+    """The tuning studies: each learner's candidates on the tuning task and seed, the chosen one marked."""
+    lines = [
+        "| learner | candidate | changes from the defaults | success | steps to connect | score | wall time (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for algo in tasks_grid.LEARNERS:
+        try:
+            study = optuna.load_study(study_name=f"{algo}-{tasks_grid.TUNING_TASK}", storage=tasks_grid.storage_of(out, algo))
+        except KeyError:
+            continue
+        trials = study.get_trials(states=[TrialState.COMPLETE])
+        if not trials:
+            continue
+        best = study.best_trial.number
+        for trial in trials:
+            name = trial.params["candidate"]
+            changes = ", ".join(f"{k}={v}" for k, v in tasks_grid.CANDIDATES[algo].get(name, {}).items()) or "-"
+            mark = " (chosen)" if trial.number == best else ""
+            steps = trial.user_attrs.get("mean_steps_to_connect")
+            lines.append(
+                f"| {NAMES[algo]} | {name}{mark} | {changes} | {trial.user_attrs['success_rate']:.2f} | "
+                f"{'-' if steps is None or math.isnan(steps) else f'{steps:.1f}'} | {trial.value:.4f} | "
+                f"{trial.user_attrs['wall_time_s']:.0f} |"
+            )
+    return "\n".join(lines)
+
+
+BEGIN, END = "<!-- tasks_report: begin -->", "<!-- tasks_report: end -->"
+
+
+def write_page(page: Path, generated: str) -> None:
+    """Put ``generated`` between the page's markers (:data:`BEGIN`, :data:`END`); a page without them gets them at its end."""
+    text = page.read_text() if page.is_file() else "# Learning the new tasks\n\n"
+    block = f"{BEGIN}\n{generated}\n{END}"
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        text = head + block + rest.split(END, 1)[1]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    page.parent.mkdir(parents=True, exist_ok=True)
+    page.write_text(text)
+
+
 def report(out: Path, figure: Path) -> tuple[str, dict[str, list[dict[str, Any]]]]:
     """
     Evaluate what is missing and return the markdown tables (one per task) and their rows.
@@ -347,11 +481,24 @@ def main(argv: Sequence[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("results/tasks_learning"))
     parser.add_argument("--figure", type=Path, default=None, help="the curves' PNG (default: <out>/curves.png)")
+    parser.add_argument("--page", type=Path, default=None, help="the results page to fill in between its markers")
     args = parser.parse_args(argv)
-    text, _ = report(args.out, args.figure or args.out / "curves.png")
-    (args.out / "tables.md").write_text(text + "\n")
-    print(text)
-    return text
+    figure = args.figure or args.out / "curves.png"
+    text, rows = report(args.out, figure)
+    any_n = {
+        task: json.loads(path.read_text())
+        for task in ("jam", "hold")
+        if (path := args.out / "any_n" / task / "summary.json").is_file()
+    }
+    generated = (
+        f"## Targets\n\n{targets(rows, any_n)}\n\n## Tuning on {TARGET_TASKS[tasks_grid.TUNING_TASK]}, seed "
+        f"{tasks_grid.TUNING_SEED}\n\n{tuning_table(args.out)}\n\n## Results per task\n\n{text}"
+    )
+    (args.out / "tables.md").write_text(generated + "\n")
+    if args.page is not None:
+        write_page(args.page, generated)
+    print(generated)
+    return generated
 
 
 if __name__ == "__main__":
