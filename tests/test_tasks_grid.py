@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 import torch as th
 
-from sb3_demaddpg import DEMADDPG, demo
+from sb3_demaddpg import DEMADDPG, MADDPG, demo
 from sb3_demaddpg.cluster.callbacks import score_of, success_score
 from sb3_demaddpg.experiments import RunSpec, read_evaluations, run
 from sb3_demaddpg.experiments import tasks_grid as grid
@@ -297,3 +297,41 @@ def test_targets_and_page_markers(tmp_path):
     assert (
         page.read_text() == f"# Title\n\nNotes before.\n\n{tasks_report.BEGIN}\nsecond\n{tasks_report.END}\n\nNotes after.\n"
     )
+
+
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
+def test_critics_view_values_against_a_loop(tmp_path, algo):
+    from sb3_demaddpg import make_cluster_vec_env
+    from sb3_demaddpg.experiments import critics_view
+
+    fields = {**task_fields("UAVClusterHold-v0"), "n_uavs": 4, "loss_window": [1, 2]}
+    model = algo("MlpPolicy", make_cluster_vec_env(2, seed=0, **fields), seed=0)
+    data = critics_view.rollouts(model, fields, 2)
+    assert (~data["alive"]).any()  # UAVs were lost in the recorded steps
+    obs = th.as_tensor(data["obs"][:6], dtype=th.float32)
+    moves = th.as_tensor(data["moves"][:6])
+    alive = th.as_tensor(data["alive"][:6], dtype=th.float32)
+    greedy = th.nn.functional.one_hot(moves, 6).float()
+    others = th.as_tensor([[1, 2, 3, 0]] * len(obs))
+    own = critics_view.own_values(model, obs, greedy, alive)
+    swing = critics_view.others_values(model, obs, greedy, alive, others)
+
+    def value(joint: th.Tensor, i: int) -> th.Tensor:  # UAV i's value of one joint move per state, directly
+        view = model._critic_view(obs, joint, alive)
+        with th.no_grad():
+            if algo is DEMADDPG:
+                return (
+                    model.global_critic(view[0][None], view[1][None])[0]
+                    + model.local_weight * model.local_critic(obs, joint)[0][:, i]
+                )
+            return model.critic(view[0][None].expand(4, -1, -1, -1), view[1][None].expand(4, -1, -1, -1))[i]
+
+    for i in range(4):
+        live = alive[:, i] > 0  # the figures count the UAVs in the cluster only
+        for c in range(6):
+            joint = greedy.clone()
+            joint[:, i] = th.nn.functional.one_hot(th.tensor(c), 6).float()
+            th.testing.assert_close(own[live, i, c], value(joint, i)[live], atol=1e-5, rtol=1e-5)
+            joint = greedy.clone()
+            joint[:, int(others[0, i])] = th.nn.functional.one_hot(th.tensor(c), 6).float()
+            th.testing.assert_close(swing[live, i, c], value(joint, i)[live], atol=1e-5, rtol=1e-5)
