@@ -128,14 +128,20 @@ def test_tuning_records_one_trial_per_candidate_and_resumes(tmp_path, monkeypatc
     for algo in ("demaddpg", "ppo"):
         study = optuna.load_study(study_name=f"{algo}-jam", storage=grid.storage_of(tmp_path, algo))
         trials = study.get_trials()
-        assert sorted(t.params["candidate"] for t in trials) == sorted(candidates[algo])
+        assert sorted(t.user_attrs["candidate"] for t in trials) == sorted(candidates[algo])
+        assert [t.params["candidate"] for t in trials] == list(range(len(candidates[algo])))
         for trial in trials:
-            run_dir = tmp_path / "runs" / algo / grid.tuning_label(trial.params["candidate"]) / "n3" / "seed105"
+            run_dir = tmp_path / "runs" / algo / grid.tuning_label(trial.user_attrs["candidate"]) / "n3" / "seed105"
             assert trial.value == grid.trial_score(run_dir)[0]
             assert not (run_dir / "replay_buffer.pkl").exists()
-        assert best[algo] == max(trials, key=lambda t: t.value).params["candidate"]
+        assert best[algo] == max(trials, key=lambda t: t.value).user_attrs["candidate"]
     grid.tune(tmp_path, workers=1, budget=128, verbose=0)  # finished: nothing is run or recorded again
     assert len(optuna.load_study(study_name="ppo-jam", storage=grid.storage_of(tmp_path, "ppo")).get_trials()) == 2
+    # a candidate added later is run and recorded in the same study
+    monkeypatch.setitem(candidates, "ppo", {**candidates["ppo"], "g0.8": {**FAST_PPO, "gamma": 0.8}})
+    grid.tune(tmp_path, workers=1, budget=128, verbose=0)
+    trials = optuna.load_study(study_name="ppo-jam", storage=grid.storage_of(tmp_path, "ppo")).get_trials()
+    assert [t.user_attrs["candidate"] for t in trials] == ["defaults", "g0.9", "g0.8"]
 
 
 def test_report_tables_references_and_final_models(tmp_path, monkeypatch):
@@ -335,3 +341,13 @@ def test_critics_view_values_against_a_loop(tmp_path, algo):
             joint = greedy.clone()
             joint[:, int(others[0, i])] = th.nn.functional.one_hot(th.tensor(c), 6).float()
             th.testing.assert_close(swing[live, i, c], value(joint, i)[live], atol=1e-5, rtol=1e-5)
+
+
+def test_tuned_candidates_are_the_committed_studies_winners():
+    out = ROOT / "results" / "tasks_learning"
+    assert grid.best_candidates(out) == grid.TUNED
+    for algo in grid.LEARNERS:
+        assert grid.tuned_hyperparams(algo, "jam") == grid.CANDIDATES[algo][grid.TUNED[algo]]
+        assert grid.tuned_hyperparams(algo, "v0") == {}
+    with pytest.raises(ValueError, match="task must be one of"):
+        grid.tuned_hyperparams("demaddpg", "jamming")

@@ -30,13 +30,17 @@ UAVCluster-v0: &paper_task
 # The test id trains as the training id does (walls and collisions end its episodes).
 UAVClusterTest-v0: *paper_task
 
-# The new tasks (uav_cluster.tasks): UAVCluster-v0's settings, not tuned for them; the task's own fields come from its
-# registration, env_kwargs override them.
+# The new tasks (uav_cluster.tasks): the candidate the tasks' learning grid chose on UAVClusterJam-v0 (tuning seed 105,
+# docs/TASKS_RESULTS.md), over UAVCluster-v0's settings: one network for every UAV, the neighbour slots read as a set,
+# order-free critics, and one update per 16 env steps. The task's own fields come from its registration, env_kwargs
+# override them.
 UAVClusterJam-v0: &jam_task
   <<: *paper_task
+  train_freq: 1
+  share_parameters: true
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], qf=[64, 64]), set_encoder='deepsets', critic_encoder='set')"
 UAVClusterJamTest-v0: *jam_task
 
 UAVClusterHold-v0: &hold_task
-  <<: *paper_task
-  gamma: 0.99  # a 200-step horizon with a reward in every step held
+  <<: *jam_task
 UAVClusterHoldTest-v0: *hold_task

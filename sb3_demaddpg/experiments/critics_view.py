@@ -9,12 +9,14 @@ others at their greedy moves:
   UAV i's local critic on its own;
 - MADDPG: ``Q_i(s, a_1..e_k..a_n)``, critic i on the reward it learns (``reward="team"``: the team's).
 
-It prints, per model:
+It prints one row per algorithm and task (the run's label), each figure a mean over the models given (seeds) with
+its 95% t interval; per model they are:
 
-- **own-move spread**: max - min of that value over UAV i's 6 moves (the signal that ranks i's moves);
-- **others' spread**: max - min of the same value at UAV i's greedy move over the 6 moves of one other UAV j (drawn per
-  state), the others kept (how much the value moves with a teammate's choice, the noise in i's replayed targets when
-  the teammates explore);
+- **own-move spread**: the median over UAV-states of max - min of that value over UAV i's 6 moves (the signal that
+  ranks i's moves);
+- **a teammate's spread**: the median of max - min of the same value at UAV i's greedy move over the 6 moves of one
+  other UAV j (drawn per state), the others kept (how much the value moves with a teammate's choice, the noise in
+  i's replayed targets when the teammates explore);
 - **signal to noise**: the median over states of their ratio;
 - **agreement**: how often the value's best own move is the actor's move;
 - **reward share**: ``Var(r_i) / Var(target reward)`` over the flown steps, where r_i is UAV i's local reward and the
@@ -40,6 +42,7 @@ import torch as th
 
 from sb3_demaddpg import DEMADDPG, MADDPG
 from sb3_demaddpg.experiments.runner import EVAL_SEED
+from sb3_demaddpg.experiments.stats import t_interval
 from uav_cluster import ClusterSim
 from uav_cluster.config import make_config
 
@@ -150,23 +153,37 @@ def view(path: Path, episodes: int, seed: int = 0) -> dict[str, float]:
     }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("models", nargs="+", type=Path)
     parser.add_argument("--episodes", type=int, default=20)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     th.set_num_threads(1)
-    print(
-        "| model | UAV-states | own-move spread (median) | others' spread (median) | signal to noise (median) | "
-        "agreement with the actor | reward share of r_i in i's target |"
-    )
-    print("|---|---|---|---|---|---|---|")
+    rows = []
     for path in args.models:
-        v = view(path, args.episodes)
-        print(
-            f"| {path} | {v['states']:.0f} | {v['own']:.3f} | {v['others']:.3f} | {v['snr']:.2f} | {v['agreement']:.2f} | "
-            f"{v['share']:.3f} |"
-        )
+        spec = json.loads((path.parent / "spec.json").read_text())
+        rows.append({"algo": spec["algo"], "label": spec["label"], "seed": spec["seed"], **view(path, args.episodes)})
+    lines = [
+        "| algorithm | task | seeds | UAV-states | own-move spread | a teammate's spread | signal to noise | "
+        "agreement with the actor | reward share of r_i in i's target |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault((row["algo"], row["label"]), []).append(row)
+    for (algo, label), group in groups.items():
+        cells = []
+        for key, digits in (("own", 3), ("others", 3), ("snr", 2), ("agreement", 2), ("share", 3)):
+            interval = t_interval(r[key] for r in group)
+            cells.append(
+                f"{interval.mean:.{digits}f}"
+                + ("" if np.isnan(interval.low) else f" [{interval.low:.{digits}f}, {interval.high:.{digits}f}]")
+            )
+        states = sum(r["states"] for r in group)
+        lines.append(f"| {algo} | {label} | {len(group)} | {states:.0f} | " + " | ".join(cells) + " |")
+    text = "\n".join(lines)
+    print(text)
+    return text
 
 
 if __name__ == "__main__":

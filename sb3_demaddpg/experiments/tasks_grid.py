@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import optuna
+from optuna.distributions import IntDistribution
 from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 
@@ -64,6 +65,7 @@ EVAL_INTERVAL = 5_000
 EVAL_EPISODES = 100
 N_UAVS = 8
 MAX_TRAINING_RUNS = 80
+MAX_CANDIDATES = 100
 
 _SETS: dict[str, Any] = {"share_parameters": True, "policy_kwargs": {"set_encoder": "deepsets", "critic_encoder": "set"}}
 _JOINT: dict[str, dict[str, Any]] = {
@@ -90,7 +92,7 @@ CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
 }
 """Each learner's tuning candidates (hyperparameters over the runner's defaults): the same number for each."""
 
-TUNED: dict[str, str] = {"demaddpg": "defaults", "maddpg": "defaults", "ppo": "defaults"}
+TUNED: dict[str, str] = {"demaddpg": "sets,tf1", "maddpg": "sets,tf1", "ppo": "defaults"}
 """Each learner's best candidate in the committed tuning studies (``results/tasks_learning/tune``), as the grid ran it."""
 
 
@@ -184,20 +186,27 @@ def tune(out: Path, workers: int, budget: int = BUDGET, verbose: int = 1) -> dic
         study = optuna.create_study(
             study_name=f"{algo}-{TUNING_TASK}", storage=storage_of(out, algo), load_if_exists=True, direction="maximize"
         )
-        recorded = {t.params["candidate"] for t in study.get_trials(states=[TrialState.COMPLETE])}
-        names = list(CANDIDATES[algo])
-        for name in names:
+        recorded = {t.user_attrs["candidate"] for t in study.get_trials(states=[TrialState.COMPLETE])}
+        for index, name in enumerate(CANDIDATES[algo]):
             if name in recorded:
                 continue
             spec = next(s for s in specs if s.algo == algo and s.label == tuning_label(name))
             value, last = trial_score(spec.run_dir(out / "runs"))
-            study.enqueue_trial({"candidate": name})
-            trial = study.ask()
-            trial.suggest_categorical("candidate", names)
-            for key in ("success_rate", "mean_steps_to_connect", "wall_time_s"):
-                trial.set_user_attr(key, last.get(key))
-            study.tell(trial, value)
-        best[algo] = study.best_trial.params["candidate"]
+            attrs = {
+                "candidate": name,
+                **{key: last.get(key) for key in ("success_rate", "mean_steps_to_connect", "wall_time_s")},
+            }
+            # The parameter is the candidate's place in CANDIDATES: a fixed range, so that candidates added later
+            # keep the study's distribution (Optuna refuses a categorical whose choices change)
+            study.add_trial(
+                optuna.trial.create_trial(
+                    params={"candidate": index},
+                    distributions={"candidate": IntDistribution(0, MAX_CANDIDATES - 1)},
+                    value=value,
+                    user_attrs=attrs,
+                )
+            )
+        best[algo] = study.best_trial.user_attrs["candidate"]
     return best
 
 
@@ -212,7 +221,7 @@ def best_candidates(out: Path) -> dict[str, str]:
             trials = []
         if len(trials) < len(CANDIDATES[algo]):
             raise RuntimeError(f"the tuning of {algo} under {out} is not finished: run the tune stage first")
-        best[algo] = study.best_trial.params["candidate"]
+        best[algo] = study.best_trial.user_attrs["candidate"]
     return best
 
 

@@ -423,7 +423,7 @@ def tuning_table(out: Path) -> str:
             continue
         best = study.best_trial.number
         for trial in trials:
-            name = trial.params["candidate"]
+            name = trial.user_attrs["candidate"]
             changes = ", ".join(f"{k}={v}" for k, v in tasks_grid.CANDIDATES[algo].get(name, {}).items()) or "-"
             mark = " (chosen)" if trial.number == best else ""
             steps = trial.user_attrs.get("mean_steps_to_connect")
