@@ -98,8 +98,8 @@ TUNED: dict[str, str] = {"demaddpg": "sets,tf1", "maddpg": "sets,tf1", "ppo": "d
 
 def tuned_hyperparams(algo: str, task: str) -> dict[str, Any]:
     """
-    The hyperparameters the grid trains ``algo`` with on ``task``: its :data:`TUNED` candidate on the jamming and hold
-    tasks, its defaults on ``UAVCluster-v0``.
+    The hyperparameters the grid trains ``algo`` with on ``task``: its :data:`TUNED` candidate on the tasks with
+    neighbour sensing (jamming, hold, ``v0n``), its defaults on ``UAVCluster-v0``.
 
     :param algo: one of :data:`LEARNERS`
     :param task: a key of :data:`GRID_TASKS`
