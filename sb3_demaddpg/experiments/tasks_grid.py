@@ -66,6 +66,8 @@ EVAL_EPISODES = 100
 N_UAVS = 8
 MAX_TRAINING_RUNS = 80
 MAX_CANDIDATES = 100
+KEEP_BUFFERS = ("hold",)
+"""Tasks whose finished runs keep their replay buffers: ``--hold-budget`` may extend them from where they ended."""
 
 _SETS: dict[str, Any] = {"share_parameters": True, "policy_kwargs": {"set_encoder": "deepsets", "critic_encoder": "set"}}
 _JOINT: dict[str, dict[str, Any]] = {
@@ -269,7 +271,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         for algo, name in tune(args.out, args.workers).items():
             print(f"{algo}: best candidate {name!r} ({CANDIDATES[algo][name]})")
     else:
-        run_grid(specs, args.out / "runs", workers=args.workers, keep_buffer=False, verbose=1)
+        for task in GRID_TASKS:  # task by task; the hold task's replay buffers stay, so that its budget can grow
+            task_specs = [s for s in specs if s.label == task]
+            run_grid(task_specs, args.out / "runs", workers=args.workers, keep_buffer=task in KEEP_BUFFERS, verbose=1)
 
 
 if __name__ == "__main__":
