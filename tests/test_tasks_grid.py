@@ -154,6 +154,7 @@ def test_report_tables_references_and_final_models(tmp_path, monkeypatch):
     monkeypatch.setattr(grid, "EVAL_INTERVAL", 64)
     monkeypatch.setattr(grid, "EVAL_EPISODES", 3)
     monkeypatch.setattr(tasks_report, "RANDOM_SEEDS", (0, 1))
+    monkeypatch.setattr(tasks_report, "CRITIC_EPISODES", 2)
     specs = grid.grid_specs({"demaddpg": "defaults", "ppo": "defaults"}, seeds=(7, 8), budgets={"hold": 128})
     run_grid(specs, tmp_path / "runs", keep_buffer=False)
     generated = tasks_report.main(["--out", str(tmp_path), "--page", str(tmp_path / "page.md")])
@@ -167,6 +168,9 @@ def test_report_tables_references_and_final_models(tmp_path, monkeypatch):
     for (algo, seed), episodes in finals.groupby(["method", "seed"]):
         last = evaluations[(evaluations["algo"] == algo) & (evaluations["seed"] == seed)].sort_values("steps").iloc[-1]
         assert episodes["success"].mean() == last["success_rate"] and len(episodes) == 3
+    critics = pd.read_csv(tmp_path / "critics_view.csv")
+    assert sorted(critics[["method", "seed"]].itertuples(index=False, name=None)) == [("demaddpg", 7), ("demaddpg", 8)]
+    assert (critics["share"] == 1.0).all() and "### The critics' view (2 test episodes per model)" in text
     references = pd.read_csv(tmp_path / "reference_episodes.csv")
     assert sorted(references.groupby(["method", "seed"]).groups) == [
         ("fly_to_navigator", 0), ("planner", 0), ("random", 0), ("random", 1)
@@ -175,9 +179,10 @@ def test_report_tables_references_and_final_models(tmp_path, monkeypatch):
     direct = evaluate_cluster(CentralPlanner(), 3, seed=EVAL_SEED, **{**task_fields("UAVClusterHoldTest-v0"), "n_uavs": 4})
     assert planner["success"].tolist() == direct.success.astype(int).tolist()
     # cached: a second report evaluates nothing again
-    before = (tmp_path / "final_episodes.csv").stat().st_mtime_ns, (tmp_path / "reference_episodes.csv").stat().st_mtime_ns
+    cached = [tmp_path / f"{name}.csv" for name in ("final_episodes", "reference_episodes", "critics_view")]
+    before = [path.stat().st_mtime_ns for path in cached]
     tasks_report.report(tmp_path, tmp_path / "curves.png")
-    after = (tmp_path / "final_episodes.csv").stat().st_mtime_ns, (tmp_path / "reference_episodes.csv").stat().st_mtime_ns
+    after = [path.stat().st_mtime_ns for path in cached]
     assert before == after
 
 

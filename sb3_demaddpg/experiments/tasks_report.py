@@ -3,8 +3,9 @@
 For each task of the grid it evaluates the references on the learners' test episodes (100 from ``EVAL_SEED``, test
 env): the planner (:class:`uav_cluster.CentralPlanner`), ``FlyToNavigator`` and random (5 seeds), one row per episode
 in ``<out>/reference_episodes.csv``. Every finished run's final model is evaluated again on the same episodes, one row
-per episode in ``<out>/final_episodes.csv``, for the optimality gap. Both files are reused when they hold a run or a
-reference already. The page gives, per task and method:
+per episode in ``<out>/final_episodes.csv``, for the optimality gap, and the critics of each DE-MADDPG and MADDPG
+model are read on 20 test episodes (``critics_view``, ``<out>/critics_view.csv``). The files are reused where they
+hold a run or a reference already. The page gives, per task and method:
 
 - final success rate, steps to connect, fraction of steps held, energy (metres flown per UAV), collisions;
 - the optimality gap: mean steps to connect over the episodes both a method and the planner connect, over the
@@ -60,6 +61,9 @@ EPISODE_COLUMNS = (
 )
 """Columns of ``reference_episodes.csv`` and ``final_episodes.csv`` (``method``: the algorithm or reference)."""
 REFERENCES = ("planner", "fly_to_navigator", "random")
+CRITIC_COLUMNS = ("task", "method", "seed", "states", "own", "others", "snr", "agreement", "share")
+"""Columns of ``critics_view.csv`` (:func:`sb3_demaddpg.experiments.critics_view.view`'s figures)."""
+CRITIC_EPISODES = 20
 RANDOM_SEEDS = (0, 1, 2, 3, 4)
 TARGET = 0.95
 TARGET_TASKS = {"jam": "UAVClusterJam-v0", "hold": "UAVClusterHold-v0"}
@@ -97,10 +101,13 @@ def _test_kwargs(task: str) -> dict[str, Any]:
 
 
 def _cached(
-    path: Path, keys: Sequence[tuple[str, str, int]], compute: Callable[[str, str, int], pd.DataFrame]
+    path: Path,
+    keys: Sequence[tuple[str, str, int]],
+    compute: Callable[[str, str, int], pd.DataFrame],
+    columns: Sequence[str] = EPISODE_COLUMNS,
 ) -> pd.DataFrame:
     """The rows of ``path``, with those of every missing (task, method, seed) computed and appended."""
-    frame = pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=list(EPISODE_COLUMNS))
+    frame = pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=list(columns))
     have = set(frame[["task", "method", "seed"]].itertuples(index=False, name=None))
     for key in keys:
         if key not in have:
@@ -154,6 +161,43 @@ def final_episodes(out: Path, runs: Sequence[tuple[RunSpec, Path]]) -> pd.DataFr
 def read_evaluations_of(run_dir: Path) -> pd.DataFrame:
     """One run's ``evaluations.csv``, by env steps."""
     return pd.read_csv(run_dir / "evaluations.csv").sort_values("steps")
+
+
+def critics_frame(out: Path, runs: Sequence[tuple[RunSpec, Path]], episodes: int | None = None) -> pd.DataFrame:
+    """
+    :func:`sb3_demaddpg.experiments.critics_view.view` of every finished DE-MADDPG and MADDPG run (cached in
+    ``critics_view.csv``).
+
+    :param episodes: test episodes per model (default :data:`CRITIC_EPISODES`)
+    """
+    from sb3_demaddpg.experiments import critics_view
+
+    count = CRITIC_EPISODES if episodes is None else episodes
+    by_key = {(spec.label, spec.algo, spec.seed): run_dir for spec, run_dir in runs if spec.algo in ("demaddpg", "maddpg")}
+
+    def compute(task: str, method: str, seed: int) -> pd.DataFrame:
+        figures = critics_view.view(by_key[(task, method, seed)] / "model.zip", count)
+        return pd.DataFrame([{"task": task, "method": method, "seed": seed, **figures}], columns=list(CRITIC_COLUMNS))
+
+    return _cached(out / "critics_view.csv", list(by_key), compute, CRITIC_COLUMNS)
+
+
+def critics_table(frame: pd.DataFrame) -> str:
+    """The critics' view per task and algorithm: means over seeds with 95% t intervals."""
+    lines = [
+        "| task | algorithm | seeds | own-move spread | a teammate's spread | signal to noise | agreement with the actor | "
+        "reward share of r_i in i's target |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    figures = (("own", 2), ("others", 2), ("snr", 2), ("agreement", 2), ("share", 3))
+    for task in [t for t in tasks_grid.GRID_TASKS if (frame["task"] == t).any()]:
+        for algo in ("demaddpg", "maddpg"):
+            group = frame[(frame["task"] == task) & (frame["method"] == algo)]
+            if group.empty:
+                continue
+            cells = [_fmt(t_interval(group[key]), digits) for key, digits in figures]
+            lines.append(f"| {tasks_grid.task_title(task)} | {NAMES[algo]} | {len(group)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def finished_runs(out: Path) -> list[tuple[RunSpec, Path]]:
@@ -474,6 +518,9 @@ def report(out: Path, figure: Path) -> tuple[str, dict[str, list[dict[str, Any]]
         all_rows[task] = rows
         sections.append(f"### {tasks_grid.task_title(task)}\n\n{table(rows)}")
     plot_curves(evaluations, references, figure)
+    critics = critics_frame(out, runs)
+    if len(critics):
+        sections.append(f"### The critics' view ({CRITIC_EPISODES} test episodes per model)\n\n{critics_table(critics)}")
     return "\n\n".join(sections), all_rows
 
 
