@@ -159,6 +159,7 @@ def test_report_tables_references_and_final_models(tmp_path, monkeypatch):
     run_grid(specs, tmp_path / "runs", keep_buffer=False)
     generated = tasks_report.main(["--out", str(tmp_path), "--page", str(tmp_path / "page.md")])
     assert "## Targets" in generated and generated in (tmp_path / "page.md").read_text()
+    assert "**Status.** The tuning is not finished." in generated  # this grid ran without its tuning stage
     text, rows = tasks_report.report(tmp_path, tmp_path / "curves.png")
     assert (tmp_path / "curves.png").stat().st_size > 0
     assert [r["method"] for r in rows["hold"]] == ["DE-MADDPG", "shared PPO", "planner", "FlyToNavigator", "random"]

@@ -524,6 +524,27 @@ def report(out: Path, figure: Path) -> tuple[str, dict[str, list[dict[str, Any]]
     return "\n\n".join(sections), all_rows
 
 
+def status(out: Path) -> str:
+    """How much of the grid is finished, task by task (the tables hold the finished runs only)."""
+    try:
+        expected = tasks_grid.grid_specs(tasks_grid.best_candidates(out))
+    except RuntimeError:
+        return "**Status.** The tuning is not finished."
+    done = {(spec.label, spec.algo, spec.seed) for spec, _ in finished_runs(out)}
+    counts = []
+    for task in tasks_grid.GRID_TASKS:
+        specs = [s for s in expected if s.label == task]
+        finished = sum((s.label, s.algo, s.seed) in done for s in specs)
+        counts.append(f"{tasks_grid.task_title(task)} {finished}/{len(specs)}")
+    total = sum((s.label, s.algo, s.seed) in done for s in expected)
+    if total == len(expected):
+        return f"**Status.** All {total} runs of the grid are finished."
+    return (
+        f"**Status.** {total} of the grid's {len(expected)} runs are finished ({', '.join(counts)}); the tables and "
+        "targets hold those only. The grid's command resumes the rest."
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("results/tasks_learning"))
@@ -538,8 +559,9 @@ def main(argv: Sequence[str] | None = None) -> str:
         if (path := args.out / "any_n" / task / "summary.json").is_file()
     }
     generated = (
-        f"## Targets\n\n{targets(rows, any_n)}\n\n## Tuning on {TARGET_TASKS[tasks_grid.TUNING_TASK]}, seed "
-        f"{tasks_grid.TUNING_SEED}\n\n{tuning_table(args.out)}\n\n## Results per task\n\n{text}"
+        f"{status(args.out)}\n\n## Targets\n\n{targets(rows, any_n)}\n\n"
+        f"## Tuning on {TARGET_TASKS[tasks_grid.TUNING_TASK]}, seed {tasks_grid.TUNING_SEED}\n\n"
+        f"{tuning_table(args.out)}\n\n## Results per task\n\n{text}"
     )
     (args.out / "tables.md").write_text(generated + "\n")
     if args.page is not None:
