@@ -138,7 +138,10 @@ def main() -> None:
         success = t_interval(e[n][0] for e in evaluations)
         steps = t_interval(e[n][1] for e in evaluations)
         fly_success, fly_steps = reference[n]
-        summary[n] = {"success": success.mean, "success_low": success.low, "steps": steps.mean, "seeds": success.n}
+        summary[n] = {  # null where undefined (one seed's interval, a mean over no successful episode)
+            key: (None if np.isnan(value) else value)
+            for key, value in (("success", success.mean), ("success_low", success.low), ("steps", steps.mean))
+        } | {"seeds": success.n}
         print(
             f"| {n} | {success.mean:.3f} [{success.low:.3f}, {success.high:.3f}] | {steps.mean:.1f} | "
             f"{fly_success:.3f} | {fly_steps:.1f} |"
