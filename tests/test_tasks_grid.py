@@ -357,3 +357,23 @@ def test_tuned_candidates_are_the_committed_studies_winners():
         assert grid.tuned_hyperparams(algo, "v0") == {}
     with pytest.raises(ValueError, match="task must be one of"):
         grid.tuned_hyperparams("demaddpg", "jamming")
+
+
+def test_critics_view_table_over_seeds(tmp_path):
+    from sb3_demaddpg import make_cluster_vec_env
+    from sb3_demaddpg.experiments import critics_view
+
+    fields = {**task_fields("UAVClusterJam-v0"), "n_uavs": 4}
+    paths = []
+    for algo, seed in ((DEMADDPG, 0), (DEMADDPG, 1), (MADDPG, 0)):
+        folder = tmp_path / algo.__name__ / f"seed{seed}"
+        folder.mkdir(parents=True)
+        algo("MlpPolicy", make_cluster_vec_env(2, seed=seed, **fields), seed=seed).save(folder / "model.zip")
+        spec = {"algo": algo.__name__.lower(), "label": "jam", "seed": seed, "env_kwargs": fields}
+        (folder / "spec.json").write_text(json.dumps(spec))
+        paths.append(str(folder / "model.zip"))
+    text = critics_view.main([*paths, "--episodes", "2"])
+    rows = text.splitlines()[2:]
+    assert [row.split(" | ")[:3] for row in rows] == [["| demaddpg", "jam", "2"], ["| maddpg", "jam", "1"]]
+    single = critics_view.view(tmp_path / "MADDPG" / "seed0" / "model.zip", 2)
+    assert f"| {single['snr']:.2f} |" in rows[1] and 0.0 < single["share"] < 1.0  # the team reward holds more than r_i
