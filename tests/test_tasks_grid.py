@@ -208,7 +208,7 @@ def test_learner_rows_steps_to_target_and_gap():
         }
     )
     (row,) = tasks_report.learner_rows("jam", pd.DataFrame(rows), finals, planner)
-    assert row["to_target"].startswith("2/3: 7500 [")  # seeds 1 and 2 reach 0.95 at 5,000 and 10,000 env steps
+    assert row["to_target"].startswith("2/3: 7,500 [")  # seeds 1 and 2 reach 0.95 at 5,000 and 10,000 env steps
     assert row["success"].startswith("0.717 [")  # final rates 0.9, 0.95, 0.3
     assert row["gap"] == "1.50"  # episode 0 only: 15 / 10, from the one seed with a final evaluation
     assert row["wall_to_target"].startswith("15 [")

@@ -211,11 +211,13 @@ def finished_runs(out: Path) -> list[tuple[RunSpec, Path]]:
 
 
 def _fmt(interval: Interval, digits: int) -> str:
+    """``mean [low, high]``, thousands separated where ``digits`` is 0; ``-`` for no value."""
     if math.isnan(interval.mean):
         return "-"
+    spec = ",.0f" if digits == 0 else f".{digits}f"
     if math.isnan(interval.low):
-        return f"{interval.mean:.{digits}f}"
-    return f"{interval.mean:.{digits}f} [{interval.low:.{digits}f}, {interval.high:.{digits}f}]"
+        return f"{interval.mean:{spec}}"
+    return f"{interval.mean:{spec}} [{interval.low:{spec}}, {interval.high:{spec}}]"
 
 
 def _gap(method: pd.DataFrame, planner: pd.DataFrame) -> float:
@@ -306,7 +308,9 @@ def reference_rows(task: str, references: pd.DataFrame) -> list[dict[str, Any]]:
                 "held": f"{frame['held_fraction'].mean():.2f}",
                 "energy": f"{frame['distance_flown'].mean():.1f}",
                 "collisions": _fmt(wilson_interval(frame["collided"] > 0), 2),
-                "gap": "1" if method == "planner" else f"{_gap(frame[frame['seed'] == frame['seed'].min()], planner):.2f}",
+                "gap": "1"
+                if method == "planner"
+                else _fmt(t_interval([_gap(frame[frame["seed"] == frame["seed"].min()], planner)]), 2),
                 "to_target": "-",
                 "wall_to_target": "-",
                 "wall": "-",
