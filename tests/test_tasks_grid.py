@@ -185,6 +185,11 @@ def test_report_tables_references_and_final_models(tmp_path, monkeypatch):
     tasks_report.report(tmp_path, tmp_path / "curves.png")
     after = [path.stat().st_mtime_ns for path in cached]
     assert before == after
+    # a finished run without its model (models are not committed) and not cached yet: a clear error
+    (tmp_path / "final_episodes.csv").unlink()
+    (tmp_path / "runs" / "ppo" / "hold" / "n4" / "seed8" / "model.zip").unlink()
+    with pytest.raises(FileNotFoundError, match=r"seed8/model.zip is missing"):
+        tasks_report.report(tmp_path, tmp_path / "curves.png")
 
 
 def test_learner_rows_steps_to_target_and_gap():

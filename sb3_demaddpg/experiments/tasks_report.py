@@ -144,7 +144,7 @@ def final_episodes(out: Path, runs: Sequence[tuple[RunSpec, Path]]) -> pd.DataFr
     def compute(task: str, method: str, seed: int) -> pd.DataFrame:
         spec, run_dir = by_key[(task, method, seed)]
         adapter = get_algorithm(spec.algo)
-        model = adapter.load_model(run_dir / "model.zip", None, spec.hyperparams)
+        model = adapter.load_model(_model_of(run_dir), None, spec.hyperparams)
         policy = adapter.predictor(model, spec.n_uavs)
         result = evaluate_cluster(policy, spec.eval_episodes, seed=EVAL_SEED, deterministic=True, **spec.test_env_kwargs)
         last = read_evaluations_of(run_dir).iloc[-1]
@@ -156,6 +156,17 @@ def final_episodes(out: Path, runs: Sequence[tuple[RunSpec, Path]]) -> pd.DataFr
         return episode_rows(task, method, seed, result)
 
     return _cached(out / "final_episodes.csv", list(by_key), compute)
+
+
+def _model_of(run_dir: Path) -> Path:
+    """A finished run's ``model.zip``; a clear error where it is not there (models are not committed)."""
+    path = run_dir / "model.zip"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{path} is missing and the report has not cached this run's figures yet: restore the model, or delete "
+            f"{run_dir} and run the grid's command again to train it"
+        )
+    return path
 
 
 def read_evaluations_of(run_dir: Path) -> pd.DataFrame:
@@ -176,7 +187,7 @@ def critics_frame(out: Path, runs: Sequence[tuple[RunSpec, Path]], episodes: int
     by_key = {(spec.label, spec.algo, spec.seed): run_dir for spec, run_dir in runs if spec.algo in ("demaddpg", "maddpg")}
 
     def compute(task: str, method: str, seed: int) -> pd.DataFrame:
-        figures = critics_view.view(by_key[(task, method, seed)] / "model.zip", count)
+        figures = critics_view.view(_model_of(by_key[(task, method, seed)]), count)
         return pd.DataFrame([{"task": task, "method": method, "seed": seed, **figures}], columns=list(CRITIC_COLUMNS))
 
     return _cached(out / "critics_view.csv", list(by_key), compute, CRITIC_COLUMNS)
