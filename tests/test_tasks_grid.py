@@ -382,3 +382,14 @@ def test_critics_view_table_over_seeds(tmp_path):
     assert [row.split(" | ")[:3] for row in rows] == [["| demaddpg", "jam", "2"], ["| maddpg", "jam", "1"]]
     single = critics_view.view(tmp_path / "MADDPG" / "seed0" / "model.zip", 2)
     assert f"| {single['snr']:.2f} |" in rows[1] and 0.0 < single["share"] < 1.0  # the team reward holds more than r_i
+
+
+def test_shared_ppo_runs_on_the_hold_task_and_counts_its_episodes(tmp_path):
+    # Lost UAVs have empty infos under black_death_v3; the runner's episode records must go on
+    env = {**task_fields("UAVClusterHold-v0"), "n_uavs": 4, "loss_window": [1, 2], "max_steps": 16}
+    spec = RunSpec("ppo", seed=0, budget=96, eval_interval=48, hyperparams=FAST_PPO, env_kwargs=env, n_envs=2, eval_episodes=2)
+    result = run(spec, tmp_path)
+    assert result.status == "trained" and result.steps == 96
+    episodes = pd.read_csv(result.run_dir / "episodes.csv")
+    assert len(episodes) == 6 and (episodes["length"] == 16).all()  # 96 env steps: 48 per cluster, 16-step episodes
+    assert np.isfinite(episodes["team_return"]).all()

@@ -94,13 +94,18 @@ class PerAgentEpisodeTracker(EpisodeTracker):
 
     def update(self, infos: list[dict[str, Any]], dones: np.ndarray) -> list[EpisodeRecord]:
         n = self.n_uavs
-        local = np.array([info["local_reward"] for info in infos]).reshape(self.n_envs, n)
-        global_reward = np.array([infos[c * n]["global_reward"] for c in range(self.n_envs)])
+        # A lost UAV (SuperSuit's black_death_v3) has an empty info: its local reward is 0, and the cluster's global
+        # reward and success are read from a UAV still in the episode
+        local = np.array([info.get("local_reward", 0.0) for info in infos]).reshape(self.n_envs, n)
+        shared = [
+            next((info for info in infos[c * n : (c + 1) * n] if "global_reward" in info), {}) for c in range(self.n_envs)
+        ]
+        global_reward = np.array([info.get("global_reward", 0.0) for info in shared])
         self._returns += global_reward + local.sum(axis=1)
         self._lengths += 1
         records = []
         for c in np.flatnonzero(np.asarray(dones).reshape(self.n_envs, n)[:, 0]):
-            success = bool(infos[c * n].get("is_success"))
+            success = bool(shared[c].get("is_success"))
             records.append(EpisodeRecord(int(c), int(self._lengths[c]), float(self._returns[c]), success))
             self._returns[c], self._lengths[c] = 0.0, 0
         return records
@@ -335,6 +340,28 @@ class _SuperSuitVecEnv(VecEnv):
         return [False] * self.num_envs
 
 
+def _black_death(parallel_env: ParallelEnv) -> ParallelEnv:
+    """
+    SuperSuit's ``black_death_v3`` with the episode's end fixed: it ends when the wrapped env's ``agents`` is empty.
+
+    ``black_death_v3`` (SuperSuit 3.11) ends an episode only in a step in which every agent still in it is both
+    terminated and truncated, so an episode that ends by truncation, or by termination alone, never ends for it, and
+    the next step goes to a finished env.
+    """
+    from supersuit.multiagent_wrappers.black_death import black_death_par
+
+    class BlackDeath(black_death_par):
+        def step(self, actions: dict[str, Any]) -> tuple[dict[str, Any], ...]:
+            obs, rewards, _, _, infos = super().step(actions)
+            done = not self.env.agents  # PettingZoo's end of an episode: nobody left
+            dones = dict.fromkeys(self.agents, done)
+            if done:
+                self.agents.clear()
+            return obs, rewards, dones, dict(dones), infos
+
+    return BlackDeath(parallel_env)
+
+
 def shared_policy_vec_env(parallel_env: ParallelEnv, n_envs: int, seed: int, black_death: bool = False) -> VecEnv:
     """
     ``n_envs`` copies of a PettingZoo ``ParallelEnv`` as one SB3 VecEnv with one entry per agent, through SuperSuit,
@@ -344,12 +371,13 @@ def shared_policy_vec_env(parallel_env: ParallelEnv, n_envs: int, seed: int, bla
     :param n_envs: Copies
     :param seed: Copy c starts from seed ``seed + c``
     :param black_death: Agents leave before the episode ends: SuperSuit's ``black_death_v3`` keeps a departed agent's
-        entry, with zero observations and rewards, until the others finish
+        entry, with zero observations and rewards, until the others finish (with the end of an episode fixed:
+        :func:`_black_death`)
     """
     import supersuit as ss
 
     if black_death:
-        parallel_env = ss.black_death_v3(parallel_env)
+        parallel_env = _black_death(parallel_env)
     markov = ss.pettingzoo_env_to_vec_env_v1(parallel_env)
     env = _SuperSuitVecEnv(ss.concat_vec_envs_v1(markov, n_envs, num_cpus=0, base_class="gymnasium"))
     # SuperSuit copies one env n_envs times; each copy must get its own seed (seed + c) before the first reset
