@@ -222,16 +222,8 @@ def rollout_track(policy: Predictor, seed: int, **config_kwargs: Any) -> tuple[n
     :param config_kwargs: ClusterConfig fields (``boundary`` is always ``"fail"``)
     :return: the track in the cluster frame, metres, (steps + 1, n, 3), and the last step's info
     """
-    from uav_cluster.gym_env import UAVClusterEnv
-
-    env = UAVClusterEnv(**{**config_kwargs, "boundary": "fail"})
-    obs, info = env.reset(seed=seed)
-    done = False
-    while not done:
-        action, _ = policy.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-    return env.track, info
+    scene = rollout_scene(policy, seed, **config_kwargs)
+    return scene.track, scene.info
 
 
 class EpisodeScene(NamedTuple):
@@ -246,7 +238,8 @@ class EpisodeScene(NamedTuple):
 
 def rollout_scene(policy: Predictor, seed: int, **config_kwargs: Any) -> EpisodeScene:
     """
-    :func:`rollout_track` with what a task adds to the picture: which UAVs are lost, and where the jammer is.
+    One test-env episode (``boundary="fail"``) of a joint-view policy, with what a picture of it needs: the track,
+    which UAVs are in the cluster at each step, where the jammer is, and the links up at the end.
 
     :param policy: anything with SB3's ``predict``, acting deterministically
     :param seed: the episode's seed
