@@ -110,7 +110,12 @@ def tuned_hyperparams(algo: str, task: str) -> dict[str, Any]:
         raise ValueError(f"algo must be one of {sorted(CANDIDATES)}, got {algo!r}")
     if task not in GRID_TASKS:
         raise ValueError(f"task must be one of {sorted(GRID_TASKS)}, got {task!r}")
-    return dict(CANDIDATES[algo][TUNED[algo] if task != "v0" else "defaults"])
+    return dict(CANDIDATES[algo][candidate_of(task, TUNED[algo])])
+
+
+def candidate_of(task: str, chosen: str) -> str:
+    """The candidate the grid runs on ``task``: the tuning's ``chosen`` one, except the defaults on UAVCluster-v0."""
+    return "defaults" if task == "v0" else chosen
 
 
 def task_env_kwargs(task: str) -> dict[str, Any]:
@@ -242,8 +247,7 @@ def grid_specs(
     for task in GRID_TASKS:
         for seed in seeds:
             for algo in learners_of(task):
-                name = best[algo] if task != "v0" else "defaults"
-                specs.append(_spec(algo, task, seed, task, CANDIDATES[algo][name], budgets[task]))
+                specs.append(_spec(algo, task, seed, task, CANDIDATES[algo][candidate_of(task, best[algo])], budgets[task]))
     return specs
 
 
