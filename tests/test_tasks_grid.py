@@ -393,3 +393,61 @@ def test_shared_ppo_runs_on_the_hold_task_and_counts_its_episodes(tmp_path):
     episodes = pd.read_csv(result.run_dir / "episodes.csv")
     assert len(episodes) == 6 and (episodes["length"] == 16).all()  # 96 env steps: 48 per cluster, 16-step episodes
     assert np.isfinite(episodes["team_return"]).all()
+
+
+def test_formation_reads_the_survivors_at_the_end():
+    from sb3_demaddpg.experiments.formation_view import formation
+    from uav_cluster.evaluation import EpisodeScene
+
+    start = np.zeros((4, 3))
+    end = np.array([[3.0, 0, 0], [0, 4.0, 0], [40.0, 0, 0], [1.0, 0, 0]])  # UAV 3 is lost: it counts for nothing
+    links = np.zeros((4, 4), dtype=bool)
+    links[0, 1] = links[1, 0] = True
+    alive = np.array([[True] * 4, [True, True, True, False]])
+    scene = EpisodeScene(np.stack([start, end]), alive, None, links, {})
+    figures = formation(scene)
+    assert figures == {
+        "components": 2.0,
+        "nearest": 5.0,
+        "from_navigator": pytest.approx(47.0 / 3),
+        "moved": pytest.approx(47.0 / 3),
+        "steps": 1.0,
+    }
+    with pytest.raises(ValueError, match="observation='neighbours'"):
+        formation(scene._replace(links=None))
+    with pytest.raises(ValueError, match="at least 2 survivors"):
+        formation(scene._replace(alive=np.array([[True] * 4, [True, False, False, False]])))
+
+
+def test_formation_view_of_a_run_agrees_with_the_evaluation(tmp_path):
+    from sb3_demaddpg.experiments import formation_view
+
+    env = {**task_fields("UAVClusterHold-v0"), "n_uavs": 4, "loss_window": [1, 4], "max_steps": 12}
+    spec = RunSpec("demaddpg", 0, 48, 48, hyperparams=FAST_JOINT, env_kwargs=env, n_envs=4, eval_episodes=3, label="hold")
+    result = run(spec, tmp_path)
+    model = DEMADDPG.load(result.run_dir / "model.zip")
+    evaluation = evaluate_cluster(model, 3, seed=EVAL_SEED, deterministic=True, **spec.test_env_kwargs)
+    scenes = [rollout_scene(model, EVAL_SEED + k, **spec.test_env_kwargs) for k in range(3)]
+    for scene, success, steps in zip(scenes, evaluation.success, evaluation.steps):
+        figures = formation_view.formation(scene)
+        assert figures["steps"] == steps
+        assert (figures["components"] == 1 and steps == 12) == success  # hold: connected at the horizon
+    _, view = formation_view.run_view(result.run_dir, 3)
+    assert view["steps"] == pytest.approx(evaluation.steps.mean())
+    text = formation_view.main([str(result.run_dir), "--episodes", "3"])
+    assert [row.split(" | ")[:3] for row in text.splitlines()[2:]] == [
+        ["| demaddpg", "hold", "1"],
+        ["| fly_to_navigator", "hold", "1"],
+    ]
+    with pytest.raises(SystemExit):
+        formation_view.main([str(result.run_dir), "--episodes", "0"])
+
+
+def test_grid_dry_run_takes_the_tasks_in_the_order_given(capsys):
+    grid.main(["grid", "--dry-run", "--tasks", "v0n", "hold", "--out", str(ROOT / "results" / "tasks_learning")])
+    lines = capsys.readouterr().out.splitlines()
+    labels = [Path(line.split()[0]).parts[-3] for line in lines[:-1]]
+    assert labels == ["v0n"] * len(grid.GRID_SEEDS) + ["hold"] * len(grid.GRID_SEEDS) * len(grid.LEARNERS)
+    assert lines[-1].startswith(f"{len(labels)} runs in this stage")
+    with pytest.raises(SystemExit):
+        grid.main(["grid", "--dry-run", "--tasks", "nope"])

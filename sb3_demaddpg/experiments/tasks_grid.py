@@ -19,7 +19,7 @@ Usage::
 
     python -m sb3_demaddpg.experiments.tasks_grid tune --workers 2 --out results/tasks_learning
     python -m sb3_demaddpg.experiments.tasks_grid grid --workers 2 --out results/tasks_learning
-    python -m sb3_demaddpg.experiments.tasks_grid plan --out results/tasks_learning
+    python -m sb3_demaddpg.experiments.tasks_grid grid --tasks v0 hold --out results/tasks_learning
 
 ``--dry-run`` prints the runs a stage would make. The runs are counted against :data:`MAX_TRAINING_RUNS`.
 """
@@ -258,11 +258,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--hold-budget", type=int, default=BUDGET, help="env steps per run on the hold task")
     parser.add_argument("--dry-run", action="store_true", help="print the runs and stop")
+    parser.add_argument(
+        "--tasks", nargs="+", choices=tuple(GRID_TASKS), default=tuple(GRID_TASKS), help="the grid's tasks, in this order"
+    )
     args = parser.parse_args(argv)
     if args.stage == "tune":
         specs = tuning_specs()
     else:
         specs = grid_specs(best_candidates(args.out), budgets={"hold": args.hold_budget})
+        specs = [spec for task in args.tasks for spec in specs if spec.label == task]
     trained = len(tuning_specs()) + len(grid_specs(dict.fromkeys(LEARNERS, "defaults")))
     if trained > MAX_TRAINING_RUNS:
         raise SystemExit(f"the grid and its tuning make {trained} training runs, more than {MAX_TRAINING_RUNS}")
@@ -275,7 +279,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         for algo, name in tune(args.out, args.workers).items():
             print(f"{algo}: best candidate {name!r} ({CANDIDATES[algo][name]})")
     else:
-        for task in GRID_TASKS:  # task by task; the hold task's replay buffers stay, so that its budget can grow
+        for task in args.tasks:  # task by task; the hold task's replay buffers stay, so that its budget can grow
             task_specs = [s for s in specs if s.label == task]
             run_grid(task_specs, args.out / "runs", workers=args.workers, keep_buffer=task in KEEP_BUFFERS, verbose=1)
 
