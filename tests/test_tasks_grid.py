@@ -451,3 +451,16 @@ def test_grid_dry_run_takes_the_tasks_in_the_order_given(capsys):
     assert lines[-1].startswith(f"{len(labels)} runs in this stage")
     with pytest.raises(SystemExit):
         grid.main(["grid", "--dry-run", "--tasks", "nope"])
+
+
+def test_run_grid_keeps_the_buffers_a_function_of_the_spec_names(tmp_path):
+    from sb3_demaddpg.experiments import run_grid
+
+    env = {"n_uavs": 3, "max_steps": 10}
+    specs = [
+        RunSpec("demaddpg", 0, 40, 40, hyperparams=FAST_JOINT, env_kwargs=env, n_envs=2, eval_episodes=1, label=label)
+        for label in ("hold", "jam")
+    ]
+    results = run_grid(specs, tmp_path, keep_buffer=lambda spec: spec.label == "hold")
+    assert [(r.run_dir / "replay_buffer.pkl").is_file() for r in results] == [True, False]
+    assert all((r.run_dir / "model.zip").is_file() for r in results)

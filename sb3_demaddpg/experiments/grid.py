@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import sys
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
@@ -29,7 +29,7 @@ def run_grid(
     specs: Sequence[RunSpec],
     out_dir: str | Path,
     workers: int = 1,
-    keep_buffer: bool = True,
+    keep_buffer: bool | Callable[[RunSpec], bool] = True,
     checkpoint_interval: int | None = None,
     torch_threads: int | None = 1,
     verbose: int = 0,
@@ -42,7 +42,7 @@ def run_grid(
     :param specs: the runs; no two may share a run folder
     :param out_dir: the experiment's output folder
     :param workers: worker processes (1: in this process)
-    :param keep_buffer: see :func:`run`
+    :param keep_buffer: see :func:`run`; or a function of the spec, for a grid that keeps the buffers of some runs
     :param checkpoint_interval: see :func:`run`
     :param torch_threads: torch threads of each worker
     :param verbose: 1: a line per evaluation and per finished run
@@ -59,8 +59,8 @@ def run_grid(
         if folder in folders:
             raise ValueError(f"two specs share the run folder {folder}: {folders[folder]} and {spec}")
         folders[folder] = spec
+    keeps = [bool(keep_buffer(spec) if callable(keep_buffer) else keep_buffer) for spec in specs]
     kwargs: dict[str, Any] = {
-        "keep_buffer": keep_buffer,
         "checkpoint_interval": checkpoint_interval,
         "torch_threads": torch_threads,
         "verbose": verbose,
@@ -81,7 +81,7 @@ def run_grid(
     if workers == 1:
         for i, spec in enumerate(specs):
             try:
-                report(i, run(spec, out_dir, **kwargs))
+                report(i, run(spec, out_dir, keep_buffer=keeps[i], **kwargs))
             except Exception:
                 failures.append(f"{spec.run_dir(out_dir)}:\n{traceback.format_exc()}")
                 print(failures[-1], file=sys.stderr, flush=True)
@@ -90,7 +90,7 @@ def run_grid(
             workers, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(torch_threads,)
         ) as pool:
             futures: dict[Future[RunResult], int] = {
-                pool.submit(run, spec, out_dir, **kwargs): i for i, spec in enumerate(specs)
+                pool.submit(run, spec, out_dir, keep_buffer=keeps[i], **kwargs): i for i, spec in enumerate(specs)
             }
             for future, i in futures.items():
                 try:

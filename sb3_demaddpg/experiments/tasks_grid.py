@@ -251,6 +251,10 @@ def grid_specs(
     return specs
 
 
+def _keeps_buffer(spec: RunSpec) -> bool:
+    return spec.label in KEEP_BUFFERS
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("stage", choices=("tune", "grid"))
@@ -279,9 +283,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         for algo, name in tune(args.out, args.workers).items():
             print(f"{algo}: best candidate {name!r} ({CANDIDATES[algo][name]})")
     else:
-        for task in args.tasks:  # task by task; the hold task's replay buffers stay, so that its budget can grow
-            task_specs = [s for s in specs if s.label == task]
-            run_grid(task_specs, args.out / "runs", workers=args.workers, keep_buffer=task in KEEP_BUFFERS, verbose=1)
+        # one pool for every task, so that no worker waits at a task's end; the hold task's replay buffers stay, so
+        # that its budget can grow
+        run_grid(specs, args.out / "runs", workers=args.workers, keep_buffer=_keeps_buffer, verbose=1)
 
 
 if __name__ == "__main__":
