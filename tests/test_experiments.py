@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch as th
 from filelock import FileLock
+from scipy import stats
 
 from sb3_demaddpg.experiments import (
     EPISODE_COLUMNS,
@@ -27,7 +28,7 @@ from sb3_demaddpg.experiments import (
 )
 from sb3_demaddpg.experiments.configs import build_hyperparams
 from sb3_demaddpg.experiments.figures import CURVE_COLUMNS, SUMMARY_COLUMNS
-from sb3_demaddpg.experiments.stats import t_interval, t_quantile_975
+from sb3_demaddpg.experiments.stats import t_interval, t_quantile_975, welch_interval
 
 th.set_num_threads(1)
 
@@ -221,6 +222,18 @@ def test_t_interval():
     half = 2.7764 * np.std([0.9, 1.0, 0.95, 0.85, 0.8], ddof=1) / np.sqrt(5)
     assert interval.mean == pytest.approx(0.9) and interval.high - interval.mean == pytest.approx(half, rel=1e-4)
     assert interval.n == 5 and t_interval([1.0, np.nan]).n == 1 and np.isnan(t_interval([1.0]).low)
+
+
+def test_welch_interval():
+    # By hand: a = 1..5 (variance 2.5), b = 0, 0, 3, 9 (variance 18); Welch-Satterthwaite df from the two spreads
+    a, b = [1.0, 2.0, 3.0, 4.0, 5.0, np.nan], [0.0, 0.0, 3.0, 9.0]
+    va, vb = 2.5 / 5, 18.0 / 4
+    df = (va + vb) ** 2 / (va**2 / 4 + vb**2 / 3)
+    interval = welch_interval(a, b)
+    assert interval.mean == pytest.approx(0.0) and interval.n == 4
+    assert interval.high == pytest.approx(-interval.low) == pytest.approx(stats.t.ppf(0.975, df) * np.sqrt(va + vb))
+    assert welch_interval([1.0, 1.0], [0.5, 0.5]) == (0.5, 0.5, 0.5, 2)  # no spread on either side
+    assert np.isnan(welch_interval([1.0], [0.0, 1.0]).low) and welch_interval([], [1.0]).n == 0
 
 
 def test_learn_benchmark_prints_tables(tmp_path, capsys):

@@ -219,6 +219,29 @@ def test_learner_rows_steps_to_target_and_gap():
     assert row["wall_to_target"].startswith("15 [")
 
 
+def test_decomposition_table_gives_de_maddpg_minus_maddpg_with_welch_intervals():
+    from sb3_demaddpg.experiments import tasks_report
+    from sb3_demaddpg.experiments.stats import welch_interval
+
+    curve = {"label": "jam", "steps": 5000, "mean_held_fraction": 0.0, "collision_rate": 0.0, "wall_time_s": 1.0}
+    finals = {"demaddpg": (0.9, 0.95, 1.0), "maddpg": (0.5, 0.7, 0.6)}
+    rows = [
+        {**curve, "algo": algo, "seed": seed, "success_rate": rate, "mean_steps_to_connect": 30.0 + 10 * (algo == "maddpg"),
+         "mean_distance_flown": 100.0 + seed}
+        for algo, rates in finals.items() for seed, rate in enumerate(rates)
+    ]  # fmt: skip
+    empty = pd.DataFrame(columns=["task", "method", "seed", "episode", "success", "connect_steps"])
+    text = tasks_report.decomposition_table(["jam", "hold"], pd.DataFrame(rows), empty, empty)
+    header, _, line = text.splitlines()
+    assert header.startswith("| task | settings | seeds | final success | steps to connect |")
+    success = welch_interval(finals["demaddpg"], finals["maddpg"])
+    assert line.startswith(f"| UAVClusterJam-v0 | sets,tf1 | 3 / 3 | 0.350 [{success.low:.3f}, {success.high:.3f}] | -10.0 ")
+    energy = welch_interval([100.0, 101.0, 102.0], [100.0, 101.0, 102.0])
+    assert f"| - | 0.0 [{energy.low:.1f}, {energy.high:.1f}] | 0.00 [0.00, 0.00] |" in line  # no planner: no gap
+    only_de = pd.DataFrame([r for r in rows if r["algo"] == "demaddpg"])
+    assert tasks_report.decomposition_table(["jam"], only_de, empty, empty) == ""
+
+
 def _collections_segments(figure) -> list[int]:
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 

@@ -1,4 +1,5 @@
-"""Confidence intervals: Student's t-interval over seeds, Wilson's score interval for a success rate over episodes."""
+"""Confidence intervals: Student's t-interval over seeds, Welch's interval for a difference of two methods' means over
+seeds, Wilson's score interval for a success rate over episodes."""
 
 from __future__ import annotations
 
@@ -48,6 +49,29 @@ def t_interval(values: Iterable[float]) -> Interval:
         return Interval(mean, math.nan, math.nan, 1)
     half = t_quantile_975(n - 1) * float(x.std(ddof=1)) / math.sqrt(n)
     return Interval(mean, mean - half, mean + half, n)
+
+
+def welch_interval(first: Iterable[float], second: Iterable[float]) -> Interval:
+    """
+    The difference of two means over independent seeds, ``mean(first) - mean(second)``, with Welch's 95% interval
+    (Student's t with the Welch-Satterthwaite degrees of freedom; the two spreads need not be equal). NaN are left
+    out; with fewer than 2 finite values on a side the bounds are NaN; ``n`` is the smaller side's count.
+
+    :param first: one value per seed
+    :param second: one value per seed of the other method
+    """
+    a, b = (np.asarray(list(v), dtype=float) for v in (first, second))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    n = int(min(a.size, b.size))
+    if n == 0:
+        return Interval(math.nan, math.nan, math.nan, 0)
+    mean = float(a.mean() - b.mean())
+    if n == 1:
+        return Interval(mean, math.nan, math.nan, 1)
+    if a.var() == 0.0 and b.var() == 0.0:
+        return Interval(mean, mean, mean, n)
+    low, high = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    return Interval(mean, float(low), float(high), n)
 
 
 def wilson_interval(successes: Iterable[bool]) -> Interval:

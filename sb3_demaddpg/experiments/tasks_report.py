@@ -41,7 +41,7 @@ from sb3_demaddpg.experiments.algorithms import get_algorithm
 from sb3_demaddpg.experiments.readers import find_runs, read_evaluations
 from sb3_demaddpg.experiments.runner import EVAL_SEED
 from sb3_demaddpg.experiments.spec import RunSpec
-from sb3_demaddpg.experiments.stats import Interval, t_interval, wilson_interval
+from sb3_demaddpg.experiments.stats import Interval, t_interval, welch_interval, wilson_interval
 from uav_cluster import CentralPlanner, FlyToNavigator, RandomController, evaluate_cluster
 from uav_cluster.config import make_config
 from uav_cluster.evaluation import ClusterEvaluation, Predictor, PrivilegedController
@@ -237,34 +237,50 @@ def _gap(method: pd.DataFrame, planner: pd.DataFrame) -> float:
     return steps_ratio(merged["connect_steps"].to_numpy(), merged["success"].to_numpy() > 0, planner_steps)
 
 
+def seed_figures(task: str, algo: str, evaluations: pd.DataFrame, finals: pd.DataFrame, planner: pd.DataFrame) -> pd.DataFrame:
+    """
+    One row per seed of ``algo`` on ``task``: its last evaluation's figures, the gap to the planner on its final
+    model's test episodes, and the env steps and wall time to 0.95 (NaN where it never got there). Empty where the
+    task has no finished run of ``algo``.
+
+    :param task: the grid's task
+    :param algo: the learner
+    :param evaluations: the finished runs' evaluations
+    :param finals: the final models' test episodes
+    :param planner: the planner's test episodes on ``task``
+    """
+    runs = evaluations[(evaluations["label"] == task) & (evaluations["algo"] == algo)]
+    per_seed = []
+    for seed, curve in runs.groupby("seed"):
+        curve = curve.sort_values("steps")
+        last = curve.iloc[-1]
+        episodes = finals[(finals["task"] == task) & (finals["method"] == algo) & (finals["seed"] == seed)]
+        reached = curve[curve["success_rate"] >= TARGET]
+        per_seed.append(
+            {
+                "success": last["success_rate"],
+                "steps": last["mean_steps_to_connect"],
+                "held": last["mean_held_fraction"],
+                "energy": last["mean_distance_flown"],
+                "collisions": last["collision_rate"],
+                "gap": _gap(episodes, planner) if len(episodes) else math.nan,
+                "to_target": reached["steps"].iloc[0] if len(reached) else math.nan,
+                "wall_to_target": reached["wall_time_s"].iloc[0] if len(reached) else math.nan,
+                "budget": last["steps"],
+                "wall": last["wall_time_s"],
+            }
+        )
+    return pd.DataFrame(per_seed)
+
+
 def learner_rows(task: str, evaluations: pd.DataFrame, finals: pd.DataFrame, planner: pd.DataFrame) -> list[dict[str, Any]]:
     """The table rows of the learners on ``task``: one value per seed, then a t-interval over seeds."""
     rows = []
     for algo in tasks_grid.LEARNERS:
-        runs = evaluations[(evaluations["label"] == task) & (evaluations["algo"] == algo)]
-        if runs.empty:
+        seeds = seed_figures(task, algo, evaluations, finals, planner)
+        if seeds.empty:
             continue
-        per_seed = []
-        for seed, curve in runs.groupby("seed"):
-            curve = curve.sort_values("steps")
-            last = curve.iloc[-1]
-            episodes = finals[(finals["task"] == task) & (finals["method"] == algo) & (finals["seed"] == seed)]
-            reached = curve[curve["success_rate"] >= TARGET]
-            per_seed.append(
-                {
-                    "success": last["success_rate"],
-                    "steps": last["mean_steps_to_connect"],
-                    "held": last["mean_held_fraction"],
-                    "energy": last["mean_distance_flown"],
-                    "collisions": last["collision_rate"],
-                    "gap": _gap(episodes, planner) if len(episodes) else math.nan,
-                    "to_target": reached["steps"].iloc[0] if len(reached) else math.nan,
-                    "wall_to_target": reached["wall_time_s"].iloc[0] if len(reached) else math.nan,
-                    "budget": last["steps"],
-                    "wall": last["wall_time_s"],
-                }
-            )
-        seeds = pd.DataFrame(per_seed)
+        episodes = episodes_of(finals, task, algo)
         reached = f"{int(seeds['to_target'].notna().sum())}/{len(seeds)}"
         rows.append(
             {
@@ -283,10 +299,47 @@ def learner_rows(task: str, evaluations: pd.DataFrame, finals: pd.DataFrame, pla
                 "_algo": algo,
                 "_success": float(seeds["success"].mean()),
                 "_success_interval": t_interval(seeds["success"]),
-                "_first_connection": _first_connection(episodes_of(finals, task, algo)),
+                "_first_connection": _first_connection(episodes),
             }
         )
     return rows
+
+
+DECOMPOSITION = (
+    ("success", "final success", 3),
+    ("steps", "steps to connect", 1),
+    ("gap", "gap to planner", 2),
+    ("energy", "energy (m per UAV)", 1),
+    ("collisions", "collisions", 2),
+)
+"""The figures DE-MADDPG and MADDPG are compared on: (key of :func:`seed_figures`, column title, digits)."""
+
+
+def decomposition_table(
+    tasks: Sequence[str], evaluations: pd.DataFrame, finals: pd.DataFrame, references: pd.DataFrame
+) -> str:
+    """
+    DE-MADDPG's figures minus MADDPG's on every task both finished runs of, with Welch's 95% intervals over seeds
+    (both run at the same settings on each task: ``tasks_grid.candidate_of``); empty where no task has both.
+
+    :param tasks: the grid's tasks
+    :param evaluations: the finished runs' evaluations
+    :param finals: the final models' test episodes
+    :param references: the references' test episodes
+    """
+    lines = []
+    for task in tasks:
+        planner = references[(references["task"] == task) & (references["method"] == "planner")]
+        de, ma = (seed_figures(task, algo, evaluations, finals, planner) for algo in ("demaddpg", "maddpg"))
+        if de.empty or ma.empty:
+            continue
+        settings = " / ".join(sorted({tasks_grid.candidate_of(task, tasks_grid.TUNED[a]) for a in ("demaddpg", "maddpg")}))
+        cells = [_fmt(welch_interval(de[key], ma[key]), digits) for key, _, digits in DECOMPOSITION]
+        lines.append(f"| {tasks_grid.task_title(task)} | {settings} | {len(de)} / {len(ma)} | " + " | ".join(cells) + " |")
+    if not lines:
+        return ""
+    header = "| task | settings | seeds | " + " | ".join(title for _, title, _ in DECOMPOSITION) + " |"
+    return "\n".join([header, "|" + "---|" * (3 + len(DECOMPOSITION)), *lines])
 
 
 def episodes_of(frame: pd.DataFrame, task: str, method: str) -> pd.DataFrame:
@@ -532,6 +585,9 @@ def report(out: Path, figure: Path) -> tuple[str, dict[str, list[dict[str, Any]]
         rows = learner_rows(task, evaluations, finals, planner) + reference_rows(task, references)
         all_rows[task] = rows
         sections.append(f"### {tasks_grid.task_title(task)}\n\n{table(rows)}")
+    decomposition = decomposition_table(tasks, evaluations, finals, references)
+    if decomposition:
+        sections.append("### DE-MADDPG minus MADDPG at equal settings (Welch's 95% intervals over seeds)\n\n" + decomposition)
     plot_curves(evaluations, references, figure)
     critics = critics_frame(out, runs)
     if len(critics):
