@@ -487,3 +487,28 @@ def test_run_grid_keeps_the_buffers_a_function_of_the_spec_names(tmp_path):
     results = run_grid(specs, tmp_path, keep_buffer=lambda spec: spec.label == "hold")
     assert [(r.run_dir / "replay_buffer.pkl").is_file() for r in results] == [True, False]
     assert all((r.run_dir / "model.zip").is_file() for r in results)
+
+
+def test_probe_changes_the_grid_settings_on_the_tuning_seed_and_counts_against_the_cap(tmp_path, capsys, monkeypatch):
+    spec = grid.probe_spec("maddpg", "hold", "lr", {"learning_rate": 3e-4})
+    assert spec.hyperparams == {**grid.tuned_hyperparams("maddpg", "hold"), "learning_rate": 3e-4}
+    assert (spec.seed, spec.label, spec.budget) == (grid.TUNING_SEED, "probe-hold-lr", grid.BUDGET)
+    assert spec.env_kwargs == grid.task_env_kwargs("hold")
+    with pytest.raises(ValueError, match="at least one hyperparameter"):
+        grid.probe_spec("maddpg", "hold", "same", {})
+    with pytest.raises(SystemExit):
+        grid.main(["probe", "--algo", "maddpg", "--dry-run", "--out", str(tmp_path)])  # no --task, no --label
+    assert "probe needs --task, --label" in capsys.readouterr().err
+    argv = ["probe", "--algo", "maddpg", "--task", "hold", "--set", "tau=0.01", "--label", "tau", "--out", str(tmp_path)]
+    grid.main([*argv, "--dry-run"])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith(str(tmp_path / "probes" / "maddpg" / "probe-hold-tau" / "n8" / "seed105"))
+    planned = len(grid.tuning_specs()) + len(grid.grid_specs(dict.fromkeys(grid.LEARNERS, "defaults")))
+    assert lines[1] == f"1 runs in this stage; {planned + 1} training runs in the experiment"
+    done = tmp_path / "probes" / "demaddpg" / "probe-hold-x" / "n8" / "seed105"
+    done.mkdir(parents=True)
+    (done / "spec.json").write_text("{}")
+    assert grid.training_runs(tmp_path) == planned + 1
+    monkeypatch.setattr(grid, "MAX_TRAINING_RUNS", planned + 1)
+    with pytest.raises(SystemExit, match=f"would make {planned + 2} training runs"):
+        grid.main([*argv, "--dry-run"])

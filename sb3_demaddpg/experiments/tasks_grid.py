@@ -15,13 +15,19 @@ Two stages, each a resumable call of the experiment runner (rerun the same comma
    defaults on ``UAVCluster-v0`` (whose defaults were tuned there), over :data:`GRID_SEEDS`, which tuning never
    used.
 
+``probe`` is no stage of the grid: one run of a learner's grid settings with hyperparameters changed (``--set``), on
+the tuning seed, under ``<out>/probes/`` (label ``probe-<task>-<label>``), to test a reading of a result. Probes
+choose nothing the grid runs.
+
 Usage::
 
     python -m sb3_demaddpg.experiments.tasks_grid tune --workers 2 --out results/tasks_learning
     python -m sb3_demaddpg.experiments.tasks_grid grid --workers 2 --out results/tasks_learning
     python -m sb3_demaddpg.experiments.tasks_grid grid --tasks v0 hold --out results/tasks_learning
+    python -m sb3_demaddpg.experiments.tasks_grid probe --algo demaddpg --task hold --set gamma=0.99 --label g0.99
 
-``--dry-run`` prints the runs a stage would make. The runs are counted against :data:`MAX_TRAINING_RUNS`.
+``--dry-run`` prints the runs a stage would make. Every training run (tuning, grid, probes, and the any-n runs
+whose ``<out>/any_n/<task>/summary.json`` is there) is counted against :data:`MAX_TRAINING_RUNS`.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 
 from sb3_demaddpg.cluster.callbacks import score_of
+from sb3_demaddpg.experiments.configs import parse_overrides
 from sb3_demaddpg.experiments.files import read_rows
 from sb3_demaddpg.experiments.grid import run_grid
 from sb3_demaddpg.experiments.spec import RunSpec
@@ -255,9 +262,35 @@ def _keeps_buffer(spec: RunSpec) -> bool:
     return spec.label in KEEP_BUFFERS
 
 
+def probe_spec(algo: str, task: str, label: str, overrides: Mapping[str, Any], budget: int = BUDGET) -> RunSpec:
+    """
+    A probe: ``algo``'s grid settings on ``task`` (:func:`tuned_hyperparams`) with ``overrides``, on the tuning seed.
+
+    :param algo: one of :data:`LEARNERS`
+    :param task: a key of :data:`GRID_TASKS`
+    :param label: names the probe (its folder's label is ``probe-<task>-<label>``)
+    :param overrides: hyperparameters over the grid's
+    :param budget: env steps
+    """
+    if not overrides:
+        raise ValueError("a probe needs at least one hyperparameter changed (--set key=value): else it is a grid run")
+    return _spec(algo, task, TUNING_SEED, f"probe-{task}-{label}", {**tuned_hyperparams(algo, task), **overrides}, budget)
+
+
+def training_runs(out: Path) -> int:
+    """
+    The training runs of the whole experiment: the tuning's and the grid's, every probe under ``<out>/probes``, and
+    one per any-n model (``<out>/any_n/<task>/summary.json``).
+
+    :param out: the experiment's folder
+    """
+    planned = len(tuning_specs()) + len(grid_specs(dict.fromkeys(LEARNERS, "defaults")))
+    return planned + len(list(out.glob("probes/*/*/*/*/spec.json"))) + len(list(out.glob("any_n/*/summary.json")))
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("stage", choices=("tune", "grid"))
+    parser.add_argument("stage", choices=("tune", "grid", "probe"))
     parser.add_argument("--out", type=Path, default=Path("results/tasks_learning"))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--hold-budget", type=int, default=BUDGET, help="env steps per run on the hold task")
@@ -265,27 +298,40 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--tasks", nargs="+", choices=tuple(GRID_TASKS), default=tuple(GRID_TASKS), help="the grid's tasks, in this order"
     )
+    parser.add_argument("--algo", choices=LEARNERS, help="probe: the learner")
+    parser.add_argument("--task", choices=tuple(GRID_TASKS), help="probe: the task")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="probe: a hyperparameter")
+    parser.add_argument("--label", help="probe: its name")
     args = parser.parse_args(argv)
     if args.stage == "tune":
         specs = tuning_specs()
-    else:
+    elif args.stage == "grid":
         specs = grid_specs(best_candidates(args.out), budgets={"hold": args.hold_budget})
         specs = [spec for task in args.tasks for spec in specs if spec.label == task]
-    trained = len(tuning_specs()) + len(grid_specs(dict.fromkeys(LEARNERS, "defaults")))
-    if trained > MAX_TRAINING_RUNS:
-        raise SystemExit(f"the grid and its tuning make {trained} training runs, more than {MAX_TRAINING_RUNS}")
+    else:
+        missing = [f"--{name}" for name in ("algo", "task", "label") if getattr(args, name) is None]
+        if missing:
+            parser.error(f"probe needs {', '.join(missing)}")
+        specs = [probe_spec(args.algo, args.task, args.label, parse_overrides(args.set))]
+    trained = training_runs(args.out)
+    new_probes = [s for s in specs if args.stage == "probe" and not (s.run_dir(args.out / "probes") / "spec.json").is_file()]
+    if trained + len(new_probes) > MAX_TRAINING_RUNS:
+        raise SystemExit(f"the experiment would make {trained + len(new_probes)} training runs, more than {MAX_TRAINING_RUNS}")
     if args.dry_run:
+        folder = args.out / ("probes" if args.stage == "probe" else "runs")
         for spec in specs:
-            print(spec.run_dir(args.out / "runs"), spec.budget, json.dumps(spec.hyperparams))
-        print(f"{len(specs)} runs in this stage; {trained} training runs in the tuning and the grid together")
+            print(spec.run_dir(folder), spec.budget, json.dumps(spec.hyperparams))
+        print(f"{len(specs)} runs in this stage; {trained + len(new_probes)} training runs in the experiment")
         return
     if args.stage == "tune":
         for algo, name in tune(args.out, args.workers).items():
             print(f"{algo}: best candidate {name!r} ({CANDIDATES[algo][name]})")
-    else:
+    elif args.stage == "grid":
         # one pool for every task, so that no worker waits at a task's end; the hold task's replay buffers stay, so
         # that its budget can grow
         run_grid(specs, args.out / "runs", workers=args.workers, keep_buffer=_keeps_buffer, verbose=1)
+    else:
+        run_grid(specs, args.out / "probes", workers=1, keep_buffer=False, verbose=1)
 
 
 if __name__ == "__main__":
