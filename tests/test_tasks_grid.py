@@ -405,6 +405,14 @@ def test_critics_view_table_over_seeds(tmp_path):
     assert [row.split(" | ")[:3] for row in rows] == [["| demaddpg", "jam", "2"], ["| maddpg", "jam", "1"]]
     single = critics_view.view(tmp_path / "MADDPG" / "seed0" / "model.zip", 2)
     assert f"| {single['snr']:.2f} |" in rows[1] and 0.0 < single["share"] < 1.0  # the team reward holds more than r_i
+    assert rows[1].endswith("| - | - | - |")  # MADDPG has no decomposition to split
+    # DE-MADDPG's split: with local_weight 0 the global critic alone ranks the moves
+    folder = tmp_path / "DEMADDPG" / "seed0"
+    split = critics_view.view(folder / "model.zip", 2)
+    assert split["own_global"] > 0 and split["own_local"] > 0 and 0.0 <= split["global_best"] <= 1.0
+    DEMADDPG("MlpPolicy", make_cluster_vec_env(2, seed=0, **fields), seed=0, local_weight=0.0).save(folder / "model.zip")
+    alone = critics_view.view(folder / "model.zip", 2)
+    assert alone["own_local"] == 0.0 and alone["global_best"] == 1.0 and alone["own"] == alone["own_global"]
 
 
 def test_shared_ppo_runs_on_the_hold_task_and_counts_its_episodes(tmp_path):

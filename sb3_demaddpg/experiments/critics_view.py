@@ -23,6 +23,13 @@ its 95% t interval; per model they are:
   target reward is what i's critic learns (MADDPG: the team reward, global + sum of locals, or with
   ``reward="individual"`` global + r_i; DE-MADDPG's local critic: r_i itself, 1).
 
+and for DE-MADDPG, which of its two terms ranks UAV i's moves:
+
+- **global part, local part**: the medians of the own-move spread of ``Q_g`` alone and of ``local_weight * Q_i``
+  alone;
+- **the global critic's best**: how often the best own move of the sum is the best move of ``Q_g`` alone (1 where
+  the global critic decides, about 1/6 where its ranking does not count).
+
 Usage::
 
     python -m sb3_demaddpg.experiments.critics_view results/tasks_learning/runs/{demaddpg,maddpg}/jam/n8/seed500/model.zip
@@ -34,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +53,18 @@ from sb3_demaddpg.experiments.runner import EVAL_SEED
 from sb3_demaddpg.experiments.stats import t_interval
 from uav_cluster import ClusterSim
 from uav_cluster.config import make_config
+
+FIGURES = (
+    ("own", 3),
+    ("others", 3),
+    ("snr", 2),
+    ("agreement", 2),
+    ("share", 3),
+    ("own_global", 3),
+    ("own_local", 3),
+    ("global_best", 2),
+)
+"""The figures of :func:`view` in the table's order, with their digits (the last three: DE-MADDPG only)."""
 
 
 def load(path: Path) -> tuple[DEMADDPG | MADDPG, dict[str, Any]]:
@@ -77,14 +97,20 @@ def rollouts(model: DEMADDPG | MADDPG, env_kwargs: dict[str, Any], episodes: int
 
 
 @th.no_grad()
+def own_parts(model: DEMADDPG, obs: th.Tensor, greedy: th.Tensor, alive: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
+    """(batch, n, k) each: DE-MADDPG's two terms of :func:`own_values`, ``Q_g`` and ``local_weight * Q_i``."""
+    view = model._critic_view(obs, greedy, alive)
+    local = model.local_weight * model.local_critic.forward_categories(obs, model.n_actions)
+    return model.global_critic.forward_own_categories(*view), local
+
+
+@th.no_grad()
 def own_values(model: DEMADDPG | MADDPG, obs: th.Tensor, greedy: th.Tensor, alive: th.Tensor | None) -> th.Tensor:
     """(batch, n, k): the value UAV i's actor follows for each of its moves, the others' greedy moves kept."""
-    view = model._critic_view(obs, greedy, alive)
     if isinstance(model, DEMADDPG):
-        return model.global_critic.forward_own_categories(*view) + model.local_weight * model.local_critic.forward_categories(
-            obs, model.n_actions
-        )
-    return model.critic.forward_own_categories(*view)
+        global_part, local_part = own_parts(model, obs, greedy, alive)
+        return global_part + local_part
+    return model.critic.forward_own_categories(*model._critic_view(obs, greedy, alive))
 
 
 @th.no_grad()
@@ -141,8 +167,16 @@ def view(path: Path, episodes: int, seed: int = 0) -> dict[str, float]:
     team = (data["global"][:, None] + data["local"].sum(axis=1, keepdims=True)).repeat(n, axis=1)[alive_np]
     individual = (data["global"][:, None] + data["local"])[alive_np]
     share = 1.0  # DE-MADDPG's local critic learns r_i
+    split = dict.fromkeys(("own_global", "own_local", "global_best"), math.nan)
     if isinstance(model, MADDPG):
         share = float(local.var() / (team if model.reward == "team" else individual).var())
+    else:
+        global_part, local_part = (part.numpy() for part in own_parts(model, obs, greedy, alive))
+        split = {
+            "own_global": float(np.median((global_part.max(-1) - global_part.min(-1))[mask])),
+            "own_local": float(np.median((local_part.max(-1) - local_part.min(-1))[mask])),
+            "global_best": float((own.argmax(-1) == global_part.argmax(-1))[mask].mean()),
+        }
     return {
         "states": float(mask.sum()),
         "own": float(np.median(own_spread)),
@@ -150,6 +184,7 @@ def view(path: Path, episodes: int, seed: int = 0) -> dict[str, float]:
         "snr": float(np.median(own_spread / np.maximum(others_spread, 1e-9))),
         "agreement": float(agreement),
         "share": share,
+        **split,
     }
 
 
@@ -165,16 +200,20 @@ def main(argv: list[str] | None = None) -> str:
         rows.append({"algo": spec["algo"], "label": spec["label"], "seed": spec["seed"], **view(path, args.episodes)})
     lines = [
         "| algorithm | task | seeds | UAV-states | own-move spread | a teammate's spread | signal to noise | "
-        "agreement with the actor | reward share of r_i in i's target |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "agreement with the actor | reward share of r_i in i's target | global part | local part | "
+        "the global critic's best |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for row in rows:
         groups.setdefault((row["algo"], row["label"]), []).append(row)
     for (algo, label), group in groups.items():
         cells = []
-        for key, digits in (("own", 3), ("others", 3), ("snr", 2), ("agreement", 2), ("share", 3)):
+        for key, digits in FIGURES:
             interval = t_interval(r[key] for r in group)
+            if np.isnan(interval.mean):
+                cells.append("-")
+                continue
             cells.append(
                 f"{interval.mean:.{digits}f}"
                 + ("" if np.isnan(interval.low) else f" [{interval.low:.{digits}f}, {interval.high:.{digits}f}]")
