@@ -504,6 +504,9 @@ def test_probe_changes_the_grid_settings_on_the_tuning_seed_and_counts_against_t
     assert spec.env_kwargs == grid.task_env_kwargs("hold")
     with pytest.raises(ValueError, match="at least one hyperparameter"):
         grid.probe_spec("maddpg", "hold", "same", {})
+    with pytest.raises(ValueError, match="must not be one of the grid's seeds"):
+        grid.probe_spec("maddpg", "hold", "lr", {"learning_rate": 3e-4}, seed=grid.GRID_SEEDS[0])
+    assert grid.probe_spec("maddpg", "hold", "lr", {"learning_rate": 3e-4}, seed=7).seed == 7
     with pytest.raises(SystemExit):
         grid.main(["probe", "--algo", "maddpg", "--dry-run", "--out", str(tmp_path)])  # no --task, no --label
     assert "probe needs --task, --label" in capsys.readouterr().err

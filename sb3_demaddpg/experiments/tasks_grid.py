@@ -15,9 +15,9 @@ Two stages, each a resumable call of the experiment runner (rerun the same comma
    defaults on ``UAVCluster-v0`` (whose defaults were tuned there), over :data:`GRID_SEEDS`, which tuning never
    used.
 
-``probe`` is no stage of the grid: one run of a learner's grid settings with hyperparameters changed (``--set``), on
-the tuning seed, under ``<out>/probes/`` (label ``probe-<task>-<label>``), to test a reading of a result. Probes
-choose nothing the grid runs.
+``probe`` is no stage of the grid: runs of a learner's grid settings with hyperparameters changed (``--set``), on the
+tuning seed to test a reading of a result, or on fresh seeds (``--seeds``, never the grid's) to confirm one, under
+``<out>/probes/`` (label ``probe-<task>-<label>``). Probes choose nothing the grid runs.
 
 Usage::
 
@@ -25,6 +25,8 @@ Usage::
     python -m sb3_demaddpg.experiments.tasks_grid grid --workers 2 --out results/tasks_learning
     python -m sb3_demaddpg.experiments.tasks_grid grid --tasks v0 hold --out results/tasks_learning
     python -m sb3_demaddpg.experiments.tasks_grid probe --algo demaddpg --task hold --set gamma=0.99 --label g0.99
+    python -m sb3_demaddpg.experiments.tasks_grid probe --algo demaddpg --task hold --set local_weight=0.1 --label lw0.1 \
+        --seeds 600 601 602
 
 ``--dry-run`` prints the runs a stage would make. Every training run (tuning, grid, probes, and the any-n runs
 whose ``<out>/any_n/<task>/summary.json`` is there) is counted against :data:`MAX_TRAINING_RUNS`.
@@ -262,19 +264,24 @@ def _keeps_buffer(spec: RunSpec) -> bool:
     return spec.label in KEEP_BUFFERS
 
 
-def probe_spec(algo: str, task: str, label: str, overrides: Mapping[str, Any], budget: int = BUDGET) -> RunSpec:
+def probe_spec(
+    algo: str, task: str, label: str, overrides: Mapping[str, Any], seed: int = TUNING_SEED, budget: int = BUDGET
+) -> RunSpec:
     """
-    A probe: ``algo``'s grid settings on ``task`` (:func:`tuned_hyperparams`) with ``overrides``, on the tuning seed.
+    A probe: ``algo``'s grid settings on ``task`` (:func:`tuned_hyperparams`) with ``overrides``.
 
     :param algo: one of :data:`LEARNERS`
     :param task: a key of :data:`GRID_TASKS`
     :param label: names the probe (its folder's label is ``probe-<task>-<label>``)
     :param overrides: hyperparameters over the grid's
+    :param seed: the training seed: the tuning seed to test a reading, others (never the grid's) to confirm one
     :param budget: env steps
     """
     if not overrides:
         raise ValueError("a probe needs at least one hyperparameter changed (--set key=value): else it is a grid run")
-    return _spec(algo, task, TUNING_SEED, f"probe-{task}-{label}", {**tuned_hyperparams(algo, task), **overrides}, budget)
+    if seed in GRID_SEEDS:
+        raise ValueError(f"a probe's seed must not be one of the grid's seeds {GRID_SEEDS}, got {seed}")
+    return _spec(algo, task, seed, f"probe-{task}-{label}", {**tuned_hyperparams(algo, task), **overrides}, budget)
 
 
 def training_runs(out: Path) -> int:
@@ -302,6 +309,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--task", choices=tuple(GRID_TASKS), help="probe: the task")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="probe: a hyperparameter")
     parser.add_argument("--label", help="probe: its name")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[TUNING_SEED], help="probe: training seeds")
     args = parser.parse_args(argv)
     if args.stage == "tune":
         specs = tuning_specs()
@@ -312,7 +320,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         missing = [f"--{name}" for name in ("algo", "task", "label") if getattr(args, name) is None]
         if missing:
             parser.error(f"probe needs {', '.join(missing)}")
-        specs = [probe_spec(args.algo, args.task, args.label, parse_overrides(args.set))]
+        overrides = parse_overrides(args.set)
+        specs = [probe_spec(args.algo, args.task, args.label, overrides, seed) for seed in args.seeds]
     trained = training_runs(args.out)
     new_probes = [s for s in specs if args.stage == "probe" and not (s.run_dir(args.out / "probes") / "spec.json").is_file()]
     if trained + len(new_probes) > MAX_TRAINING_RUNS:
@@ -331,7 +340,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         # that its budget can grow
         run_grid(specs, args.out / "runs", workers=args.workers, keep_buffer=_keeps_buffer, verbose=1)
     else:
-        run_grid(specs, args.out / "probes", workers=1, keep_buffer=False, verbose=1)
+        run_grid(specs, args.out / "probes", workers=args.workers, keep_buffer=False, verbose=1)
 
 
 if __name__ == "__main__":
