@@ -2,6 +2,7 @@
 grid's runs, and the tuning stage's studies, on tiny budgets."""
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -465,9 +466,13 @@ def test_formation_view_of_a_run_agrees_with_the_evaluation(tmp_path):
         assert (figures["components"] == 1 and steps == 12) == success  # hold: connected at the horizon
     _, view = formation_view.run_view(result.run_dir, 3)
     assert view["steps"] == pytest.approx(evaluation.steps.mean())
-    text = formation_view.main([str(result.run_dir), "--episodes", "3"])
+    probe = tmp_path / "probe"  # the same task under another label: one FlyToNavigator row for both
+    shutil.copytree(result.run_dir, probe)
+    (probe / "spec.json").write_text(json.dumps({**spec.to_dict(), "label": "probe-hold-x"}))
+    text = formation_view.main([str(result.run_dir), str(probe), "--episodes", "3"])
     assert [row.split(" | ")[:3] for row in text.splitlines()[2:]] == [
         ["| demaddpg", "hold", "1"],
+        ["| demaddpg", "probe-hold-x", "1"],
         ["| fly_to_navigator", "hold", "1"],
     ]
     with pytest.raises(SystemExit):

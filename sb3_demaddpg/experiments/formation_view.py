@@ -122,12 +122,12 @@ def main(argv: Sequence[str] | None = None) -> str:
         parser.error(f"--episodes must be at least 1, got {args.episodes}")
     th.set_num_threads(1)
     groups: dict[tuple[str, str], list[dict[str, float]]] = {}
-    tasks: dict[str, dict[str, Any]] = {}
+    tasks: dict[str, tuple[str, dict[str, Any]]] = {}  # one FlyToNavigator row per task, under its first run's label
     for run_dir in args.runs:
         spec, figures = run_view(run_dir, args.episodes)
         groups.setdefault((spec.algo, spec.label), []).append(figures)
-        tasks[spec.label] = spec.env_kwargs
-    for label, env_kwargs in tasks.items():
+        tasks.setdefault(json.dumps(spec.test_env_kwargs, sort_keys=True), (spec.label, spec.test_env_kwargs))
+    for label, env_kwargs in tasks.values():
         scripted = FlyToNavigator(action_space(make_config(**env_kwargs)))
         groups[("fly_to_navigator", label)] = [episodes_view(scripted, env_kwargs, args.episodes)]
     text = table(groups)
