@@ -43,6 +43,8 @@ UAVClusterJam-v0: &jam_task
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], qf=[64, 64], local_qf=[64]), set_encoder='deepsets', critic_encoder='set')"
 UAVClusterJamTest-v0: *jam_task
 
+# The hold task takes the jamming task's tuned settings, as the grid of docs/TASKS_RESULTS.md ran them (0.142 test
+# success over 5 seeds). With local_weight: 0.1 a probe reached 0.737 over 3 fresh seeds (note 5 there).
 UAVClusterHold-v0: &hold_task
   <<: *jam_task
 UAVClusterHoldTest-v0: *hold_task
