@@ -24,12 +24,19 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.cluster.callbacks import ClusterEvalCallback, success_score
+from sb3_demaddpg.teams import TEAMS_FILE
 from sb3_demaddpg.zoo import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, ClusterExperimentManager, enjoy_argv, main
 from uav_cluster import UAVClusterEnv, evaluate_cluster
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "zoo_configs"
-YAML_ENTRIES = [(path, env_id) for path in sorted(CONFIGS.rglob("*.yml")) for env_id in yaml.safe_load(path.read_text()) or {}]
+# every algorithm config; the team table (sb3_demaddpg.teams) is none
+YAML_ENTRIES = [
+    (path, env_id)
+    for path in sorted(CONFIGS.rglob("*.yml"))
+    if path != TEAMS_FILE
+    for env_id in yaml.safe_load(path.read_text()) or {}
+]
 # A small, quick task on which an untrained policy already succeeds sometimes (so eval/mean_steps_to_connect exists)
 EASY = {"n_uavs": 3, "comm_range": 60.0, "max_steps": 50}
 EASY_ARGS = ["--env-kwargs", "n_uavs:3", "comm_range:60.0", "max_steps:50"]
