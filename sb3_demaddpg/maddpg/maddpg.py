@@ -20,7 +20,7 @@ else:  # pragma: no cover
 
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
 
-RewardMode = Literal["team", "individual"]
+RewardMode = Literal["team", "individual", "own"]
 
 
 class MADDPG(MultiAgentOffPolicyAlgorithm):
@@ -32,8 +32,10 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
 
     :param policy: The policy model to use (``"MlpPolicy"``)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param reward: What critic i learns: ``"team"`` (the env's team total, the paper's common reward) or
-        ``"individual"`` (``info["local_rewards"][i] + info["global_reward"]``)
+    :param reward: What critic i learns: ``"team"`` (the env's team total, the paper's common reward),
+        ``"individual"`` (``info["local_rewards"][i] + info["global_reward"]``) or ``"own"`` (agent i's own reward
+        alone, ``info["local_rewards"][i]``, with no global term: openai/maddpg's, for games where agents or teams
+        play against each other)
     :param kwargs: The shared hyperparameters of ``MultiAgentOffPolicyAlgorithm``
     """
 
@@ -50,8 +52,8 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         _init_setup_model: bool = True,
         **kwargs: Unpack[MultiAgentKwargs],
     ):
-        if reward not in ("team", "individual"):
-            raise ValueError(f"reward must be 'team' or 'individual', got {reward!r}")
+        if reward not in ("team", "individual", "own"):
+            raise ValueError(f"reward must be 'team', 'individual' or 'own', got {reward!r}")
         super().__init__(policy, env, **kwargs)
         self.reward = reward
         if _init_setup_model:
@@ -59,11 +61,11 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
 
     @property
     def requires_decomposed_rewards(self) -> bool:
-        return self.reward == "individual"
+        return self.reward != "team"
 
     def _policy_specific_kwargs(self) -> dict[str, Any]:
-        # A shared critic on individual rewards must know whose reward it predicts
-        return {**super()._policy_specific_kwargs(), "critic_agent_id": self.reward == "individual"}
+        # A shared critic on per-agent rewards must know whose reward it predicts
+        return {**super()._policy_specific_kwargs(), "critic_agent_id": self.reward != "team"}
 
     def _create_aliases(self) -> None:
         super()._create_aliases()
@@ -109,8 +111,10 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
             not_done = not_done * data.next_alive  # (batch, n): done_i = 1 in the transition agent i leaves in
         if self.reward == "team":
             rewards = data.rewards.expand(-1, n)  # (batch, n): every critic learns the team reward
-        else:
+        elif self.reward == "individual":
             rewards = data.local_rewards + data.global_rewards  # (batch, n): r_i = local_i + global
+        else:
+            rewards = data.local_rewards  # (batch, n): agent i's own reward, no global term
 
         with th.no_grad():
             # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions
