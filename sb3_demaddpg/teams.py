@@ -40,13 +40,10 @@ def resolve_teams(agents: Sequence[str], table: Mapping[str, Sequence[str]]) -> 
     for team, members in table.items():
         if isinstance(members, str) or not members:
             raise ValueError(f"team {team!r} must list its members (agent names or patterns), got {members!r}")
-        matched: list[str] = []
         for member in members:
-            hits = [agent for agent in agents if fnmatchcase(agent, member)]
-            if not hits:
+            if not any(fnmatchcase(agent, member) for agent in agents):
                 raise ValueError(f"team {team!r}: {member!r} matches none of the agents {list(agents)}")
-            matched.extend(hit for hit in hits if hit not in matched)
-        teams[team] = [agent for agent in agents if agent in matched]
+        teams[team] = [agent for agent in agents if any(fnmatchcase(agent, member) for member in members)]
         for agent in teams[team]:
             owners[agent].append(team)
     left_out = [agent for agent, owned in owners.items() if not owned]
