@@ -5,6 +5,7 @@ from sb3_demaddpg.cluster import ClusterEvalCallback, ClusterVecEnv, make_cluste
 from sb3_demaddpg.demaddpg import DEMADDPG
 from sb3_demaddpg.maddpg import MADDPG
 from sb3_demaddpg.pettingzoo_env import PettingZooJointEnv
+from sb3_demaddpg.pettingzoo_ids import pettingzoo_id, register_mpe2_ids, register_pettingzoo_id
 from sb3_demaddpg.version import __version__
 
 __all__ = [
@@ -15,4 +16,8 @@ __all__ = [
     "PettingZooJointEnv",
     "__version__",
     "make_cluster_vec_env",
+    "pettingzoo_id",
+    "register_pettingzoo_id",
 ]
+
+register_mpe2_ids()  # PettingZoo/mpe2-<scenario>-v0 (mpe2 is imported when one is made)

@@ -3,8 +3,8 @@ Teams of agents for the joint view: which agents cooperate and which play agains
 
 A team table maps each team's name to its members, agent names or shell-style patterns (:func:`fnmatch.fnmatchcase`,
 so ``"adversary_*"`` takes any number of adversaries). :func:`resolve_teams` applies a table to a scenario's agents and
-checks that every agent is in exactly one team. ``zoo_configs/teams.yml`` holds the table of every MPE2 scenario
-(:func:`scenario_teams`); a user names the teams of any other env the same way::
+checks that every agent is in exactly one team. The package's ``teams.yml`` holds the table of every MPE2 scenario
+(:func:`scenario_teams`; the zoo configs' MPE2 entries repeat it); a user names the teams of any other env the same way::
 
     from sb3_demaddpg.teams import resolve_teams
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import yaml
 
-TEAMS_FILE = Path(__file__).resolve().parent.parent / "zoo_configs" / "teams.yml"
+TEAMS_FILE = Path(__file__).resolve().parent / "teams.yml"
 """The team table of every MPE2 scenario, by its module name (``simple_tag_v4``)."""
 
 

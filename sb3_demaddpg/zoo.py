@@ -17,6 +17,10 @@ rl-zoo3's own ``train`` / ``enjoy`` entry points, so every rl-zoo3 flag works. W
   evaluation's metrics as user attributes. Trials are seeded with ``--seed`` (rl-zoo3 leaves them unseeded), so the
   trials of a sweep, and two algorithms' sweeps, differ by their hyperparameters only.
 
+PettingZoo envs run in the joint view by id: ``--env PettingZoo/<module, "-" for ".">-v0``
+(:mod:`sb3_demaddpg.pettingzoo_ids`), e.g. ``PettingZoo/mpe2-simple_tag_v4-v0``, with ``teams`` / ``opponents`` / the
+``parallel_env`` keywords in ``env_kwargs``; ``zoo_configs/mpe2/`` has an entry per MPE2 scenario.
+
 For every env:
 
 - ``--env-kwargs`` are merged into the YAML's ``env_kwargs`` (rl-zoo3 replaces them); ``enjoy`` gets the merged ones.
@@ -58,6 +62,7 @@ from sb3_demaddpg.cluster.vec_env import ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.common.policies import check_joint_spaces
 from sb3_demaddpg.experiments.algorithms import joint_algorithms
 from sb3_demaddpg.experiments.configs import eval_config_string, parse_schedule
+from sb3_demaddpg.pettingzoo_ids import register_pettingzoo_id
 from uav_cluster.gym_env import UAVClusterEnv
 
 ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = joint_algorithms()  # the experiments' registry: demaddpg, maddpg
@@ -529,6 +534,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(USAGE, file=sys.stderr)
         raise SystemExit(f"unknown command {command!r}; choose one of {', '.join(COMMANDS)}")
     register()
+    env_parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    env_parser.add_argument("--env", default=None)
+    env_id = env_parser.parse_known_args(rest)[0].env
+    if env_id is not None:
+        register_pettingzoo_id(env_id)  # PettingZoo/<module, "-" for ".">-v0 of any PettingZoo env module
     prog = f"sb3-demaddpg {command}"
     if command == "train":
         import rl_zoo3.train

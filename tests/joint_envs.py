@@ -143,3 +143,47 @@ def fresh_process_json(script: str, *args: str) -> Any:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     out = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, check=True, env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+MIXED_OBS_DIMS = (2, 4, 3)
+MIXED_MOVES = (3, 5, 2)
+MIXED_BOX_DIMS = (2, 1, 3)
+
+
+class Mixed(ParallelEnv):
+    """Three agents of different observation sizes and action spaces; random observations, rewards from the actions."""
+
+    metadata: dict[str, Any] = {"name": "mixed"}
+
+    def __init__(self, continuous: bool = False, max_steps: int = 8, names: tuple[str, ...] = ("a", "b", "c")):
+        self.possible_agents = list(names)
+        self.agents: list[str] = []
+        self.continuous = continuous
+        self.max_steps = max_steps
+        self.rng = np.random.default_rng(0)
+        self.t = 0
+
+    def observation_space(self, agent):
+        return spaces.Box(-1.0, 1.0, (MIXED_OBS_DIMS[self.possible_agents.index(agent)],), np.float32)
+
+    def action_space(self, agent):
+        i = self.possible_agents.index(agent)
+        return spaces.Box(-1.0, 1.0, (MIXED_BOX_DIMS[i],), np.float32) if self.continuous else spaces.Discrete(MIXED_MOVES[i])
+
+    def _obs(self):
+        return {
+            agent: self.rng.uniform(-1, 1, self.observation_space(agent).shape).astype(np.float32) for agent in self.agents
+        }
+
+    def reset(self, seed=None, options=None):
+        self.rng = np.random.default_rng(seed)
+        self.agents, self.t = list(self.possible_agents), 0
+        return self._obs(), {agent: {} for agent in self.agents}
+
+    def step(self, actions):
+        for agent, action in actions.items():
+            assert self.action_space(agent).contains(np.asarray(action, dtype=np.float32) if self.continuous else action)
+        self.t += 1
+        rewards = {agent: float(np.sum(actions[agent])) for agent in self.agents}
+        done = dict.fromkeys(self.agents, self.t >= self.max_steps)
+        return self._obs(), rewards, dict.fromkeys(self.agents, False), done, {agent: {} for agent in self.agents}

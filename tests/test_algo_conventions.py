@@ -245,7 +245,7 @@ BOX_OBS = spaces.Box(-1, 1, (3, 2), np.float32)
     [
         (spaces.Box(-1, 1, (6,), np.float32), spaces.MultiDiscrete([5] * 3), "observation_space"),
         (BOX_OBS, spaces.Discrete(5), "action_space"),
-        (BOX_OBS, spaces.MultiDiscrete([5, 5, 4]), "action_space"),
+        (BOX_OBS, spaces.MultiDiscrete([5, 1, 4]), "action_space"),  # an agent with one move has no choice
         (BOX_OBS, spaces.MultiDiscrete([5] * 4), "action_space"),
         (BOX_OBS, spaces.Box(-1, 1, (4, 2), np.float32), "action_space"),
         (BOX_OBS, spaces.Box(-1, 1, (6,), np.float32), "action_space"),

@@ -251,19 +251,13 @@ def test_maddpg_team_vs_individual_targets():
     assert any(not th.allclose(a, b) for a, b in zip(team, indiv))
 
 
-def test_maddpg_own_reward_has_no_global_term():
-    batch = _fixed_batch(MADDPG("MlpPolicy", make_gather_vec_env(1, discrete=False), **FAST))
-    own, individual = (
-        MADDPG("MlpPolicy", make_gather_vec_env(1, discrete=False), reward=reward, **FAST) for reward in ("own", "individual")
-    )
-    individual.policy.load_state_dict(copy.deepcopy(own.policy.state_dict()))
-    no_global = batch._replace(global_rewards=th.zeros_like(batch.global_rewards))
-    th.testing.assert_close(own._critic_loss(batch), individual._critic_loss(no_global))  # y_i = r_i + gamma Q'_i
-    assert not th.allclose(own._critic_loss(batch), individual._critic_loss(batch))
-    assert own.requires_decomposed_rewards
-    shared = MADDPG("MlpPolicy", make_gather_vec_env(1), reward="own", share_parameters=True, **FAST)
+def test_maddpg_individual_rewards_need_the_decomposition_and_agent_ids():
+    individual = MADDPG("MlpPolicy", make_gather_vec_env(1), reward="individual", **FAST)
+    assert individual.requires_decomposed_rewards
+    assert not MADDPG("MlpPolicy", make_gather_vec_env(1), **FAST).requires_decomposed_rewards
+    shared = MADDPG("MlpPolicy", make_gather_vec_env(1), reward="individual", share_parameters=True, **FAST)
     assert shared.critic.agent_id  # one shared critic on per-agent rewards knows whose reward it predicts
-    with pytest.raises(ValueError, match="reward must be 'team', 'individual' or 'own', got 'mine'"):
+    with pytest.raises(ValueError, match="reward must be 'team' or 'individual', got 'mine'"):
         MADDPG("MlpPolicy", make_gather_vec_env(1), reward="mine")
 
 

@@ -52,14 +52,17 @@ def test_uav_parallel_env_gives_the_uav_env_transitions(action_mode):
             done = terminated or truncated
 
 
-def test_default_decomposition_is_the_agents_rewards_and_their_mean():
+def test_default_decomposition_is_the_team_mean_and_each_agent_remainder():
     env = PettingZooJointEnv(uav_cluster.parallel_env(**SMALL))
     env.reset(seed=0)
     _, reward, _, _, info = env.step(env.action_space.sample())
     agent_rewards = np.array([agent_info["local_reward"] + agent_info["global_reward"] for agent_info in info["agent_infos"]])
-    np.testing.assert_allclose(info["local_rewards"], agent_rewards)
+    np.testing.assert_allclose(info["agent_rewards"], agent_rewards)
+    assert info["team_rewards"].tolist() == pytest.approx([agent_rewards.mean()])
     assert info["global_reward"] == pytest.approx(agent_rewards.mean())
-    assert reward == pytest.approx(agent_rewards.mean() + agent_rewards.sum())
+    np.testing.assert_allclose(info["local_rewards"], agent_rewards - agent_rewards.mean())
+    # The team's reward once, plus what each agent gets beyond it
+    assert reward == pytest.approx(agent_rewards.mean() + (agent_rewards - agent_rewards.mean()).sum())
 
 
 @pytest.mark.parametrize("continuous_actions", [False, True])
@@ -140,14 +143,15 @@ def test_agents_that_leave_become_zero_rows_with_reward_zero():
     assert info["alive"].tolist() == [True, True, True] and (obs == 1.0).all()
     steps = [env.step(np.zeros(3, dtype=np.int64)) for _ in range(4)]
     (o1, r1, *_), (o2, r2, t2, u2, i2), (o3, r3, t3, u3, i3), (o4, _, t4, u4, i4) = steps
-    assert (o1 == 1.0).all() and r1 == pytest.approx(3.0 + 1.0)  # sum of local + their mean
+    assert (o1 == 1.0).all() and r1 == pytest.approx(1.0)  # the team's mean reward, each local reward 0
     # Step 2: b leaves with its reward of that step, and its row is zeros from this observation on
-    assert i2["local_rewards"].tolist() == [1.0, 5.0, 1.0] and i2["alive"].tolist() == [True, False, True]
+    assert i2["agent_rewards"].tolist() == [1.0, 5.0, 1.0] and i2["alive"].tolist() == [True, False, True]
+    np.testing.assert_allclose(i2["local_rewards"], np.array([1.0, 5.0, 1.0]) - 7.0 / 3.0)
     assert o2[1].tolist() == [0.0, 0.0] and o2[0].tolist() == [2.0, 2.0] and not (t2 or u2)
-    assert r2 == pytest.approx(7.0 + 7.0 / 3.0)
-    # Step 3: its reward is 0, its action is not sent (the env asserts it)
-    assert i3["local_rewards"].tolist() == [1.0, 0.0, 1.0] and o3[1].tolist() == [0.0, 0.0] and not (t3 or u3)
-    assert r3 == pytest.approx(2.0 + 2.0 / 3.0)  # the default global reward: the mean over all agents, 0 for b
+    assert r2 == pytest.approx(7.0 / 3.0)
+    # Step 3: its reward is 0, its action is not sent (the env asserts it); the team's mean is over a and c
+    assert i3["agent_rewards"].tolist() == [1.0, 0.0, 1.0] and o3[1].tolist() == [0.0, 0.0] and not (t3 or u3)
+    assert i3["team_rewards"].tolist() == [1.0] and i3["local_rewards"].tolist() == [0.0, 0.0, 0.0] and r3 == 1.0
     # Step 4: the last agents are truncated together; their final rows are kept
     assert u4 and not t4 and i4["alive"].tolist() == [True, False, True] and o4[2].tolist() == [4.0, 4.0]
     with pytest.raises(RuntimeError, match="call reset"):
@@ -182,12 +186,11 @@ def test_the_uav_hold_task_loses_agents_in_the_joint_view():
     assert lost == 3
 
 
-def test_clear_errors_for_agents_that_differ():
-    with pytest.raises(ValueError, match=r"agent 'b'.*observation space"):
-        PettingZooJointEnv(_Heterogeneous(differ="obs"))
-    with pytest.raises(ValueError, match=r"agent 'b'.*action space"):
-        PettingZooJointEnv(_Heterogeneous(differ="action"))
-    env = PettingZooJointEnv(_Heterogeneous())
+def test_agents_that_differ_are_padded_and_a_wrong_action_shape_is_refused():
+    env = PettingZooJointEnv(_Heterogeneous(differ="obs"))
+    assert env.observation_space.shape == (2, 3) and env.observation_dims == (2, 3)
+    env = PettingZooJointEnv(_Heterogeneous(differ="action"))
+    assert env.action_space == spaces.MultiDiscrete([3, 4])
     env.reset(seed=0)
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros(3, dtype=np.int64))

@@ -22,7 +22,7 @@ from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, make_cluster_vec_env
+from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, PettingZooJointEnv, make_cluster_vec_env
 from sb3_demaddpg.cluster.callbacks import ClusterEvalCallback, success_score
 from sb3_demaddpg.teams import TEAMS_FILE
 from sb3_demaddpg.zoo import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, ClusterExperimentManager, enjoy_argv, main
@@ -30,13 +30,7 @@ from uav_cluster import UAVClusterEnv, evaluate_cluster
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "zoo_configs"
-# every algorithm config; the team table (sb3_demaddpg.teams) is none
-YAML_ENTRIES = [
-    (path, env_id)
-    for path in sorted(CONFIGS.rglob("*.yml"))
-    if path != TEAMS_FILE
-    for env_id in yaml.safe_load(path.read_text()) or {}
-]
+YAML_ENTRIES = [(path, env_id) for path in sorted(CONFIGS.rglob("*.yml")) for env_id in yaml.safe_load(path.read_text()) or {}]
 # A small, quick task on which an untrained policy already succeeds sometimes (so eval/mean_steps_to_connect exists)
 EASY = {"n_uavs": 3, "comm_range": 60.0, "max_steps": 50}
 EASY_ARGS = ["--env-kwargs", "n_uavs:3", "comm_range:60.0", "max_steps:50"]
@@ -135,14 +129,48 @@ def test_every_yaml_entry_builds_its_model(path: Path, env_id: str, tmp_path: Pa
     assert type(model) is ALGOS[algo]
     entry = yaml.safe_load(path.read_text())[env_id]
     assert model.n_envs == entry["n_envs"] and manager.n_timesteps == entry["n_timesteps"]
+    assert set(saved) == set(entry)
+    if env_id.startswith("PettingZoo/"):  # the joint view of the MPE2 scenario, with the entry's teams
+        joint = model.env.envs[0].unwrapped
+        assert isinstance(joint, PettingZooJointEnv)
+        assert list(joint.team_names) == list(entry["env_kwargs"]["teams"]) == model.team_names
+        return
     assert isinstance(model.env.unwrapped, ClusterVecEnv)
     assert model.env.unwrapped.config.n_uavs == entry["env_kwargs"]["n_uavs"]
-    assert set(saved) == set(entry)
+
+
+def test_mpe2_entries_carry_the_shipped_team_tables() -> None:
+    tables = yaml.safe_load(TEAMS_FILE.read_text())
+    for algo in ("maddpg", "demaddpg"):
+        entries = yaml.safe_load((CONFIGS / "mpe2" / f"{algo}.yml").read_text())
+        assert sorted(entries) == sorted(f"PettingZoo/mpe2-{scenario}-v0" for scenario in tables)
+        for scenario, table in tables.items():
+            assert entries[f"PettingZoo/mpe2-{scenario}-v0"]["env_kwargs"]["teams"] == table
+
+
+@pytest.mark.parametrize("algo", ["demaddpg", "maddpg"])
+def test_train_and_enjoy_a_pettingzoo_id(algo: str, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    logs, env_id = tmp_path / "logs", "PettingZoo/mpe2-simple_tag_v4-v0"
+    main(
+        [
+            "train", "--algo", algo, "--env", env_id, "--conf-file", str(CONFIGS / "mpe2" / f"{algo}.yml"),
+            "-n", "400", "--seed", "0", "--num-threads", "1", "-f", str(logs), "--verbose", "0",
+            "-params", "learning_starts:100", "batch_size:32", "n_envs:2",
+        ]
+    )  # fmt: skip
+    run = logs / algo / "PettingZoo-mpe2-simple_tag_v4-v0_1"
+    model = ALGOS[algo].load(run / "PettingZoo-mpe2-simple_tag_v4-v0.zip", buffer_size=1)
+    assert model.agent_names == ["adversary_0", "adversary_1", "adversary_2", "agent_0"]
+    assert model.team_names == ["adversaries", "agents"] and model.observation_space.shape == (4, 16)
+    capsys.readouterr()
+    main(["enjoy", "--algo", algo, "--env", env_id, "-f", str(logs), "--exp-id", "1", "--no-render", "-n", "60",
+          "--num-threads", "1"])  # fmt: skip
+    assert "Atari Episode" not in capsys.readouterr().out
 
 
 def test_the_two_algorithms_share_their_keys() -> None:
     only = {"demaddpg": {"local_weight", "local_critic", "joint_actions"}, "maddpg": {"reward"}}
-    for folder in (CONFIGS, CONFIGS / "paper"):
+    for folder in (CONFIGS, CONFIGS / "paper", CONFIGS / "mpe2"):
         de = yaml.safe_load((folder / "demaddpg.yml").read_text())
         ma = yaml.safe_load((folder / "maddpg.yml").read_text())
         assert de.keys() == ma.keys()

@@ -10,6 +10,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 LOCAL_REWARDS_KEY = "local_rewards"
 GLOBAL_REWARD_KEY = "global_reward"
+TEAM_REWARDS_KEY = "team_rewards"
 ALIVE_KEY = "alive"
 
 
@@ -22,7 +23,7 @@ class MultiAgentReplayBufferSamples(NamedTuple):
     dones: th.Tensor  # (batch, 1); 0 where the episode was only truncated (timeout)
     rewards: th.Tensor  # (batch, 1) team reward (the env's scalar)
     local_rewards: th.Tensor  # (batch, n_agents)
-    global_rewards: th.Tensor  # (batch, 1)
+    global_rewards: th.Tensor  # (batch, n_teams): each team's global reward; (batch, 1) with one team
     alive: th.Tensor | None = None  # (batch, n_agents) 1.0 where agent i is in the episode at s; None: agents never leave
     next_alive: th.Tensor | None = None  # (batch, n_agents) the same at s'
 
@@ -48,9 +49,12 @@ def alive_from_infos(infos: list[dict[str, Any]], n_agents: int) -> np.ndarray:
 
 
 def action_dim_per_agent(action_space: spaces.Space) -> int:
-    """Width of one agent's action row in the buffer: k (one-hot) for ``MultiDiscrete([k] * n)``, act_dim for a Box."""
+    """
+    Width of one agent's action row in the buffer: the largest k (one-hot, padded with zeros for agents with fewer
+    moves) for ``MultiDiscrete(nvec)``, act_dim for a Box.
+    """
     if isinstance(action_space, spaces.MultiDiscrete):
-        return int(action_space.nvec.flat[0])
+        return int(np.max(action_space.nvec))
     if isinstance(action_space, spaces.Box):
         return int(action_space.shape[-1])
     raise ValueError(f"Unsupported action space {action_space}")
@@ -77,6 +81,10 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     :param require_decomposed_rewards: Refuse transitions whose infos lack ``local_rewards`` / ``global_reward``
         (``ValueError``); when False, missing decompositions are stored as zeros (the team reward is always stored)
     :param agents_leave: Store the alive masks at s and s' with each transition and sample them
+    :param n_teams: Teams of agents, each with its global reward: with more than one, ``info["team_rewards"]``
+        (n_teams,) is stored and sampled as ``global_rewards`` (batch, n_teams)
+    :param observation_dims: Agents padded to one observation width: agent i's real entries are its first
+        ``observation_dims[i]``; the rest are stored as zeros, whatever the env wrote. None: no padding
     """
 
     local_rewards: np.ndarray
@@ -93,6 +101,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         handle_timeout_termination: bool = True,
         require_decomposed_rewards: bool = True,
         agents_leave: bool = False,
+        n_teams: int = 1,
+        observation_dims: list[int] | None = None,
     ):
         if optimize_memory_usage:
             raise ValueError("MultiAgentReplayBuffer does not support optimize_memory_usage=True")
@@ -116,7 +126,10 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self.actions = np.zeros((*shape, self.n_agents, self.agent_action_dim), dtype=np.float32)
         self.rewards = np.zeros(shape, dtype=np.float32)
         self.local_rewards = np.zeros((*shape, self.n_agents), dtype=np.float32)
-        self.global_rewards = np.zeros(shape, dtype=np.float32)
+        if not isinstance(n_teams, int) or n_teams < 1:
+            raise ValueError(f"n_teams must be an int >= 1, got {n_teams!r}")
+        self.n_teams = n_teams
+        self.global_rewards = np.zeros(shape if n_teams == 1 else (*shape, n_teams), dtype=np.float32)
         self.dones = np.zeros(shape, dtype=np.float32)
         self.timeouts = np.zeros(shape, dtype=np.float32)
         self.agents_leave = agents_leave
@@ -125,6 +138,14 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             self.alive = np.zeros((*shape, self.n_agents), dtype=np.float32)
             self.next_alive = np.zeros((*shape, self.n_agents), dtype=np.float32)
         self._obs_alive: np.ndarray | None = None
+        self.observation_dims = None if observation_dims is None else [int(d) for d in observation_dims]
+        #: (n_agents, obs_dim) float32, 0. on padded entries; None without padding
+        self._obs_mask: np.ndarray | None = None
+        if self.observation_dims is not None:
+            if len(self.observation_dims) != self.n_agents:
+                raise ValueError(f"observation_dims must have {self.n_agents} entries, got {observation_dims!r}")
+            width = self.obs_shape[-1]
+            self._obs_mask = (np.arange(width) < np.array(self.observation_dims)[:, None]).astype(np.float32)
 
     _STORAGE = (
         "observations",
@@ -153,6 +174,9 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     def __setstate__(self, state: dict[str, Any]) -> None:
         state.setdefault("agents_leave", False)
         state.setdefault("_obs_alive", None)
+        state.setdefault("observation_dims", None)
+        state.setdefault("_obs_mask", None)
+        state.setdefault("n_teams", 1)
         if not state["full"]:
             rows = state["buffer_size"]
             for name in self._storage(state):
@@ -181,6 +205,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         expected = (self.n_envs, self.n_agents, self.agent_action_dim)
         if action.shape != expected:
             raise ValueError(f"MultiAgentReplayBuffer.add: action of shape {action.shape}, expected {expected}")
+        if self._obs_mask is not None:  # a padded entry is zero
+            obs, next_obs = obs * self._obs_mask, next_obs * self._obs_mask
         self.observations[self.pos] = obs
         self.next_observations[self.pos] = next_obs
         self.actions[self.pos] = action
@@ -216,11 +242,22 @@ class MultiAgentReplayBuffer(ReplayBuffer):
 
     def _decomposed_rewards(self, infos: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
         local = np.zeros((self.n_envs, self.n_agents), dtype=np.float32)
-        glob = np.zeros(self.n_envs, dtype=np.float32)
+        glob = np.zeros(self.global_rewards.shape[1:], dtype=np.float32)
+        global_key = GLOBAL_REWARD_KEY if self.n_teams == 1 else TEAM_REWARDS_KEY
         for i, info in enumerate(infos):
-            if LOCAL_REWARDS_KEY in info and GLOBAL_REWARD_KEY in info:
+            if LOCAL_REWARDS_KEY in info and global_key in info:
                 local[i] = info[LOCAL_REWARDS_KEY]
-                glob[i] = info[GLOBAL_REWARD_KEY]
+                if self.n_teams > 1 and np.shape(info[global_key]) != (self.n_teams,):
+                    raise ValueError(
+                        f"env {i}'s info[{global_key!r}] has shape {np.shape(info[global_key])}, expected ({self.n_teams},)"
+                    )
+                glob[i] = info[global_key]
+            elif self.require_decomposed_rewards and self.n_teams > 1:
+                raise ValueError(
+                    f"The env's step infos lack the decomposed rewards of its {self.n_teams} teams: "
+                    f"info[{LOCAL_REWARDS_KEY!r}] (shape (n_agents,)) and info[{TEAM_REWARDS_KEY!r}] (shape (n_teams,)) are "
+                    f"required by this algorithm; got keys {sorted(info)}"
+                )
             elif self.require_decomposed_rewards:
                 raise ValueError(
                     f"The env's step infos lack the decomposed rewards: info[{LOCAL_REWARDS_KEY!r}] (shape (n_agents,)) and "
@@ -248,7 +285,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             dones.reshape(-1, 1),
             self.rewards[batch_inds, env_inds].reshape(-1, 1),
             self.local_rewards[batch_inds, env_inds],
-            self.global_rewards[batch_inds, env_inds].reshape(-1, 1),
+            self.global_rewards[batch_inds, env_inds].reshape(-1, self.n_teams),
         )
         if self.agents_leave:
             data += (self.alive[batch_inds, env_inds], self.next_alive[batch_inds, env_inds])
@@ -276,7 +313,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             dones.view(-1, 1),
             take(self.rewards).view(-1, 1),
             take(self.local_rewards),
-            take(self.global_rewards).view(-1, 1),
+            take(self.global_rewards).view(-1, self.n_teams),
         )
         if self.agents_leave:
             data += (take(self.alive), take(self.next_alive))

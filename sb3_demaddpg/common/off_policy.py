@@ -19,13 +19,13 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import open_path
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, safe_mean, update_learning_rate
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
 
 from sb3_demaddpg.common.buffers import ALIVE_KEY, MultiAgentReplayBuffer, alive_from_infos
 from sb3_demaddpg.common.charts import chart_actions, declared_action_chart
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
-from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, check_joint_spaces
+from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, agent_dims, check_joint_spaces, padding_masks
 from sb3_demaddpg.common.sets import SetLayout
 from sb3_demaddpg.common.utils import check_range, declared_episode_flags, env_declaration
 
@@ -225,6 +225,12 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             layout = env_declaration(self.env, "observation_layout")
             if layout is not None:
                 self.policy_kwargs = {**self.policy_kwargs, "observation_layout": _layout_dict(layout)}
+        for name in ("observation_dims", "action_dims"):
+            if self.env is not None and name not in self.policy_kwargs:
+                # Agents of different sizes, padded to one width: the env says each agent's real size
+                dims = env_declaration(self.env, name)
+                if dims is not None:
+                    self.policy_kwargs = {**self.policy_kwargs, name: [int(d) for d in dims]}
         self.critic_learning_rate = critic_learning_rate
         self.exploration_noise = exploration_noise
         self.gumbel_temperature = gumbel_temperature
@@ -234,6 +240,11 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.max_grad_norm = max_grad_norm
         self.share_parameters = share_parameters
         self.agents_leave = agents_leave
+        #: Each agent's team index, the teams' names and the agents' names, as the env declares them
+        #: (``PettingZooJointEnv``'s ``agent_teams``, ``team_names``, ``possible_agents``); None: one team, no names
+        self.agent_teams: list[int] | None = None
+        self.team_names: list[str] | None = None
+        self.agent_names: list[str] | None = None
         #: (n_envs, n_agents) bool: the agents in the episode at ``_last_obs`` (where agents leave)
         self._last_alive: np.ndarray | None = None
 
@@ -252,10 +263,31 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         check_joint_spaces(self.observation_space, self.action_space)
         _check_vec_normalize(self._vec_normalize_env)
         self.n_agents = int(self.observation_space.shape[0])  # type: ignore[index]
+        self._setup_teams()
         self.discrete = isinstance(self.action_space, spaces.MultiDiscrete)
+        observation_dims, action_dims = agent_dims(
+            self.observation_space,  # type: ignore[arg-type]
+            self.action_space,
+            self.policy_kwargs.get("observation_dims"),
+            self.policy_kwargs.get("action_dims"),
+        )
+        #: Agents of different sizes: (n_agents, act_dim) bool, False on agent i's padded action entries (Box), or
+        #: each agent's number of moves (n_agents,) (MultiDiscrete); None where every agent has the same
+        self._action_padding: np.ndarray | None = None
         if self.discrete:
-            self.n_actions = int(self.action_space.nvec.flat[0])  # type: ignore[attr-defined]
+            nvec = np.asarray(self.action_space.nvec)  # type: ignore[attr-defined]
+            self.n_actions = int(nvec.max())  # the one-hot width; agent i has nvec[i] moves
             check_range("exploration_noise", self.exploration_noise, 0.0, 1.0)
+            if action_dims is not None:
+                self._action_padding = nvec.astype(np.int64)
+        elif action_dims is not None:
+            _, mask = padding_masks(None, action_dims, 1, int(self.action_space.shape[-1]))  # type: ignore[index]
+            assert mask is not None
+            self._action_padding = mask.numpy()
+        if observation_dims is not None:
+            self.replay_buffer_kwargs["observation_dims"] = list(observation_dims)
+        if self.n_teams > 1:
+            self.replay_buffer_kwargs["n_teams"] = self.n_teams
         self._check_action_noise(self.action_noise)
         if self.agents_leave is None:
             self.agents_leave = bool(env_declaration(self.env, "agents_can_leave") or False)
@@ -273,6 +305,58 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.actor = self.policy.actor
         self.actor_target = self.policy.actor_target
 
+    def _setup_teams(self) -> None:
+        """
+        The agents' teams and names: as loaded, else as the env declares them; ``ValueError`` for a declaration that
+        does not fit the spaces.
+        """
+        if self.agent_teams is not None:
+            self._check_same_agents(self.env)
+        else:
+            declared = env_declaration(self.env, "agent_teams")
+            self.agent_teams = None if declared is None else [int(team) for team in np.asarray(declared).reshape(-1)]
+            names = env_declaration(self.env, "team_names")
+            self.team_names = None if names is None else [str(name) for name in names]
+            agents = env_declaration(self.env, "possible_agents")
+            self.agent_names = None if agents is None else [str(agent) for agent in agents]
+        teams = [0] * self.n_agents if self.agent_teams is None else self.agent_teams
+        n_teams = max(teams) + 1
+        if len(teams) != self.n_agents or min(teams) < 0 or sorted(set(teams)) != list(range(n_teams)):
+            raise ValueError(
+                f"agent_teams must give each of the {self.n_agents} agents a team index, the teams numbered 0, 1, ... "
+                f"with no gap, got {self.agent_teams}"
+            )
+        if self.team_names is not None and len(self.team_names) != n_teams:
+            raise ValueError(f"team_names must name the {n_teams} teams of agent_teams {teams}, got {self.team_names}")
+        self.n_teams = n_teams
+        #: (n_agents,) int64 on the device: each agent's team
+        self._agent_teams_t = th.as_tensor(teams, dtype=th.int64, device=self.device)
+
+    def _check_same_agents(self, env: VecEnv | None) -> None:
+        """``ValueError`` where ``env`` declares other agents or teams than the model's (a model loaded onto another
+        scenario whose padded spaces happen to match)."""
+        agents = env_declaration(env, "possible_agents")
+        if agents is not None and self.agent_names is not None and [str(a) for a in agents] != self.agent_names:
+            raise ValueError(f"this model's agents are {self.agent_names}; the env's are {list(agents)}")
+        teams = env_declaration(env, "agent_teams")
+        if teams is not None and self.agent_teams is not None and [int(t) for t in np.asarray(teams)] != self.agent_teams:
+            names = env_declaration(env, "team_names")
+            raise ValueError(
+                f"this model's agents are in the teams {self.agent_teams} ({self.team_names}); the env's in "
+                f"{np.asarray(teams).tolist()} ({None if names is None else list(names)})"
+            )
+
+    def _for_each_agent(self, team_values: th.Tensor) -> th.Tensor:
+        """
+        Each agent's value of its team: (batch, n_teams) -> (batch, n_agents); with one team (batch, 1) as it is,
+        which broadcasts over the agents.
+        """
+        return team_values if self.n_teams == 1 else team_values[:, self._agent_teams_t]
+
+    def _team_totals(self, local_rewards: th.Tensor, team_rewards: th.Tensor) -> th.Tensor:
+        """Each team's total reward, its global reward plus its agents' local ones: (batch, n_teams)."""
+        return team_rewards.index_add(1, self._agent_teams_t, local_rewards)
+
     def _check_action_noise(self, action_noise: ActionNoise | None) -> None:
         if action_noise is None:
             return
@@ -289,6 +373,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(env, force_reset)
+        self._check_same_agents(self.env)
         _check_vec_normalize(self._vec_normalize_env, self.policy.any_n)
 
     def _setup_learn(
@@ -333,6 +418,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             "_ep_flagged",
             "_episode_flags",
             "_watch_leaving",
+            "_agent_teams_t",
         ]
 
     @classmethod
@@ -369,12 +455,14 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         # Agents that have left (agents_leave): action 0 / the centre of the box, ignored by the env, stored as zeros
         departed = None if not self.agents_leave or self._last_alive is None else ~self._last_alive
         if self.discrete:
+            # Agent i's random move is uniform over its own nvec[i] moves where agents differ
+            high = self.n_actions if self._action_padding is None else self._action_padding
             if warmup:
-                action = np.random.randint(0, self.n_actions, size=(n_envs, n))
+                action = np.random.randint(0, high, size=(n_envs, n))
             else:
                 action = self._greedy_actions().reshape(n_envs, n)
                 explore = np.random.rand(n_envs, n) < self.exploration_noise
-                action = np.where(explore, np.random.randint(0, self.n_actions, size=(n_envs, n)), action)
+                action = np.where(explore, np.random.randint(0, high, size=(n_envs, n)), action)
             buffer_action = np.eye(self.n_actions, dtype=np.float32)[action]
             if departed is not None and departed.any():
                 action = np.where(departed, 0, action)
@@ -387,6 +475,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             scaled_action = self._greedy_actions().reshape(shape)
             noise = action_noise() if action_noise is not None else np.random.normal(0.0, self.exploration_noise, shape)
             scaled_action = np.clip(scaled_action + noise, -1.0, 1.0)
+        if self._action_padding is not None:  # a padded action entry is never explored: it is 0
+            scaled_action = scaled_action * self._action_padding
         if departed is not None and departed.any():
             scaled_action = np.where(departed[..., None], 0.0, scaled_action)
         buffer_action = scaled_action.astype(np.float32)  # in the policy's action chart
@@ -582,10 +672,20 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         return self._batch_mean((weights * values).sum(dim=-1) / weights.sum(dim=-1), alive)
 
     def _logit_regulariser(self, raw: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
-        """(n_agents,) ``logit_reg`` * mean square of each agent's raw actor output (where it is in the episode)."""
-        if alive is None:
+        """
+        (n_agents,) ``logit_reg`` * mean square of each agent's raw actor output (where it is in the episode), over
+        its own outputs where agents are padded to one width.
+        """
+        mask = self.actor.action_mask
+        if mask is None and alive is None:
             return self.logit_reg * raw.pow(2).mean(dim=(0, 2))
-        return self.logit_reg * self._batch_mean(raw.pow(2).mean(dim=2), alive)
+        if mask is None:
+            square = raw.pow(2).mean(dim=2)  # (batch, n)
+        else:  # the mean over agent i's real outputs only
+            square = (raw.pow(2) * mask).sum(dim=2) / mask.sum(dim=1)
+        if alive is None:
+            return self.logit_reg * square.mean(dim=0)
+        return self.logit_reg * self._batch_mean(square, alive)
 
     @th.no_grad()
     def _polyak(self, pairs: list[tuple[nn.Module, nn.Module]]) -> None:

@@ -23,6 +23,10 @@ from sb3_demaddpg.common.sets import (
     SlotEncoder,
 )
 
+#: The logit of a padded category: exp(PADDED_LOGIT / T) is 0 in float32 for any temperature T < 1e7, and its square
+#: is finite, so a masked mean of squared logits stays exact
+PADDED_LOGIT = -1e9
+
 # Paper, section 5.2: actor and global critic two hidden layers of 64, local critic one of 64, ReLU
 DEFAULT_NET_ARCH: dict[str, list[int]] = {"pi": [64, 64], "qf": [64, 64], "local_qf": [64]}
 
@@ -41,9 +45,15 @@ class MultiAgentActor(nn.Module):
     :param discrete: Discrete (logits) or continuous (tanh) actions
     :param share_parameters: One network for all agents
     :param encoder: A set encoder of each agent's observation slots before the MLP (None: the MLP on the raw row)
+    :param obs_mask: Agents of different sizes padded to one width: (n_agents, obs_dim) bool, False on agent i's
+        padded inputs, which are zeroed before its network; None: no padding
+    :param action_mask: (n_agents, action_dim) bool, False on agent i's padded outputs: a padded logit is
+        ``PADDED_LOGIT`` (never chosen, sampled or weighted), a padded pre-tanh action 0; None: no padding
     """
 
     optimizer: th.optim.Optimizer
+    obs_mask: th.Tensor | None
+    action_mask: th.Tensor | None
 
     def __init__(
         self,
@@ -55,6 +65,8 @@ class MultiAgentActor(nn.Module):
         discrete: bool,
         share_parameters: bool = False,
         encoder: SlotEncoder | None = None,
+        obs_mask: th.Tensor | None = None,
+        action_mask: th.Tensor | None = None,
     ):
         super().__init__()
         self.n_agents = n_agents
@@ -62,14 +74,22 @@ class MultiAgentActor(nn.Module):
         self.n_nets = 1 if share_parameters else n_agents
         self.encoder = encoder
         input_dim = obs_dim if encoder is None else encoder.features_dim
-        self.mu = BatchedMLP(self.n_nets, input_dim, action_dim, net_arch, activation_fn)
+        self.mu = BatchedMLP(self.n_nets, input_dim, action_dim, net_arch, activation_fn, obs_mask, action_mask)
+        # Not saved with the model: the policy rebuilds them from its spaces
+        self.register_buffer("obs_mask", None if obs_mask is None else obs_mask.unsqueeze(1), persistent=False)
+        self.register_buffer("action_mask", None if action_mask is None else action_mask, persistent=False)
 
     def raw(self, obs: th.Tensor) -> th.Tensor:
         """Logits / pre-tanh outputs: (batch, n_agents, obs_dim) -> (batch, n_agents, action_dim)."""
         x = obs.transpose(0, 1)
+        if self.obs_mask is not None:
+            x = x * self.obs_mask  # (n_agents, 1, obs_dim): a padded input is zero, whatever the row held
         if self.encoder is not None:
             x = self.encoder(x)
-        return self.mu(x).transpose(0, 1)
+        out = self.mu(x).transpose(0, 1)
+        if self.action_mask is not None:
+            out = out.masked_fill(~self.action_mask, PADDED_LOGIT if self.discrete else 0.0)
+        return out
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         """Deterministic actions in the buffer's encoding: one-hot (discrete) or in [-1, 1] (continuous)."""
@@ -94,6 +114,9 @@ class CentralCritics(nn.Module):
     :param net_arch: Hidden layer sizes
     :param activation_fn: Activation function
     :param agent_id: Append a one-hot agent id to the input (a critic shared by agents that must be told apart)
+    :param obs_mask: Agents padded to one width: (n_agents, obs_dim) bool, False on padded observation entries
+        (which are zero); they are left out of the first layer's initialisation. None: no padding
+    :param action_mask: (n_agents, action_dim) bool, False on padded action entries (zero); None: no padding
     """
 
     optimizer: th.optim.Optimizer
@@ -107,13 +130,23 @@ class CentralCritics(nn.Module):
         net_arch: list[int],
         activation_fn: type[nn.Module],
         agent_id: bool = False,
+        obs_mask: th.Tensor | None = None,
+        action_mask: th.Tensor | None = None,
     ):
         super().__init__()
         self.n_nets = n_nets
         self.n_agents = n_agents
         self.agent_id = agent_id
         input_dim = n_agents * (obs_dim + action_dim) + (n_agents if agent_id else 0)
-        self.q_net = BatchedMLP(n_nets, input_dim, 1, net_arch, activation_fn)
+        input_mask = None
+        if obs_mask is not None or action_mask is not None:
+            parts = [
+                th.ones(n_agents, obs_dim, dtype=th.bool) if obs_mask is None else obs_mask,
+                th.ones(n_agents, action_dim, dtype=th.bool) if action_mask is None else action_mask,
+            ]
+            ids = [th.ones(n_agents if agent_id else 0, dtype=th.bool)]
+            input_mask = th.cat([part.reshape(-1) for part in parts] + ids)  # the joint input's layout
+        self.q_net = BatchedMLP(n_nets, input_dim, 1, net_arch, activation_fn, input_mask)
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """
@@ -135,12 +168,16 @@ class CentralCritics(nn.Module):
             x = th.cat([x, ids], dim=-1)
         return self.q_net(x).squeeze(-1)
 
-    def _first_layer_split(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    def _first_layer_split(
+        self, obs: th.Tensor, actions: th.Tensor, nets: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
         """
         The first layer on the replayed joint input, and each agent's block of its action rows.
 
         :param obs: Joint observation, (batch, n_agents, obs_dim)
         :param actions: Replayed joint actions, (batch, n_agents, action_dim)
+        :param nets: Which critic values agent j's action, (n_agents,) int64 (each agent's team critic); None: critic
+            j (per-agent critics) or the one critic
         :return: ``[s, a] W + b`` (+ agent j's id row for a shared critic), (n_nets or n_agents, batch, hidden),
             without gradient; and ``W_{a_j}``, the rows critic j multiplies agent j's action with, (n_agents,
             action_dim, hidden)
@@ -155,10 +192,14 @@ class CentralCritics(nn.Module):
                 base = base + first.weight[0, joint_dim:].unsqueeze(1)
         # (n_nets, n_agents, act_dim, hidden): the rows of the first layer that multiply agent i's action
         w_act = first.weight[:, joint_dim - n * act_dim : joint_dim].reshape(self.n_nets, n, act_dim, -1)
+        if nets is not None:  # agent j's rows of critic nets[j]
+            return base[nets], w_act[nets, th.arange(n, device=nets.device)]
         w_own = w_act[0] if self.n_nets == 1 else w_act.diagonal(dim1=0, dim2=1).permute(2, 0, 1)
         return base, w_own
 
-    def forward_own_action_replaced(self, obs: th.Tensor, actions: th.Tensor, policy_actions: th.Tensor) -> th.Tensor:
+    def forward_own_action_replaced(
+        self, obs: th.Tensor, actions: th.Tensor, policy_actions: th.Tensor, nets: th.Tensor | None = None
+    ) -> th.Tensor:
         """
         Critic j on the joint action with agent j's own action from its policy, for every agent j at once.
 
@@ -170,14 +211,15 @@ class CentralCritics(nn.Module):
         :param obs: Joint observation, (batch, n_agents, obs_dim)
         :param actions: Replayed joint actions, (batch, n_agents, action_dim)
         :param policy_actions: pi_j(o_j), (batch, n_agents, action_dim)
+        :param nets: Agent j valued by critic ``nets[j]`` (its team's), (n_agents,) int64; None: by critic j (or the one)
         :return: (n_agents, batch): Q_j(s, a_1..pi_j(o_j)..a_n), by critic j (or by the one shared critic)
         """
-        base, w_own = self._first_layer_split(obs, actions)
+        base, w_own = self._first_layer_split(obs, actions, nets)
         delta = th.bmm((policy_actions - actions).transpose(0, 1), w_own)  # (n, batch, hidden)
-        return self.q_net.forward_hidden(base + delta).squeeze(-1)
+        return self.q_net.forward_hidden(base + delta, nets=nets).squeeze(-1)
 
     @th.no_grad()
-    def forward_own_categories(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def forward_own_categories(self, obs: th.Tensor, actions: th.Tensor, nets: th.Tensor | None = None) -> th.Tensor:
         """
         Critic j's value of agent j taking each of its ``k`` discrete actions, the other agents' actions kept.
 
@@ -187,13 +229,14 @@ class CentralCritics(nn.Module):
 
         :param obs: Joint observation, (batch, n_agents, obs_dim)
         :param actions: Joint one-hot actions, (batch, n_agents, k)
+        :param nets: Agent j valued by critic ``nets[j]`` (its team's), (n_agents,) int64; None: by critic j (or the one)
         :return: (batch, n_agents, k): entry (b, j, c) = Q_j(s, a_1..e_c..a_n)
         """
         batch, n, k = actions.shape
-        base, w_own = self._first_layer_split(obs, actions)  # w_own: (n, k, hidden)
+        base, w_own = self._first_layer_split(obs, actions, nets)  # w_own: (n, k, hidden)
         replayed = th.bmm(actions.transpose(0, 1), w_own)  # (n, batch, hidden): a_j W_{a_j}, taken out again
         h = (base - replayed).unsqueeze(2) + w_own.unsqueeze(1)  # (n, batch, k, hidden)
-        values = self.q_net.forward_hidden(h.reshape(n, batch * k, -1))  # (n, batch * k, 1)
+        values = self.q_net.forward_hidden(h.reshape(n, batch * k, -1), nets=nets)  # (n, batch * k, 1)
         return values.reshape(n, batch, k).transpose(0, 1)
 
 
@@ -208,6 +251,9 @@ class LocalCritics(nn.Module):
     :param activation_fn: Activation function
     :param n_critics: Critics per agent
     :param share_parameters: Agents share their local critic(s)
+    :param obs_mask: Agents padded to one width (not with ``share_parameters``): (n_agents, obs_dim) bool, False on
+        padded observation entries (zero), left out of the first layer's initialisation. None: no padding
+    :param action_mask: (n_agents, action_dim) bool, False on padded action entries (zero); None: no padding
     """
 
     optimizer: th.optim.Optimizer
@@ -221,13 +267,20 @@ class LocalCritics(nn.Module):
         activation_fn: type[nn.Module],
         n_critics: int = 1,
         share_parameters: bool = False,
+        obs_mask: th.Tensor | None = None,
+        action_mask: th.Tensor | None = None,
     ):
         super().__init__()
         self.n_agents = n_agents
         self.n_critics = n_critics
         self.n_agent_nets = 1 if share_parameters else n_agents
         self.n_nets = n_critics * self.n_agent_nets
-        self.q_net = BatchedMLP(self.n_nets, obs_dim + action_dim, 1, net_arch, activation_fn)
+        input_mask = None
+        if obs_mask is not None or action_mask is not None:
+            obs_part = th.ones(n_agents, obs_dim, dtype=th.bool) if obs_mask is None else obs_mask
+            act_part = th.ones(n_agents, action_dim, dtype=th.bool) if action_mask is None else action_mask
+            input_mask = th.cat([obs_part, act_part], dim=1).repeat(n_critics, 1)  # critic-major, as the nets
+        self.q_net = BatchedMLP(self.n_nets, obs_dim + action_dim, 1, net_arch, activation_fn, input_mask)
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """
@@ -303,7 +356,8 @@ def check_joint_spaces(observation_space: spaces.Space, action_space: spaces.Spa
     Check the joint-view contract; ``ValueError`` saying what is expected otherwise.
 
     :param observation_space: must be ``Box(shape=(n_agents, obs_dim))``
-    :param action_space: must be ``MultiDiscrete([k] * n_agents)`` or ``Box(-1, 1, shape=(n_agents, act_dim))``
+    :param action_space: must be ``MultiDiscrete(nvec)`` with ``n_agents`` entries (agent i has ``nvec[i] >= 2``
+        moves) or ``Box(shape=(n_agents, act_dim))``, bounded
     """
     if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 2:
         raise ValueError(
@@ -311,11 +365,11 @@ def check_joint_spaces(observation_space: spaces.Space, action_space: spaces.Spa
             f"got {observation_space}"
         )
     n_agents = observation_space.shape[0]
-    expected = f"MultiDiscrete([k] * {n_agents}) or Box(shape=({n_agents}, act_dim))"
+    expected = f"MultiDiscrete(nvec) with {n_agents} entries or Box(shape=({n_agents}, act_dim))"
     if isinstance(action_space, spaces.MultiDiscrete):
         nvec = np.asarray(action_space.nvec)
-        if nvec.shape != (n_agents,) or not np.all(nvec == nvec.flat[0]) or nvec.flat[0] < 2:
-            raise ValueError(f"action_space must be {expected} with the same k >= 2 for every agent, got {action_space}")
+        if nvec.shape != (n_agents,) or np.any(nvec < 2):
+            raise ValueError(f"action_space must be {expected}, every agent with k >= 2 moves, got {action_space}")
         if np.any(np.asarray(action_space.start) != 0):
             raise ValueError(f"action_space MultiDiscrete must start at 0, got {action_space}")
     elif isinstance(action_space, spaces.Box):
@@ -325,6 +379,59 @@ def check_joint_spaces(observation_space: spaces.Space, action_space: spaces.Spa
             raise ValueError(f"action_space Box must be bounded, got {action_space}")
     else:
         raise ValueError(f"action_space must be {expected}, got {action_space}")
+
+
+def agent_dims(
+    observation_space: spaces.Box,
+    action_space: spaces.Space,
+    observation_dims: list[int] | None,
+    action_dims: list[int] | None,
+) -> tuple[tuple[int, ...] | None, tuple[int, ...] | None]:
+    """
+    Each agent's real observation and action sizes in a padded joint view, checked; ``ValueError`` naming the argument.
+
+    :param observation_space: The joint ``Box(n_agents, obs_dim)``
+    :param action_space: The joint ``MultiDiscrete(nvec)`` or ``Box(n_agents, act_dim)``
+    :param observation_dims: One int in [1, obs_dim] per agent, or None
+    :param action_dims: Box: one int in [1, act_dim] per agent, or None. MultiDiscrete: None or ``nvec``
+    :return: ``(observation_dims, action_dims)`` as tuples, None where every agent uses the whole row (discrete:
+        the action sizes are ``nvec`` whenever they differ)
+    """
+    n_agents, obs_dim = int(observation_space.shape[0]), int(observation_space.shape[1])
+    width = action_dim_per_agent(action_space)
+
+    def check(name: str, dims: Any, largest: int) -> tuple[int, ...] | None:
+        if dims is None:
+            return None
+        values = list(dims)
+        if len(values) != n_agents or not all(
+            isinstance(d, int | np.integer) and not isinstance(d, bool) and 1 <= d <= largest for d in values
+        ):
+            raise ValueError(f"{name} must be {n_agents} ints in [1, {largest}] (one per agent), got {dims!r}")
+        return None if all(d == largest for d in values) else tuple(int(d) for d in values)
+
+    obs_dims = check("observation_dims", observation_dims, obs_dim)
+    if isinstance(action_space, spaces.MultiDiscrete):
+        nvec = tuple(int(k) for k in np.asarray(action_space.nvec))
+        if action_dims is not None and tuple(action_dims) != nvec:
+            raise ValueError(f"action_dims of a MultiDiscrete action space must be its nvec {list(nvec)}, got {action_dims!r}")
+        return obs_dims, None if len(set(nvec)) == 1 else nvec
+    return obs_dims, check("action_dims", action_dims, width)
+
+
+def padding_masks(
+    observation_dims: tuple[int, ...] | None, action_dims: tuple[int, ...] | None, obs_dim: int, action_dim: int
+) -> tuple[th.Tensor | None, th.Tensor | None]:
+    """
+    The padding masks of agents of different sizes: ``(n_agents, obs_dim)`` and ``(n_agents, action_dim)`` bool,
+    True on agent i's first ``observation_dims[i]`` / ``action_dims[i]`` entries; both None when no agent is padded.
+    """
+    if observation_dims is None and action_dims is None:
+        return None, None
+    n = len(observation_dims if observation_dims is not None else action_dims)  # type: ignore[arg-type]
+    obs_dims = th.as_tensor(observation_dims if observation_dims is not None else [obs_dim] * n)
+    act_dims = th.as_tensor(action_dims if action_dims is not None else [action_dim] * n)
+    return th.arange(obs_dim) < obs_dims[:, None], th.arange(action_dim) < act_dims[:, None]
 
 
 class MultiAgentPolicy(BasePolicy):
@@ -355,6 +462,13 @@ class MultiAgentPolicy(BasePolicy):
     :param critic_encoder: ``"mlp"`` (the centralised critics on the concatenated joint input, whose size grows with
         n) or ``"set"`` (order-free critics over the agents' pooled embeddings, :class:`~sb3_demaddpg.common.sets.SetCritics`)
     :param set_dim: Width of the slot encoder's embeddings (a set critic's are the first layer of ``net_arch["qf"]``)
+    :param observation_dims: Agents whose observations differ in size, padded to the row's width: agent i's real
+        observation is ``row[:observation_dims[i]]`` and the rest is padding (zero, masked out of its networks). None:
+        every entry is real. The algorithms take the env's declared ``observation_dims`` where none is given
+        (``PettingZooJointEnv`` declares them)
+    :param action_dims: Box actions of different dimensions, padded to the row's width: agent i acts with
+        ``row[:action_dims[i]]`` (the padded entries are never explored, stored as zeros and sent as zeros); taken from
+        the env's declaration like ``observation_dims``. ``MultiDiscrete`` actions are read from ``nvec``
     """
 
     actor: MultiAgentActor
@@ -376,6 +490,8 @@ class MultiAgentPolicy(BasePolicy):
         observation_layout: dict[str, Any] | None = None,
         critic_encoder: CriticEncoder = "mlp",
         set_dim: int = 64,
+        observation_dims: list[int] | None = None,
+        action_dims: list[int] | None = None,
     ):
         check_joint_spaces(observation_space, action_space)
         if set_encoder is not None and set_encoder not in SET_ENCODERS:
@@ -418,6 +534,21 @@ class MultiAgentPolicy(BasePolicy):
         self.observation_layout = None if self.layout is None else dict(self.layout._asdict())
         self.critic_encoder = critic_encoder
         self.set_dim = set_dim
+        self.observation_dims, self.action_dims = agent_dims(observation_space, action_space, observation_dims, action_dims)
+        obs_mask, action_mask = padding_masks(self.observation_dims, self.action_dims, self.obs_dim, self.agent_action_dim)
+        #: Whether agents of different sizes are padded to one width (then the masks below are set)
+        self.padded = obs_mask is not None or action_mask is not None
+        self._obs_mask, self._action_mask = obs_mask, action_mask
+        if self.padded and share_parameters:
+            raise ValueError(
+                f"share_parameters=True needs agents that share their spaces; these differ (observation_dims "
+                f"{self.observation_dims}, action_dims {self.action_dims}): use share_parameters=False"
+            )
+        if self.padded and (set_encoder is not None or critic_encoder != "mlp"):
+            raise ValueError(
+                "set_encoder and critic_encoder='set' take agents of one kind, exchangeable; these agents' spaces differ "
+                f"(observation_dims {self.observation_dims}, action_dims {self.action_dims})"
+            )
         self._build(lr_schedule)
         self._mode_modules: tuple[nn.Module, ...] | None = None  # every submodule, for set_training_mode
 
@@ -452,7 +583,22 @@ class MultiAgentPolicy(BasePolicy):
             self.discrete,
             self.share_parameters,
             encoder,
+            self._obs_mask,
+            self._action_mask,
         ).to(self.device)
+
+    def critic_masks(self) -> dict[str, Any]:
+        """
+        The padding masks of a centralised critic's agent blocks, ``obs_mask`` (with the alive column where agents
+        leave) and ``action_mask``, as ``CentralCritics`` takes them; both None without padding.
+        """
+        if not self.padded:
+            return {"obs_mask": None, "action_mask": None}
+        assert self._obs_mask is not None and self._action_mask is not None
+        obs_mask = self._obs_mask
+        if self.alive_input:
+            obs_mask = th.cat([obs_mask, th.ones(self.n_agents, 1, dtype=th.bool)], dim=1)
+        return {"obs_mask": obs_mask, "action_mask": self._action_mask}
 
     def make_set_critic(self, n_nets: int, self_input: bool) -> SetCritics:
         """An order-free critic (``critic_encoder="set"``) with this policy's sizes."""
@@ -533,6 +679,8 @@ class MultiAgentPolicy(BasePolicy):
                 "observation_layout": self.observation_layout,
                 "critic_encoder": self.critic_encoder,
                 "set_dim": self.set_dim,
+                "observation_dims": None if self.observation_dims is None else list(self.observation_dims),
+                "action_dims": None if self.action_dims is None else list(self.action_dims),
                 "lr_schedule": self._dummy_schedule,
             }
         )
@@ -612,7 +760,9 @@ class MultiAgentPolicy(BasePolicy):
         Agent ``agent``'s actor as a self-contained TorchScript module for the UAV's control module.
 
         It maps the agent's observation, (obs_dim,) or (batch, obs_dim) float32, to its action: the move index
-        (int64) for discrete actions, the action in the env's units for a Box. It needs neither SB3 nor this package:
+        (int64) for discrete actions, the action in the env's units for a Box. Agents padded to one width get their
+        own sizes: agent i's observation (``observation_dims[i]``,) and its ``nvec[i]`` moves or ``action_dims[i]``
+        action entries. It needs neither SB3 nor this package:
         ``torch.jit.load(path)`` after ``module.save(path)``.
 
         :param agent: Agent index in [0, n_agents)
@@ -620,15 +770,18 @@ class MultiAgentPolicy(BasePolicy):
         if not 0 <= agent < self.n_agents:
             raise ValueError(f"agent must be in [0, {self.n_agents}), got {agent}")
         index = 0 if self.share_parameters else agent
-        net: nn.Module = self.actor.mu.extract_net(index)
+        # Agent i's own sizes: its real inputs and outputs (padded ones have zero weights and are cut off)
+        obs_dim = None if self.observation_dims is None else self.observation_dims[agent]
+        action_dim = self.agent_action_dim if self.action_dims is None else self.action_dims[agent]
+        net: nn.Module = self.actor.mu.extract_net(index, input_dim=obs_dim, output_dim=action_dim)
         if self.actor.encoder is not None:
             net = nn.Sequential(self.actor.encoder.export(index), net)
         net = net.cpu().eval().requires_grad_(False)
         if self.discrete:
-            low = high = th.zeros(self.agent_action_dim)
+            low = high = th.zeros(action_dim)
         else:
             assert isinstance(self.action_space, spaces.Box)
-            low = th.as_tensor(self.action_space.low[agent], dtype=th.float32)
-            high = th.as_tensor(self.action_space.high[agent], dtype=th.float32)
+            low = th.as_tensor(self.action_space.low[agent, :action_dim], dtype=th.float32)
+            high = th.as_tensor(self.action_space.high[agent, :action_dim], dtype=th.float32)
         chart = IdentityChart() if self.discrete else type(self.chart)()
         return th.jit.script(ExportedActor(net, self.discrete, low, high, chart))

@@ -298,7 +298,9 @@ class SetCritics(nn.Module):
         flat = tokens.reshape(tokens.shape[0], -1, tokens.shape[-1])
         return self.embed(flat).reshape((*tokens.shape[:-1], -1))
 
-    def forward_own_action_replaced(self, obs: th.Tensor, actions: th.Tensor, policy_actions: th.Tensor) -> th.Tensor:
+    def forward_own_action_replaced(
+        self, obs: th.Tensor, actions: th.Tensor, policy_actions: th.Tensor, nets: th.Tensor | None = None
+    ) -> th.Tensor:
         """
         Evaluation j with agent j's own action from its policy, for every agent j at once (as
         ``CentralCritics.forward_own_action_replaced``); differentiable in ``policy_actions``.
@@ -306,23 +308,32 @@ class SetCritics(nn.Module):
         :param obs: (batch, n, obs_dim (+ 1))
         :param actions: Replayed joint actions, (batch, n, action_dim)
         :param policy_actions: (batch, n, action_dim)
+        :param nets: Must be None: set critics serve one team
         :return: (n, batch)
         """
+        _one_team(nets)
         tokens, _ = self._tokens(obs, policy_actions)
         return self._replaced(obs, actions, self._own_embeddings(tokens.transpose(0, 1)))
 
     @th.no_grad()
-    def forward_own_categories(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def forward_own_categories(self, obs: th.Tensor, actions: th.Tensor, nets: th.Tensor | None = None) -> th.Tensor:
         """
         Evaluation j with each of agent j's ``k`` one-hot actions, the others' kept (as
         ``CentralCritics.forward_own_categories``).
 
         :param obs: (batch, n, obs_dim (+ 1))
         :param actions: Joint one-hot actions, (batch, n, k)
+        :param nets: Must be None: set critics serve one team
         :return: (batch, n, k)
         """
+        _one_team(nets)
         batch, n, k = actions.shape
         categories = th.eye(k, dtype=actions.dtype, device=actions.device).expand(batch, n, k, k)
         tokens, _ = self._tokens(obs.unsqueeze(2), categories)  # (batch, n, k, in)
         values = self._replaced(obs, actions, self._own_embeddings(tokens.transpose(0, 1)))  # (n, batch, k)
         return values.transpose(0, 1)
+
+
+def _one_team(nets: th.Tensor | None) -> None:
+    if nets is not None:
+        raise ValueError("set critics serve one team of agents; per-team critics need critic_encoder='mlp'")

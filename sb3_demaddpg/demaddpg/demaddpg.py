@@ -31,6 +31,10 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
     Decomposed MADDPG: one global critic Q_psi(s, a_1..a_n) on the global reward and one local critic
     Q_phi_i(o_i, a_i) per agent on its local reward; agent i's actor ascends both (eq. 15).
 
+    Agents in several teams (an env that declares ``agent_teams``, as ``PettingZooJointEnv(teams=...)``): one global
+    critic per team, on that team's global reward (``info["team_rewards"]``), and agent i's actor ascends its own
+    team's critic; the local critics learn the local rewards (each agent's reward minus its team's).
+
     Papers: DE-MADDPG, https://arxiv.org/abs/2003.10598 ; the UAV paper's section 4.3 and Algorithm 1. Every
     other hyperparameter is shared with MADDPG and documented once in ``MultiAgentOffPolicyAlgorithm``.
 
@@ -83,7 +87,15 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             self._setup_model()
 
     def _policy_specific_kwargs(self) -> dict[str, Any]:
-        return {**super()._policy_specific_kwargs(), "n_local_critics": 2 if self.local_critic_mode == "td3" else 1}
+        kwargs = {**super()._policy_specific_kwargs(), "n_local_critics": 2 if self.local_critic_mode == "td3" else 1}
+        if self.n_teams > 1:  # one global critic per team
+            kwargs["n_teams"] = self.n_teams
+        return kwargs
+
+    @property
+    def _team_nets(self) -> th.Tensor | None:
+        """Which global critic values each agent's action, (n_agents,) int64: its team's; None with one team."""
+        return None if self.n_teams == 1 else self._agent_teams_t
 
     def _create_aliases(self) -> None:
         super()._create_aliases()
@@ -111,8 +123,8 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             global_loss, local_loss = self._critic_losses(data)
 
-            # eq. (16), Alg. 1 l. 11: global critic
-            self._optimize(global_loss, self.global_critic, 1)
+            # eq. (16), Alg. 1 l. 11: global critic (one per team)
+            self._optimize(global_loss, self.global_critic, self.global_critic.n_nets)
             # eq. (17), Alg. 1 l. 17: all agents' local critics (and twins) at once
             self._optimize(local_loss, self.local_critic, self.local_critic.n_nets)
 
@@ -154,7 +166,8 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             next_actions = self.actor_target(next_obs)  # (batch, n, act_dim)
             # eq. (16), Alg. 1 l. 10: y_g = r_g + gamma * Q_psi'(s', a'_1..a'_n)
             critic_next_obs, critic_next_actions = self._critic_view(next_obs, next_actions, data.next_alive)
-            next_q_global = self.global_critic_target(critic_next_obs[None], critic_next_actions[None]).T  # (batch, 1)
+            # (batch, n_teams): team T's critic on team T's global reward
+            next_q_global = self.global_critic_target(critic_next_obs[None], critic_next_actions[None]).T
             target_global = data.global_rewards + not_done * self.gamma * next_q_global
             # eq. (17), Alg. 1 l. 16: y_l = r_l^i + gamma * Q_phi'_i(o'_i, pi'_i(o'_i)) (min over twins for td3)
             local_next_actions = next_actions
@@ -164,8 +177,9 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             target_local = data.local_rewards + local_not_done * self.gamma * next_q_local
 
         critic_obs, critic_actions = self._critic_view(obs, actions, data.alive)
-        q_global = self.global_critic(critic_obs[None], critic_actions[None]).T  # (batch, 1)
-        global_loss = (q_global - target_global).pow(2).mean()
+        q_global = self.global_critic(critic_obs[None], critic_actions[None]).T  # (batch, n_teams)
+        global_error = (q_global - target_global).pow(2)
+        global_loss = global_error.mean() if self.n_teams == 1 else global_error.mean(dim=0).sum()  # summed over teams
         q_local = self.local_critic(obs, actions)  # (n_critics, batch, n)
         local_loss = self._agent_reduce(self._batch_mean((q_local - target_local).pow(2), data.alive, dim=1).sum(dim=0))
         return global_loss, local_loss
@@ -180,12 +194,18 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         if alive is not None:
             policy_actions = policy_actions * alive.unsqueeze(-1)  # a departed agent's action is zeros, as replayed
         if self.joint_actions == "replay":
-            # (n, batch): row i at (a_1..pi_i(o_i)..a_n)
-            q_global_pi = self.global_critic.forward_own_action_replaced(critic_obs, actions, policy_actions)
+            # (n, batch): row i at (a_1..pi_i(o_i)..a_n), by the global critic of agent i's team
+            q_global_pi = self.global_critic.forward_own_action_replaced(critic_obs, actions, policy_actions, self._team_nets)
             return self._agent_reduce(per_agent - self._batch_mean(q_global_pi, alive, dim=1))
-        q_global_pi = self.global_critic(critic_obs[None], policy_actions[None])  # (1, batch)
         scale = 1.0 if not self.share_parameters else 1.0 / n  # same per-agent weight as "replay"
-        return self._agent_reduce(per_agent) - scale * q_global_pi.mean()
+        if self.n_teams == 1:
+            q_global_pi = self.global_critic(critic_obs[None], policy_actions[None])  # (1, batch)
+            return self._agent_reduce(per_agent) - scale * q_global_pi.mean()
+        # Team T's critic on the joint policy action, through team T's actions only (the others' held fixed)
+        in_team = (self._agent_teams_t[:, None] == th.arange(self.n_teams, device=self.device)).T  # (n_teams, n)
+        joint = th.where(in_team[:, None, :, None], policy_actions[None], policy_actions.detach()[None])
+        q_global_pi = self.global_critic(critic_obs[None], joint)  # (n_teams, batch)
+        return self._agent_reduce(per_agent) - scale * q_global_pi.mean(dim=1).sum()
 
     def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """
@@ -195,7 +215,8 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         raw = self.actor.raw(obs)  # (batch, n, k)
         with th.no_grad():
             others = actions if self.joint_actions == "replay" else self.actor(obs)  # replayed or greedy one-hot
-            q_global = self.global_critic.forward_own_categories(*self._critic_view(obs, others, alive))  # (batch, n, k)
+            critic_view = self._critic_view(obs, others, alive)
+            q_global = self.global_critic.forward_own_categories(*critic_view, self._team_nets)  # (batch, n, k)
             q_local = self.local_critic.forward_categories(obs, self.n_actions)  # (batch, n, k), first critic as TD3
             values = q_global + self.local_weight * q_local
         return self._agent_reduce(self._logit_regulariser(raw, alive) - self._expected_objective(raw, values, alive))

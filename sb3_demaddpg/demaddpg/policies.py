@@ -1,4 +1,4 @@
-"""DE-MADDPG networks: decentralised actors, one global critic Q_psi(s, a), local critics Q_phi_i(o_i, a_i)."""
+"""DE-MADDPG networks: decentralised actors, a global critic Q_psi_T(s, a) per team, local critics Q_phi_i(o_i, a_i)."""
 
 from typing import Any
 
@@ -14,7 +14,7 @@ from sb3_demaddpg.common.sets import CriticEncoder, SetCritics, SetEncoderKind
 
 class DEMADDPGPolicy(MultiAgentPolicy):
     """
-    Policy of DE-MADDPG: actors, the global critic and the local critics, each with its target.
+    Policy of DE-MADDPG: actors, the global critics (one per team) and the local critics, each with its target.
 
     :param observation_space: Joint observation space ``Box(n_agents, obs_dim)``
     :param action_space: ``MultiDiscrete([k] * n_agents)`` or ``Box(n_agents, act_dim)``
@@ -25,12 +25,15 @@ class DEMADDPGPolicy(MultiAgentPolicy):
     :param optimizer_kwargs: Extra optimizer arguments
     :param share_parameters: One actor and one local critic for all agents (the global critic is one network anyway)
     :param n_local_critics: Local critics per agent (2 for TD3's clipped double-Q)
+    :param n_teams: Global critics, one per team of agents, stacked (the algorithm sets it from the env's teams)
     :param action_chart: See ``MultiAgentPolicy`` (None or ``"spherical"``)
     :param alive_input: See ``MultiAgentPolicy``
     :param set_encoder: See ``MultiAgentPolicy`` (the actors' slot encoder)
     :param observation_layout: See ``MultiAgentPolicy``
     :param critic_encoder: See ``MultiAgentPolicy`` (``"set"``: order-free centralised critics)
     :param set_dim: See ``MultiAgentPolicy``
+    :param observation_dims: See ``MultiAgentPolicy`` (agents of different sizes, padded)
+    :param action_dims: See ``MultiAgentPolicy``
     """
 
     global_critic: CentralCritics | SetCritics
@@ -49,14 +52,22 @@ class DEMADDPGPolicy(MultiAgentPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         share_parameters: bool = False,
         n_local_critics: int = 1,
+        n_teams: int = 1,
         action_chart: ActionChart | None = None,
         alive_input: bool = False,
         set_encoder: SetEncoderKind | None = None,
         observation_layout: dict[str, Any] | None = None,
         critic_encoder: CriticEncoder = "mlp",
         set_dim: int = 64,
+        observation_dims: list[int] | None = None,
+        action_dims: list[int] | None = None,
     ):
         self.n_local_critics = n_local_critics
+        if not isinstance(n_teams, int) or n_teams < 1:
+            raise ValueError(f"n_teams must be an int >= 1, got {n_teams!r}")
+        if n_teams > 1 and critic_encoder == "set":
+            raise ValueError(f"critic_encoder='set' takes one team of agents; these agents are in {n_teams} teams")
+        self.n_teams = n_teams
         super().__init__(
             observation_space,
             action_space,
@@ -72,13 +83,21 @@ class DEMADDPGPolicy(MultiAgentPolicy):
             observation_layout,
             critic_encoder,
             set_dim,
+            observation_dims,
+            action_dims,
         )
 
     def make_global_critic(self) -> CentralCritics | SetCritics:
         if self.critic_encoder == "set":
             return self.make_set_critic(1, self_input=False)
         return CentralCritics(
-            1, self.n_agents, self.critic_obs_dim, self.agent_action_dim, self.arch["qf"], self.activation_fn
+            self.n_teams,
+            self.n_agents,
+            self.critic_obs_dim,
+            self.agent_action_dim,
+            self.arch["qf"],
+            self.activation_fn,
+            **self.critic_masks(),
         ).to(self.device)
 
     def make_local_critic(self) -> LocalCritics:
@@ -90,6 +109,8 @@ class DEMADDPGPolicy(MultiAgentPolicy):
             self.activation_fn,
             n_critics=self.n_local_critics,
             share_parameters=self.share_parameters,
+            obs_mask=self._obs_mask,
+            action_mask=self._action_mask,
         ).to(self.device)
 
     def _build_critics(self, lr_schedule: Schedule) -> None:
@@ -107,7 +128,7 @@ class DEMADDPGPolicy(MultiAgentPolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(n_local_critics=self.n_local_critics)
+        data.update(n_local_critics=self.n_local_critics, n_teams=self.n_teams)
         return data
 
 

@@ -21,7 +21,7 @@ its 95% t interval; per model they are:
 - **agreement**: how often the value's best own move is the actor's move;
 - **reward share**: ``Var(r_i) / Var(target reward)`` over the flown steps, where r_i is UAV i's local reward and the
   target reward is what i's critic learns (MADDPG: the team reward, global + sum of locals, or with
-  ``reward="individual"`` global + r_i, with ``reward="own"`` r_i itself; DE-MADDPG's local critic: r_i itself, 1).
+  ``reward="individual"`` global + r_i; DE-MADDPG's local critic: r_i itself, 1).
 
 and for DE-MADDPG, which of its two terms ranks UAV i's moves:
 
@@ -169,7 +169,7 @@ def view(path: Path, episodes: int, seed: int = 0) -> dict[str, float]:
     share = 1.0  # DE-MADDPG's local critic learns r_i
     split = dict.fromkeys(("own_global", "own_local", "global_best"), math.nan)
     if isinstance(model, MADDPG):
-        target = {"team": team, "individual": individual, "own": local}[model.reward]
+        target = {"team": team, "individual": individual}[model.reward]
         share = float(local.var() / target.var())
     else:
         global_part, local_part = (part.numpy() for part in own_parts(model, obs, greedy, alive))

@@ -20,7 +20,7 @@ else:  # pragma: no cover
 
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
 
-RewardMode = Literal["team", "individual", "own"]
+RewardMode = Literal["team", "individual"]
 
 
 class MADDPG(MultiAgentOffPolicyAlgorithm):
@@ -32,10 +32,11 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
 
     :param policy: The policy model to use (``"MlpPolicy"``)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param reward: What critic i learns: ``"team"`` (the env's team total, the paper's common reward),
-        ``"individual"`` (``info["local_rewards"][i] + info["global_reward"]``) or ``"own"`` (agent i's own reward
-        alone, ``info["local_rewards"][i]``, with no global term: openai/maddpg's, for games where agents or teams
-        play against each other)
+    :param reward: What critic i learns: ``"team"`` (the total reward of agent i's team, the paper's common reward:
+        with one team the env's reward) or ``"individual"`` (agent i's own reward, its local reward plus its team's
+        global reward, ``info["local_rewards"][i] + info["team_rewards"][team_i]``: openai/maddpg's, for games where
+        agents or teams play against each other). On a ``PettingZooJointEnv`` that is the agent's reward in the
+        PettingZoo env, with nothing added
     :param kwargs: The shared hyperparameters of ``MultiAgentOffPolicyAlgorithm``
     """
 
@@ -52,8 +53,8 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         _init_setup_model: bool = True,
         **kwargs: Unpack[MultiAgentKwargs],
     ):
-        if reward not in ("team", "individual", "own"):
-            raise ValueError(f"reward must be 'team', 'individual' or 'own', got {reward!r}")
+        if reward not in ("team", "individual"):
+            raise ValueError(f"reward must be 'team' or 'individual', got {reward!r}")
         super().__init__(policy, env, **kwargs)
         self.reward = reward
         if _init_setup_model:
@@ -61,7 +62,8 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
 
     @property
     def requires_decomposed_rewards(self) -> bool:
-        return self.reward != "team"
+        # Several teams' totals are summed from the decomposition, as the individual rewards are
+        return self.reward != "team" or self.n_teams > 1
 
     def _policy_specific_kwargs(self) -> dict[str, Any]:
         # A shared critic on per-agent rewards must know whose reward it predicts
@@ -109,12 +111,12 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         not_done = 1.0 - data.dones  # (batch, 1)
         if data.next_alive is not None:
             not_done = not_done * data.next_alive  # (batch, n): done_i = 1 in the transition agent i leaves in
-        if self.reward == "team":
+        if self.reward == "team" and self.n_teams == 1:
             rewards = data.rewards.expand(-1, n)  # (batch, n): every critic learns the team reward
-        elif self.reward == "individual":
-            rewards = data.local_rewards + data.global_rewards  # (batch, n): r_i = local_i + global
-        else:
-            rewards = data.local_rewards  # (batch, n): agent i's own reward, no global term
+        elif self.reward == "team":  # critic i learns the total of agent i's team
+            rewards = self._for_each_agent(self._team_totals(data.local_rewards, data.global_rewards))
+        else:  # (batch, n): r_i = local_i + the global reward of agent i's team
+            rewards = data.local_rewards + self._for_each_agent(data.global_rewards)
 
         with th.no_grad():
             # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions

@@ -32,6 +32,8 @@ class MADDPGPolicy(MultiAgentPolicy):
     :param observation_layout: See ``MultiAgentPolicy``
     :param critic_encoder: See ``MultiAgentPolicy`` (``"set"``: order-free centralised critics)
     :param set_dim: See ``MultiAgentPolicy``
+    :param observation_dims: See ``MultiAgentPolicy`` (agents of different sizes, padded)
+    :param action_dims: See ``MultiAgentPolicy``
     """
 
     critic: CentralCritics | SetCritics
@@ -54,6 +56,8 @@ class MADDPGPolicy(MultiAgentPolicy):
         observation_layout: dict[str, Any] | None = None,
         critic_encoder: CriticEncoder = "mlp",
         set_dim: int = 64,
+        observation_dims: list[int] | None = None,
+        action_dims: list[int] | None = None,
     ):
         self.critic_agent_id = critic_agent_id
         super().__init__(
@@ -71,6 +75,8 @@ class MADDPGPolicy(MultiAgentPolicy):
             observation_layout,
             critic_encoder,
             set_dim,
+            observation_dims,
+            action_dims,
         )
 
     def make_critic(self) -> CentralCritics | SetCritics:
@@ -84,6 +90,7 @@ class MADDPGPolicy(MultiAgentPolicy):
             self.arch["qf"],
             self.activation_fn,
             agent_id=self.share_parameters and self.critic_agent_id,
+            **self.critic_masks(),
         ).to(self.device)
 
     def _build_critics(self, lr_schedule: Schedule) -> None:
