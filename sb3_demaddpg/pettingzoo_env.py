@@ -185,7 +185,10 @@ class PettingZooJointEnv(gym.Env):
         self._running = False
         #: (n_agents,) bool: the agents still in the episode
         self.alive = np.zeros(self.n_agents, dtype=bool)
+        self._live: list[tuple[int, Any]] = []
         self._opponent_obs: dict[Any, np.ndarray] = {}
+        self._action_shape = self.action_space.shape
+        self._obs_shape = (self.n_agents, max(self.observation_dims))
 
     def _build_spaces(self, obs_spaces: list[spaces.Space[Any]], act_spaces: list[spaces.Space[Any]]) -> None:
         """The joint spaces of the agents' own ones, padded to the widest; ``ValueError`` naming an agent they refuse."""
@@ -262,15 +265,14 @@ class PettingZooJointEnv(gym.Env):
                 actions[agent] = self.np_random.uniform(space.low, space.high).astype(space.dtype)
         return actions
 
-    def _joint_obs(self, observations: dict[Any, Any], rows: np.ndarray) -> np.ndarray:
-        """The joint observation: the listed agents' observations, zeros for the others."""
-        dtype = self.observation_space.dtype
-        obs = np.zeros((self.n_agents, max(self.observation_dims)), dtype=dtype)
-        for i in np.flatnonzero(rows):
-            agent = self.possible_agents[i]
+    def _joint_obs(self, observations: dict[Any, Any], rows: list[tuple[int, Any]]) -> np.ndarray:
+        """The joint observation: the listed agents' (row, agent) observations, zeros for the others."""
+        obs = np.zeros(self._obs_shape, dtype=self.observation_space.dtype)
+        dims = self.observation_dims
+        for i, agent in rows:
             if agent not in observations:
                 raise RuntimeError(f"agent {agent!r} gave no observation while in the episode")
-            obs[i, : self.observation_dims[i]] = np.asarray(observations[agent], dtype=dtype)
+            obs[i, : dims[i]] = observations[agent]
         return obs
 
     def _keep_opponent_obs(self, observations: dict[Any, Any]) -> None:
@@ -314,17 +316,19 @@ class PettingZooJointEnv(gym.Env):
             )
         self._running = True
         self.alive = present
+        #: The (row, agent) pairs still in the episode
+        self._live = [(i, agent) for i, agent in enumerate(self.possible_agents) if present[i]]
         self._keep_opponent_obs(observations)
         info = {"agent_infos": [infos.get(agent, {}) for agent in self.possible_agents], "alive": self.alive.copy()}
-        return self._joint_obs(observations, self.alive), info
+        return self._joint_obs(observations, self._live), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._running:
             raise RuntimeError("the episode is over (or never started): call reset() before step()")
         action = np.asarray(action)
-        if action.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape}, got {action.shape}")
-        live = [(i, agent) for i, agent in enumerate(self.possible_agents) if self.alive[i]]
+        if action.shape != self._action_shape:
+            raise ValueError(f"action must have shape {self._action_shape}, got {action.shape}")
+        live = self._live
         actions: dict[Any, Any]
         if self.discrete:
             moves = action.tolist()
@@ -361,12 +365,11 @@ class PettingZooJointEnv(gym.Env):
         last = self.alive  # the agents that were in this step
         terminated = episode_over and all(bool(terminations[agent]) for _, agent in live)
         truncated = episode_over and not terminated
-        if episode_over:
-            self.alive = last.copy()
-        else:
+        if not episode_over and len(remaining) < len(live):
             self.alive = np.zeros(self.n_agents, dtype=bool)
             self.alive[[i for i, _ in remaining]] = True
-        obs = self._joint_obs(observations, self.alive)
+            self._live = remaining
+        obs = self._joint_obs(observations, self._live)
         # An agent's reward counts in the step it leaves in; it is 0 once it has left.
         reward_list = [0.0] * self.n_agents
         agent_infos: list[dict[str, Any]] = [{} for _ in range(self.n_agents)]
@@ -375,7 +378,7 @@ class PettingZooJointEnv(gym.Env):
             agent_infos[i] = infos.get(agent, {})
         agent_rewards = np.array(reward_list)
         team_rewards, local = self._decompose(agent_rewards, agent_infos, last, len(live) == self.n_agents)
-        global_reward = float(team_rewards.sum())
+        global_reward = sum(team_rewards.tolist())
         info: dict[str, Any] = {
             "local_rewards": local,
             "team_rewards": team_rewards,
@@ -392,7 +395,7 @@ class PettingZooJointEnv(gym.Env):
             info["is_success"] = all(bool(agent_info["is_success"]) for agent_info in stepped)
         if terminated or truncated:
             self._running = False
-        return obs, global_reward + float(local.sum()), terminated, truncated, info
+        return obs, global_reward + sum(local.tolist()), terminated, truncated, info
 
     def _decompose(
         self, agent_rewards: np.ndarray, agent_infos: list[dict[str, Any]], stepped: np.ndarray, everyone: bool
