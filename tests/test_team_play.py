@@ -219,3 +219,31 @@ def test_a_model_refuses_an_env_of_other_agents_or_teams(tmp_path):
         MADDPG.load(tmp_path / "model", env=make_vec_env(crypto, n_envs=1))
     reloaded = MADDPG.load(tmp_path / "model", env=make_vec_env(lambda: PettingZooJointEnv(Mixed()), n_envs=1))
     assert reloaded.agent_names == ["a", "b", "c"] and reloaded.team_names == ["team"]
+
+
+def test_evaluate_teams_sums_and_averages_each_team_returns():
+    from sb3_demaddpg.team_evaluation import evaluate_teams
+
+    env = tag(opponents={"agents": "random"})
+    teams = evaluate_teams("random", env, n_episodes=3, seed=5)
+    assert list(teams) == ["adversaries", "agents"]
+    adversaries, agents = teams["adversaries"], teams["agents"]
+    assert adversaries.members == ("adversary_0", "adversary_1", "adversary_2") and not adversaries.fixed and agents.fixed
+    # By hand: the same episodes, the same seeded joint actions
+    env.action_space.seed(5)
+    by_hand = np.zeros((3, 2))
+    for episode in range(3):
+        env.reset(seed=5 + episode)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(env.action_space.sample())
+            by_hand[episode] += [info["agent_rewards"].sum(), info["opponent_rewards"]["agent_0"]]
+            done = terminated or truncated
+    np.testing.assert_allclose(adversaries.returns, by_hand[:, 0])
+    np.testing.assert_allclose(agents.returns, by_hand[:, 1])
+    np.testing.assert_allclose(adversaries.per_member, by_hand[:, 0] / 3)
+    assert adversaries.mean_per_member == pytest.approx(by_hand[:, 0].mean() / 3)
+    with pytest.raises(ValueError, match="n_episodes must be an int >= 1"):
+        evaluate_teams("random", env, n_episodes=0)
+    with pytest.raises(ValueError, match="policy must have a predict method or be 'random'"):
+        evaluate_teams("greedy", env)

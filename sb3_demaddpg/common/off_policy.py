@@ -75,8 +75,15 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     The base of the multi-agent deterministic actor-critics (MADDPG, DE-MADDPG) on joint-view envs.
 
     A joint-view env has the observation space ``Box(shape=(n_agents, obs_dim))`` (row i: agent i's observation) and
-    the action space ``MultiDiscrete([k] * n_agents)`` or ``Box(shape=(n_agents, act_dim))``; its reward is the team
-    total, and ``info["local_rewards"]`` (n_agents,) / ``info["global_reward"]`` carry the decomposition.
+    the action space ``MultiDiscrete(nvec)`` (agent i has ``nvec[i]`` moves) or ``Box(shape=(n_agents, act_dim))``; its
+    reward is the team total, and ``info["local_rewards"]`` (n_agents,) / ``info["global_reward"]`` carry the
+    decomposition.
+
+    Agents of different sizes (an env that declares ``observation_dims`` / ``action_dims``, as ``PettingZooJointEnv``)
+    are padded to the row's width and the padding is masked out of every network, every exploration step and the
+    buffer (``MultiAgentPolicy``). Agents in several teams (an env that declares ``agent_teams``, with
+    ``info["team_rewards"]`` (n_teams,) each team's global reward) are learnt per team by each algorithm. A model
+    records its agents' names and teams, and refuses an env with others.
 
     Exploration: discrete actions are epsilon-greedy (``exploration_noise`` is epsilon, per agent and step) and stored
     one-hot; the actor's update differentiates through a (straight-through) Gumbel-softmax. Continuous actions get
@@ -320,8 +327,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             agents = env_declaration(self.env, "possible_agents")
             self.agent_names = None if agents is None else [str(agent) for agent in agents]
         teams = [0] * self.n_agents if self.agent_teams is None else self.agent_teams
-        n_teams = max(teams) + 1
-        if len(teams) != self.n_agents or min(teams) < 0 or sorted(set(teams)) != list(range(n_teams)):
+        n_teams = max(teams, default=-1) + 1
+        if len(teams) != self.n_agents or sorted(set(teams)) != list(range(n_teams)):
             raise ValueError(
                 f"agent_teams must give each of the {self.n_agents} agents a team index, the teams numbered 0, 1, ... "
                 f"with no gap, got {self.agent_teams}"

@@ -1,0 +1,97 @@
+"""
+Each team's return on a joint-view PettingZoo env, summed over its members and per member.
+
+Published MPE returns are sometimes the sum over a team's agents and sometimes their mean; :func:`evaluate_teams`
+gives both, for the learning teams and the fixed ones alike, so that a figure says which it is.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal, NamedTuple, Protocol
+
+import numpy as np
+
+from sb3_demaddpg.pettingzoo_env import PettingZooJointEnv
+
+
+class _Predictor(Protocol):
+    def predict(self, observation: np.ndarray, deterministic: bool = ...) -> tuple[np.ndarray, Any]: ...
+
+
+class TeamReturn(NamedTuple):
+    """One team's returns over the test episodes."""
+
+    team: str
+    members: tuple[str, ...]
+    #: Whether the team is played by a fixed policy (the env's ``opponents``)
+    fixed: bool
+    #: (n_episodes,) the return of each episode summed over the team's members
+    returns: np.ndarray
+
+    @property
+    def per_member(self) -> np.ndarray:
+        """(n_episodes,) the return of each episode per member (the sum over the team's members / their number)."""
+        return self.returns / len(self.members)
+
+    @property
+    def mean(self) -> float:
+        """The mean over episodes of the return summed over the team's members."""
+        return float(self.returns.mean())
+
+    @property
+    def mean_per_member(self) -> float:
+        """The mean over episodes of the return per member."""
+        return float(self.per_member.mean())
+
+
+def evaluate_teams(
+    policy: _Predictor | Literal["random"],
+    env: PettingZooJointEnv,
+    n_episodes: int = 100,
+    seed: int = 0,
+    deterministic: bool = True,
+) -> dict[str, TeamReturn]:
+    """
+    Run ``n_episodes`` episodes of a policy on a joint-view env and return each team's returns.
+
+    Episode k starts from ``env.reset(seed=seed + k)``, so two policies evaluated with the same seed face the same
+    episodes. An agent's return is the sum of its rewards (``info["agent_rewards"]``; a fixed team's from
+    ``info["opponent_rewards"]``), and a team's is the sum over its members.
+
+    :param policy: anything with SB3's ``predict`` on the joint observation (a model of this package), or
+        ``"random"`` (uniform joint actions, seeded by ``seed``)
+    :param env: the joint view
+    :param n_episodes: number of episodes
+    :param seed: seed of the first episode
+    :param deterministic: passed to ``predict``
+    :return: each team's returns, the learning teams first (in ``env.team_names`` order), then the fixed ones
+    """
+    if not isinstance(env, PettingZooJointEnv):
+        raise ValueError(f"env must be a PettingZooJointEnv, got {type(env).__name__}")
+    if not isinstance(n_episodes, int) or n_episodes < 1:
+        raise ValueError(f"n_episodes must be an int >= 1, got {n_episodes!r}")
+    if isinstance(policy, str) and policy != "random":
+        raise ValueError(f"policy must have a predict method or be 'random', got {policy!r}")
+    teams: dict[str, tuple[str, ...]] = {
+        team: tuple(agent for agent, k in zip(env.possible_agents, env.agent_teams) if k == t)
+        for t, team in enumerate(env.team_names)
+    }
+    fixed = {team: tuple(agents) for team, agents in env.opponent_agents.items()}
+    returns = {team: np.zeros(n_episodes) for team in [*teams, *fixed]}
+    env.action_space.seed(seed)
+    for episode in range(n_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            if isinstance(policy, str):
+                action = env.action_space.sample()
+            else:
+                action, _ = policy.predict(obs, deterministic=deterministic)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            for t, team in enumerate(env.team_names):
+                returns[team][episode] += float(info["agent_rewards"][env.agent_teams == t].sum())
+            for team, agents in fixed.items():
+                returns[team][episode] += sum(info["opponent_rewards"].get(agent, 0.0) for agent in agents)
+    members = {**teams, **fixed}
+    return {team: TeamReturn(team, members[team], team in fixed, returns[team]) for team in returns}
