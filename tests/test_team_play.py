@@ -247,3 +247,23 @@ def test_evaluate_teams_sums_and_averages_each_team_returns():
         evaluate_teams("random", env, n_episodes=0)
     with pytest.raises(ValueError, match="policy must have a predict method or be 'random'"):
         evaluate_teams("greedy", env)
+
+
+@pytest.mark.parametrize("algo", [MADDPG, DEMADDPG])
+def test_teams_with_agents_that_leave(algo):
+    from joint_envs import LeavingParallelEnv
+
+    def make():
+        return PettingZooJointEnv(LeavingParallelEnv(), teams={"x": ["a"], "y": ["b", "c"]}, agents_can_leave=True)
+
+    env = make()
+    env.reset(seed=0)
+    steps = [env.step(np.zeros(3, dtype=np.int64)) for _ in range(3)]
+    info2, info3 = steps[1][4], steps[2][4]
+    assert info2["team_rewards"].tolist() == [1.0, 3.0]  # b's 5 and c's 1 in team y
+    np.testing.assert_allclose(info2["local_rewards"], [0.0, 2.0, -2.0])
+    assert info3["team_rewards"].tolist() == [1.0, 1.0]  # b has left: team y's mean is c's reward
+    assert info3["local_rewards"].tolist() == [0.0, 0.0, 0.0]
+    model = algo("MlpPolicy", make_vec_env(make, n_envs=2), **{**FAST, "batch_size": 8}).learn(60)
+    assert model.agents_leave and model.n_teams == 2 and model.replay_buffer.alive is not None
+    assert model._n_updates > 0
