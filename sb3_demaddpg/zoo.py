@@ -28,7 +28,8 @@ For every env:
   noise with shape (n_actions,) = (n_agents,), not the joint action's (n_agents, act_dim). Use ``exploration_noise``
   or an ``action_noise`` string such as ``"NormalActionNoise(np.zeros((8, 3)), 0.1 * np.ones((8, 3)))"``.
 - ``critic_learning_rate`` takes rl-zoo3's ``lin_<value>`` schedule strings, like ``learning_rate``.
-- Without ``--conf-file``, ``--algo demaddpg|maddpg`` reads ``zoo_configs/<algo>.yml`` of the repository checkout.
+- Without ``--conf-file``, ``--algo demaddpg|maddpg`` reads ``zoo_configs/<algo>.yml`` of the repository checkout
+  (``zoo_configs/mpe2/<algo>.yml`` for an MPE2 scenario's id).
 """
 
 from __future__ import annotations
@@ -195,8 +196,10 @@ def _is_joint_view(env: VecEnv) -> bool:
     return True
 
 
-def _default_config(algo: str) -> str:
-    path = CONFIG_DIR / f"{algo}.yml"
+def _default_config(algo: str, env_id: str = "") -> str:
+    """``zoo_configs/<algo>.yml``, or ``zoo_configs/mpe2/<algo>.yml`` for an MPE2 scenario's PettingZoo id."""
+    folder = CONFIG_DIR / "mpe2" if env_id.startswith("PettingZoo/mpe2-") else CONFIG_DIR
+    path = folder / f"{algo}.yml"
     if not path.is_file():
         raise FileNotFoundError(
             f"--conf-file is required for --algo {algo}: the default {path} (zoo_configs/ of the sb3-demaddpg "
@@ -240,7 +243,7 @@ class ClusterExperimentManager(ExperimentManager):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         if kwargs.get("config") is None and self.algo in ZOO_ALGOS:
-            self.config = _default_config(self.algo)
+            self.config = _default_config(self.algo, self.env_name.gym_id)
         self._is_cluster_env = is_cluster_env(self.env_name.gym_id)
         self._use_cluster_vec_env = False
 

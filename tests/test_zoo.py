@@ -153,7 +153,7 @@ def test_train_and_enjoy_a_pettingzoo_id(algo: str, tmp_path: Path, capsys: pyte
     logs, env_id = tmp_path / "logs", "PettingZoo/mpe2-simple_tag_v4-v0"
     main(
         [
-            "train", "--algo", algo, "--env", env_id, "--conf-file", str(CONFIGS / "mpe2" / f"{algo}.yml"),
+            "train", "--algo", algo, "--env", env_id,  # the default config: zoo_configs/mpe2/<algo>.yml
             "-n", "400", "--seed", "0", "--num-threads", "1", "-f", str(logs), "--verbose", "0",
             "-params", "learning_starts:100", "batch_size:32", "n_envs:2",
         ]
