@@ -5,8 +5,8 @@ Each run trains one algorithm on ``PettingZoo/mpe2-<scenario>-v0`` (the zoo entr
 shared defaults, 8 envs; ``--opponents agents`` has that team move at random, so that the others learn against a
 fixed team) and evaluates it on 50 episodes from seed 1,000,000 with
 :func:`sb3_demaddpg.team_evaluation.evaluate_teams`, which gives each team's return summed over its members and per
-member. Runs go two at a time; each writes ``<out>/<scenario>[_random_<team>]/<algo>/seed<seed>.json``, and a finished
-run is not run again.
+member. Runs go two at a time; each writes ``<out>/<scenario>[_random_<team>]/<algo>/seed<seed>.json``, and a run
+finished with the same number of steps is not run again.
 
     python benchmarks/learn_joint_view.py --seeds 700 701 702 703 704 --steps 300000
     python benchmarks/learn_joint_view.py --scenario simple_world_comm_v3 --opponents agents \\
@@ -46,7 +46,7 @@ def _folder(out: str, scenario: str, opponents: list[str]) -> Path:
 def _run(job: tuple[str, str, int, int, str, list[str]]) -> str:
     scenario, algo, seed, steps, out, opponents = job
     path = _folder(out, scenario, opponents) / algo / f"seed{seed}.json"
-    if path.is_file():
+    if path.is_file() and json.loads(path.read_text())["steps"] == steps:
         return f"{path} (done before)"
     th.set_num_threads(1)
     env_id = pettingzoo_id(f"mpe2.{scenario}")
