@@ -134,6 +134,18 @@ def _padded_grads_are_zero(model) -> None:
         assert th.all(last[0].grad[i, :, out_dims[i] :] == 0) and th.all(last[1].grad[i, :, out_dims[i] :] == 0)
 
 
+def _assert_actor_gradients(model, obs: th.Tensor, actions: th.Tensor, reference: th.Tensor) -> None:
+    """The actors' loss has the reference's gradients, and none on the padded weights."""
+    model.actor.zero_grad()
+    reference.backward()
+    expected = [p.grad.clone() for p in model.actor.parameters()]
+    model.actor.zero_grad()
+    model._actor_loss(obs, actions).backward()
+    for p, e in zip(model.actor.parameters(), expected):
+        th.testing.assert_close(p.grad, e, rtol=1e-5, atol=1e-6)
+    _padded_grads_are_zero(model)
+
+
 @pytest.mark.parametrize("continuous", [False, True])
 def test_padded_actors_equal_unpadded_ones_whatever_the_padding_holds(continuous):
     model = _model(MADDPG, continuous)
@@ -159,23 +171,14 @@ def test_maddpg_losses_and_gradients_equal_the_unpadded_reference_continuous():
     data = _batch(model)
     obs, actions = data.observations, data.actions
     # The actor's loss, eq. (13) with tanh actions: -Q_i(s, a_1..pi_i(o_i)..a_n) + logit_reg * mean(raw_i^2)
-    model.actor.zero_grad()
-    model._actor_loss(obs, actions).backward()
-    got = [p.grad.clone() for p in model.actor.parameters()]
-    reference = 0.0
+    reference = th.zeros(())
     for i in range(3):
         raw = _reference_actor(model, obs, i)
         replaced = actions.clone()
         replaced[:, i, : BOX_DIMS[i]] = th.tanh(raw)
         q = _reference_q(model.critic, obs, replaced, i, BOX_DIMS)
         reference = reference - q.mean() + model.logit_reg * raw.pow(2).mean()
-    model.actor.zero_grad()
-    reference.backward()
-    for g, p in zip(got, model.actor.parameters()):
-        th.testing.assert_close(g, p.grad, rtol=1e-5, atol=1e-6)
-    model.actor.zero_grad()
-    model._actor_loss(obs, actions).backward()
-    _padded_grads_are_zero(model)
+    _assert_actor_gradients(model, obs, actions, reference)
 
     # The critics' loss, eq. (14): y_i = r + gamma (1 - d) Q'_i(s', pi'(o')), every critic on the team reward
     loss = model._critic_loss(data)
@@ -207,12 +210,9 @@ def test_discrete_expected_gradient_weighs_each_agent_own_moves_only():
     model = _model(DEMADDPG, continuous=False, max_grad_norm=None)
     data = _batch(model)
     obs, actions = data.observations, data.actions
-    model.actor.zero_grad()
-    model._actor_loss(obs, actions).backward()
-    got = [p.grad.clone() for p in model.actor.parameters()]
     # Reference: agent i's softmax over its own MOVES[i] logits, each move valued by the global critic (agent i's move
     # replaced, the others replayed) plus its first local critic
-    reference = 0.0
+    reference = th.zeros(())
     local_layers = _linears(model.local_critic.q_net)
     for i in range(3):
         raw = _reference_actor(model, obs, i)
@@ -228,13 +228,7 @@ def test_discrete_expected_gradient_weighs_each_agent_own_moves_only():
             values.append(q_global + model.local_weight * q_local)
         p = th.softmax(raw / model.gumbel_temperature, dim=1)
         reference = reference - (p * th.stack(values, dim=1)).sum(dim=1).mean() + model.logit_reg * raw.pow(2).mean()
-    model.actor.zero_grad()
-    reference.backward()
-    for g, p in zip(got, model.actor.parameters()):
-        th.testing.assert_close(g, p.grad, rtol=1e-5, atol=1e-6)
-    model.actor.zero_grad()
-    model._actor_loss(obs, actions).backward()
-    _padded_grads_are_zero(model)
+    _assert_actor_gradients(model, obs, actions, reference)
 
 
 @pytest.mark.parametrize("continuous", [False, True])
