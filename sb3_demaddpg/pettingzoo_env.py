@@ -153,7 +153,7 @@ class PettingZooJointEnv(gym.Env):
         all_agents = list(parallel_env.possible_agents)
         if len(all_agents) == 0:
             raise ValueError("the ParallelEnv has no possible_agents")
-        resolved = resolve_teams(all_agents, {"team": all_agents} if teams is None else teams)
+        resolved = {"team": all_agents} if teams is None else resolve_teams(all_agents, teams)
         opponents = dict(opponents or {})
         unknown = [team for team in opponents if team not in resolved]
         if unknown:
