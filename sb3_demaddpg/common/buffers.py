@@ -65,7 +65,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     Replay buffer of joint transitions: one contiguous array per field, shaped (capacity, n_envs, n_agents, ...).
 
     Stores the team reward (the env's scalar), and, from the infos, ``info["local_rewards"]`` (n_agents,) and
-    ``info["global_reward"]``. Discrete actions (``MultiDiscrete([k] * n_agents)``) are stored one-hot, (n_agents, k)
+    ``info["global_reward"]``. Discrete actions (``MultiDiscrete(nvec)``) are stored one-hot, (n_agents, max(nvec))
     float32, as the algorithm's ``_sample_action`` hands them over. Timeouts are handled as in SB3's ``ReplayBuffer``.
 
     With ``agents_leave=True`` it also stores who is in the episode: the alive mask at s, which the caller gives with
@@ -73,7 +73,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
 
     :param buffer_size: Max number of transitions (over all envs)
     :param observation_space: Joint observation space, ``Box(n_agents, obs_dim)``
-    :param action_space: Joint action space, ``MultiDiscrete([k] * n_agents)`` or ``Box(n_agents, act_dim)``
+    :param action_space: Joint action space, ``MultiDiscrete(nvec)`` or ``Box(n_agents, act_dim)``
     :param device: PyTorch device of the sampled tensors
     :param n_envs: Number of parallel environments
     :param optimize_memory_usage: Not supported (must be False)

@@ -439,7 +439,7 @@ class MultiAgentPolicy(BasePolicy):
     Base of the MADDPG / DE-MADDPG policies: the decentralised actors and their target; subclasses add critics.
 
     :param observation_space: Joint observation space ``Box(n_agents, obs_dim)``
-    :param action_space: ``MultiDiscrete([k] * n_agents)`` or ``Box(n_agents, act_dim)``
+    :param action_space: ``MultiDiscrete(nvec)`` (agent i has ``nvec[i]`` moves) or ``Box(n_agents, act_dim)``
     :param lr_schedule: Actor learning rate schedule (the algorithm sets the critics' rates)
     :param net_arch: Hidden layers: a list (actor and centralised critics) or a dict with keys among
         ``"pi"`` (actor), ``"qf"`` (centralised / global critic), ``"local_qf"`` (DE-MADDPG's local critic).

@@ -17,7 +17,7 @@ class DEMADDPGPolicy(MultiAgentPolicy):
     Policy of DE-MADDPG: actors, the global critics (one per team) and the local critics, each with its target.
 
     :param observation_space: Joint observation space ``Box(n_agents, obs_dim)``
-    :param action_space: ``MultiDiscrete([k] * n_agents)`` or ``Box(n_agents, act_dim)``
+    :param action_space: ``MultiDiscrete(nvec)`` (agent i has ``nvec[i]`` moves) or ``Box(n_agents, act_dim)``
     :param lr_schedule: Actor learning rate schedule
     :param net_arch: See ``MultiAgentPolicy`` (``"pi"``, ``"qf"`` for the global critic, ``"local_qf"``)
     :param activation_fn: Activation function

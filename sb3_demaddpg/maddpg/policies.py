@@ -17,7 +17,7 @@ class MADDPGPolicy(MultiAgentPolicy):
     Policy of MADDPG: actors (+ target) and one centralised critic per agent (+ target).
 
     :param observation_space: Joint observation space ``Box(n_agents, obs_dim)``
-    :param action_space: ``MultiDiscrete([k] * n_agents)`` or ``Box(n_agents, act_dim)``
+    :param action_space: ``MultiDiscrete(nvec)`` (agent i has ``nvec[i]`` moves) or ``Box(n_agents, act_dim)``
     :param lr_schedule: Actor learning rate schedule
     :param net_arch: See ``MultiAgentPolicy`` (``"pi"`` and ``"qf"`` are used)
     :param activation_fn: Activation function
