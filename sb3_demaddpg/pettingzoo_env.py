@@ -163,9 +163,10 @@ class PettingZooJointEnv(gym.Env):
         #: The fixed teams' policies and agents
         self.opponents: dict[str, ScriptedPolicy] = {team: self._opponent(team, p) for team, p in opponents.items()}
         self.opponent_agents: dict[str, list[Any]] = {team: resolved[team] for team in opponents}
-        fixed = {agent for team in opponents for agent in resolved[team]}
+        #: The fixed teams' agents, in the ParallelEnv's order
+        self.opponent_agent_list: list[Any] = [agent for agent in all_agents if any(agent in resolved[t] for t in opponents)]
         #: The agents in the joint view (the learning teams'), in the ParallelEnv's order
-        self.possible_agents: list[Any] = [agent for agent in all_agents if agent not in fixed]
+        self.possible_agents: list[Any] = [agent for agent in all_agents if agent not in self.opponent_agent_list]
         #: The learning teams, and each agent's team index into them
         self.team_names: tuple[str, ...] = tuple(team for team in resolved if team not in opponents)
         self.agent_teams: np.ndarray = np.array(
@@ -277,9 +278,10 @@ class PettingZooJointEnv(gym.Env):
 
     def _keep_opponent_obs(self, observations: dict[Any, Any]) -> None:
         """The fixed agents' observations, which their policies act on at the next step."""
-        fixed = {agent for agents in self.opponent_agents.values() for agent in agents}
         in_episode = set(self.parallel_env.agents)
-        self._opponent_obs = {a: np.asarray(o) for a, o in observations.items() if a in fixed and a in in_episode}
+        self._opponent_obs = {
+            a: np.asarray(observations[a]) for a in self.opponent_agent_list if a in in_episode and a in observations
+        }
 
     def _opponent_actions(self) -> dict[Any, Any]:
         actions: dict[Any, Any] = {}
@@ -302,8 +304,7 @@ class PettingZooJointEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         observations, infos = self.parallel_env.reset(seed=seed, options=options)
-        fixed = {agent for agents in self.opponent_agents.values() for agent in agents}
-        agents = [agent for agent in self.parallel_env.agents if agent not in fixed]
+        agents = [agent for agent in self.parallel_env.agents if agent not in self.opponent_agent_list]
         unknown = [agent for agent in agents if agent not in self.possible_agents]
         if unknown:
             raise RuntimeError(f"after reset agent {unknown[0]!r} is in the episode but not in possible_agents")
@@ -388,8 +389,7 @@ class PettingZooJointEnv(gym.Env):
             "alive": self.alive.copy(),
         }
         if self.opponents:
-            fixed = [agent for agents in self.opponent_agents.values() for agent in agents]
-            info["opponent_rewards"] = {agent: float(rewards[agent]) for agent in fixed if agent in rewards}
+            info["opponent_rewards"] = {a: float(rewards[a]) for a in self.opponent_agent_list if a in rewards}
         stepped = [agent_infos[i] for i, _ in live]  # the agents of this step
         if all("is_success" in agent_info for agent_info in stepped):
             info["is_success"] = all(bool(agent_info["is_success"]) for agent_info in stepped)
