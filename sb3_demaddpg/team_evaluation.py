@@ -7,6 +7,7 @@ gives both, for the learning teams and the fixed ones alike, so that a figure sa
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from typing import Any, Literal, NamedTuple, Protocol
 
 import numpy as np
@@ -44,8 +45,58 @@ class TeamReturn(NamedTuple):
         return float(self.per_member.mean())
 
 
+_Act = Callable[[np.ndarray, bool], np.ndarray]
+
+
+def _check_policy(policy: Any, name: str) -> _Predictor | Literal["random"]:
+    if isinstance(policy, str) and policy == "random":
+        return "random"
+    if isinstance(policy, str) or not callable(getattr(policy, "predict", None)):
+        raise ValueError(f"{name} must have a predict method or be 'random', got {policy!r}")
+    return policy  # type: ignore[no-any-return]
+
+
+def _joint_actor(policy: _Predictor | Literal["random"], env: PettingZooJointEnv) -> _Act:
+    """A policy as a function of the joint observation and ``deterministic``."""
+    if isinstance(policy, str):
+        return lambda obs, deterministic: np.asarray(env.action_space.sample())
+    return lambda obs, deterministic: np.asarray(policy.predict(obs, deterministic=deterministic)[0])
+
+
+def _team_actor(policies: Mapping[str, Any], env: PettingZooJointEnv) -> _Act:
+    """Each learning team's rows of the joint action from its own policy."""
+    names = list(env.team_names)
+    if sorted(policies) != sorted(names):
+        raise ValueError(f"policy must give one policy per learning team {names}, got teams {sorted(policies)}")
+    for team, policy in policies.items():
+        _check_policy(policy, f"policy[{team!r}]")
+        trained_on = getattr(policy, "agent_names", None)
+        if trained_on is not None and list(trained_on) != list(env.possible_agents):
+            raise ValueError(
+                f"policy[{team!r}] was trained on agents {list(trained_on)}, not this view's {list(env.possible_agents)}"
+            )
+    # One call per distinct policy a step: a policy that plays several teams moves them as it moves them alone
+    teams = np.asarray(env.agent_teams)
+    by_policy: dict[int, tuple[Any, np.ndarray]] = {}
+    for team, policy in policies.items():
+        rows = by_policy.get(id(policy), (policy, np.zeros(len(teams), dtype=bool)))[1] | (teams == names.index(team))
+        by_policy[id(policy)] = (policy, rows)
+    actors = [(rows, _joint_actor(policy, env)) for policy, rows in by_policy.values()]
+
+    def act(obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        joint: np.ndarray | None = None
+        for rows, actor in actors:
+            action = actor(obs, deterministic)
+            joint = action.copy() if joint is None else joint
+            joint[rows] = action[rows]
+        assert joint is not None
+        return joint
+
+    return act
+
+
 def evaluate_teams(
-    policy: _Predictor | Literal["random"],
+    policy: _Predictor | Literal["random"] | Mapping[str, _Predictor | Literal["random"]],
     env: PettingZooJointEnv,
     n_episodes: int = 100,
     seed: int = 0,
@@ -60,7 +111,10 @@ def evaluate_teams(
     ``info["opponent_rewards"]``), and a team's is the sum over its members.
 
     :param policy: anything with SB3's ``predict`` on the joint observation (a model of this package), or
-        ``"random"`` (uniform joint actions, seeded by ``action_seed``)
+        ``"random"`` (uniform joint actions, seeded by ``action_seed``); or one of those per learning team, by team
+        name, every learning team of the view exactly once (head to head: each team's agents take their moves from
+        their team's policy, which sees the whole joint observation as in training; a model that records its
+        ``agent_names`` must have been trained on the view's agents)
     :param env: the joint view
     :param n_episodes: number of episodes
     :param seed: seed of the first episode
@@ -72,12 +126,11 @@ def evaluate_teams(
         raise ValueError(f"env must be a PettingZooJointEnv, got {type(env).__name__}")
     if not isinstance(n_episodes, int) or n_episodes < 1:
         raise ValueError(f"n_episodes must be an int >= 1, got {n_episodes!r}")
-    if isinstance(policy, str) and policy != "random":
-        raise ValueError(f"policy must have a predict method or be 'random', got {policy!r}")
     teams: dict[str, tuple[str, ...]] = {
         team: tuple(agent for agent, k in zip(env.possible_agents, env.agent_teams) if k == t)
         for t, team in enumerate(env.team_names)
     }
+    act = _team_actor(policy, env) if isinstance(policy, Mapping) else _joint_actor(_check_policy(policy, "policy"), env)
     fixed = {team: tuple(agents) for team, agents in env.opponent_agents.items()}
     returns = {team: np.zeros(n_episodes) for team in [*teams, *fixed]}
     if action_seed is not None and not isinstance(action_seed, int):
@@ -87,10 +140,7 @@ def evaluate_teams(
         obs, _ = env.reset(seed=seed + episode)
         done = False
         while not done:
-            if isinstance(policy, str):
-                action = env.action_space.sample()
-            else:
-                action, _ = policy.predict(obs, deterministic=deterministic)
+            action = act(obs, deterministic)
             obs, _, terminated, truncated, info = env.step(action)
             done = terminated or truncated
             for t, team in enumerate(env.team_names):

@@ -249,6 +249,42 @@ def test_evaluate_teams_sums_and_averages_each_team_returns():
         evaluate_teams("greedy", env)
 
 
+def test_evaluate_teams_head_to_head_takes_each_team_moves_from_its_own_policy():
+    from sb3_demaddpg.team_evaluation import evaluate_teams
+
+    env = tag()
+    one, other = (MADDPG("MlpPolicy", make_vec_env(tag, n_envs=1), **{**FAST, "seed": seed}) for seed in (1, 2))
+    teams = evaluate_teams({"adversaries": one, "agents": other}, env, n_episodes=2, seed=7)
+    # By hand: the adversaries' three moves from one, the prey's from the other (the models' moves differ)
+    by_hand = np.zeros((2, 2))
+    differ = False
+    for episode in range(2):
+        obs, _ = env.reset(seed=7 + episode)
+        done = False
+        while not done:
+            a, b = one.predict(obs, deterministic=True)[0], other.predict(obs, deterministic=True)[0]
+            differ |= bool((a != b).any())
+            obs, _, terminated, truncated, info = env.step(np.concatenate([a[:3], b[3:]]))
+            by_hand[episode] += [info["agent_rewards"][:3].sum(), info["agent_rewards"][3]]
+            done = terminated or truncated
+    assert differ
+    np.testing.assert_allclose(teams["adversaries"].returns, by_hand[:, 0])
+    np.testing.assert_allclose(teams["agents"].returns, by_hand[:, 1])
+    # One policy for every team is that policy's own evaluation, random moves included
+    for policy in (one, "random"):
+        same = evaluate_teams({"agents": policy, "adversaries": policy}, env, n_episodes=2, seed=7, action_seed=3)
+        alone = evaluate_teams(policy, env, n_episodes=2, seed=7, action_seed=3)
+        for team in ("adversaries", "agents"):
+            np.testing.assert_allclose(same[team].returns, alone[team].returns)
+    with pytest.raises(ValueError, match=r"one policy per learning team \['adversaries', 'agents'\], got teams \['agents'\]"):
+        evaluate_teams({"agents": one}, env)
+    with pytest.raises(ValueError, match=r"policy\['agents'\] must have a predict method or be 'random'"):
+        evaluate_teams({"adversaries": one, "agents": "greedy"}, env)
+    crypto_model = MADDPG("MlpPolicy", make_vec_env(crypto, n_envs=1), **FAST)
+    with pytest.raises(ValueError, match=r"policy\['agents'\] was trained on agents \['eve_0', 'bob_0', 'alice_0'\]"):
+        evaluate_teams({"adversaries": one, "agents": crypto_model}, env)
+
+
 @pytest.mark.parametrize("algo", [MADDPG, DEMADDPG])
 def test_teams_with_agents_that_leave(algo):
     from joint_envs import LeavingParallelEnv

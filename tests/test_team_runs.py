@@ -32,11 +32,11 @@ SHORT = {"max_cycles": 10}
 FAST = {"learning_starts": 0, "batch_size": 32, "buffer_size": 2000}
 
 
-def spec(algo="maddpg", env_id=TAG, budget=160, **kwargs):
+def spec(algo="maddpg", env_id=TAG, budget=160, seed=3, **kwargs):
     hyperparams = kwargs.pop("hyperparams", FAST if algo in ("maddpg", "demaddpg") else {})
     return RunSpec(
         algo,
-        seed=3,
+        seed=seed,
         budget=budget,
         eval_interval=80,
         hyperparams=hyperparams,
@@ -313,3 +313,60 @@ def test_a_change_smaller_than_a_hundredth_of_the_return_is_no_trend():
     assert trend(Interval(2.0, 1.0, 3.0, 5), -20.0) == " rising"
     assert trend(Interval(-2.0, -3.0, -1.0, 5), -20.0) == " falling"
     assert trend(Interval(2.0, -1.0, 5.0, 5), -20.0) == ""
+
+
+def test_head_to_head_plays_every_method_against_every_other_and_its_diagonal_is_the_runs_own_evaluation(tmp_path):
+    from sb3_demaddpg.experiments.mpe2_head_to_head import head_to_head
+
+    ppo = {"n_steps": 32, "batch_size": 64}
+    seed3 = [spec("maddpg"), spec("demaddpg"), spec("ppo", hyperparams=ppo), spec("random", budget=0, n_envs=None)]
+    seed4 = [spec("maddpg", seed=4), spec("demaddpg", seed=4)]  # DE-MADDPG's is not run: seed 4 is skipped
+    run_grid(seed3 + seed4[:1], tmp_path / "runs", workers=1)
+    path = head_to_head(tmp_path, seed3 + seed4, verbose=0)
+    played = rows(path)
+    assert {r["seed"] for r in played} == {"3"}
+    assert len(played) == 4 * 4 * 2  # every method as the adversaries x every method as the prey, a row per team
+    by = {(r["assignment"], r["team"]): float(r["mean_return"]) for r in played}
+    for algo in ("maddpg", "demaddpg", "ppo", "random"):
+        own = rows(spec(algo).run_dir(tmp_path / "runs") / "evaluations.csv")[-2:]
+        for row in own:
+            assert by[(f"adversaries={algo} agents={algo}", row["team"])] == pytest.approx(float(row["mean_return"]), abs=1e-4)
+    # the prey of one method against the adversaries of another: its moves are its own model's
+    maddpg = MADDPG.load(spec("maddpg").run_dir(tmp_path / "runs") / "model.zip")
+    test_env = make_team_test_env(TAG, SHORT)
+    teams = evaluate_teams({"adversaries": "random", "agents": maddpg}, test_env, 3, 1_000_000, action_seed=3)
+    assert by[("adversaries=random agents=maddpg", "agents")] == pytest.approx(teams["agents"].mean, abs=1e-4)
+    assert head_to_head(tmp_path, seed3 + seed4, verbose=0) == path and len(rows(path)) == len(played)  # nothing twice
+
+
+def test_the_head_to_head_tables_give_each_teams_return_against_each_opponent(tmp_path):
+    from sb3_demaddpg.experiments import mpe2_report as report
+    from sb3_demaddpg.experiments.files import write_rows
+    from sb3_demaddpg.experiments.mpe2_head_to_head import COLUMNS
+    from sb3_demaddpg.experiments.stats import t_interval
+
+    assert report.head_to_head_tables(tmp_path) == ""
+    returns = {  # (adversaries' method, agents' method) -> (adversaries', agents') return, per seed
+        ("maddpg", "maddpg"): [(10, -10), (12, -12)],
+        ("maddpg", "random"): [(30, -30), (34, -34)],
+        ("random", "maddpg"): [(1, -1), (3, -3)],
+        ("random", "random"): [(9, -9), (7, -7)],
+    }
+    rows = [
+        dict(zip(COLUMNS, (TAG, seed, f"adversaries={a} agents={b}", team, method, value, value)))
+        for (a, b), per_seed in returns.items()
+        for seed, values in zip((801, 802), per_seed)
+        for team, method, value in zip(("adversaries", "agents"), (a, b), values)
+    ]
+    write_rows(tmp_path / "head_to_head.csv", COLUMNS, rows, append=False)
+    text = report.head_to_head_tables(tmp_path)
+    assert "### simple_tag_v4 (2 seeds)" in text
+    adversaries, agents = text.split("The return of ")[1:]
+
+    def row(name, *cells):
+        return f"| {name} | " + " | ".join(report._fmt(t_interval(values)) for values in cells) + " |"
+
+    assert row("random moves", [9, 7], [1, 3]) in adversaries  # against random moves, against MADDPG
+    assert row("MADDPG", [30, 34], [10, 12]) in adversaries
+    # the prey's table: its method in the rows, the adversaries' in the columns
+    assert row("MADDPG", [-1, -3], [-10, -12]) in agents and row("random moves", [-9, -7], [-30, -34]) in agents

@@ -246,6 +246,53 @@ def plot_curves(evaluations: pd.DataFrame, path: Path) -> Path:
     return path
 
 
+def head_to_head_tables(out: Path) -> str:
+    """
+    The head-to-head section (``<out>/head_to_head.csv`` of :mod:`~sb3_demaddpg.experiments.mpe2_head_to_head`): for
+    each two-team scenario and each team, the team's summed return with every method playing it (rows) against every
+    method playing the other team (columns), mean over seeds with a 95% t interval. Empty where there is no file.
+
+    :param out: the experiment's folder
+    """
+    path = out / "head_to_head.csv"
+    if not path.is_file():
+        return ""
+    played = pd.read_csv(path)
+    sections = []
+    for scenario in grid.SCENARIOS:
+        here = played[played["env_id"] == grid.env_id_of(scenario)]
+        teams = list(dict.fromkeys(here["team"]))
+        if len(teams) != 2:
+            continue
+        seeds = here["seed"].nunique()
+        opponent = here[["seed", "assignment", "team", "method"]].copy()
+        opponent["team"] = opponent["team"].map({teams[0]: teams[1], teams[1]: teams[0]})
+        here = here.merge(opponent.rename(columns={"method": "opponent"}), on=["seed", "assignment", "team"])
+        tables = []
+        for team, other in (teams, teams[::-1]):
+            of_team = here[here["team"] == team]
+            methods = [m for m in METHODS if (of_team["method"] == m).any()]
+            rows = []
+            for method in methods:
+                cells = []
+                for against in methods:
+                    games = of_team[(of_team["method"] == method) & (of_team["opponent"] == against)]
+                    cells.append(_fmt(t_interval(games["mean_return"])) if len(games) else "-")
+                rows.append([NAMES[method], *cells])
+            header = [f"{team} played by (rows), {other} by (columns)", *(NAMES[m] for m in methods)]
+            tables.append(f"The return of {team}, summed over its members:\n\n" + markdown(header, rows))
+        sections.append(f"### {scenario} ({seeds} seeds)\n\n" + "\n\n".join(tables))
+    if not sections:
+        return ""
+    return (
+        "## Head to head\n\n"
+        "Each team played by one method's final model (rows) against the other team played by another's (columns), seed "
+        "by seed, on the grid's 100 test episodes; the diagonal is each method's own (self-play) result above. "
+        "A cell is the row team's return summed over its members, the mean over seeds with its 95% interval.\n\n"
+        + "\n\n".join(sections)
+    )
+
+
 def status(evaluations: pd.DataFrame) -> str:
     """How many of the grid's runs are finished, scenario by scenario."""
     done = evaluations.drop_duplicates(["algo", "scenario", "seed"]).groupby("scenario").size()
@@ -282,6 +329,9 @@ def report(out: Path, figure: Path) -> str:
             continue
         header, rows = scenario_rows(scenario, evaluations, settings[scenario])
         sections.append(f"### {scenario}\n\n{markdown(header, rows)}")
+    head_to_head = head_to_head_tables(out)
+    if head_to_head:
+        sections.append(head_to_head)
     if len(evaluations):
         plot_curves(evaluations, figure)
     return "\n\n".join(sections)
