@@ -52,7 +52,7 @@ def assignment_name(teams: Sequence[str], methods: Sequence[str]) -> str:
     return " ".join(f"{team}={method}" for team, method in zip(teams, methods))
 
 
-def _policy(spec: RunSpec, runs: Path) -> Any:
+def trained_policy(spec: RunSpec, runs: Path) -> Any:
     """The final model of a finished run as a joint-view policy; ``"random"`` for a run without a model."""
     run_dir = spec.run_dir(runs)
     state_file = run_dir / "state.json"
@@ -90,7 +90,7 @@ def head_to_head(out: Path, specs: Sequence[RunSpec], verbose: int = 1) -> Path:
         if len(teams) < 2:
             continue
         try:
-            policies = {algo: _policy(spec, out / "runs") for algo, spec in by_algo.items()}
+            policies = {algo: trained_policy(spec, out / "runs") for algo, spec in by_algo.items()}
         except FileNotFoundError as error:
             if verbose:
                 print(f"[{env_id} seed{seed}] skipped: {error}", flush=True)

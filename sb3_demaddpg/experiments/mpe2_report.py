@@ -293,6 +293,46 @@ def head_to_head_tables(out: Path) -> str:
     )
 
 
+def messages_table(out: Path) -> str:
+    """
+    The messages section (``<out>/messages.csv`` of :mod:`~sb3_demaddpg.experiments.mpe2_messages`): for each talking
+    scenario and method, the team's summed return as trained, silenced and with random symbols, and what silence
+    costs (as trained minus silenced, seed by seed), means over seeds with 95% t intervals. Empty where there is no file.
+
+    :param out: the experiment's folder
+    """
+    path = out / "messages.csv"
+    if not path.is_file():
+        return ""
+    heard = pd.read_csv(path)
+    sections = []
+    for scenario in grid.SCENARIOS:
+        here = heard[heard["env_id"] == grid.env_id_of(scenario)]
+        if not len(here):
+            continue
+        for team in dict.fromkeys(here["team"]):
+            returns = here[here["team"] == team].pivot_table(index=["algo", "seed"], columns="hearing", values="mean_return")
+            rows = []
+            for algo in grid.LEARNERS:
+                if algo not in returns.index.get_level_values("algo"):
+                    continue
+                of_algo = returns.loc[algo].dropna()
+                cost = of_algo["as trained"] - of_algo["silenced"]
+                cells = [_fmt(t_interval(of_algo[h])) for h in ("as trained", "silenced", "random symbols")]
+                rows.append([NAMES[algo], str(len(of_algo)), *cells, _fmt(t_interval(cost))])
+            header = ["method", "seeds", "as trained", "silenced", "random symbols", "as trained minus silenced"]
+            sections.append(f"### {scenario}: the return of {team}, summed over its members\n\n" + markdown(header, rows))
+    if not sections:
+        return ""
+    return (
+        "## Do the agents use their messages?\n\n"
+        "Each run's final model on the grid's 100 test episodes, hearing the other agents' messages as trained, "
+        "hearing nothing in their place (silenced) and hearing a random symbol every step; its moves and its own "
+        "messages are its model's. Means over seeds with 95% intervals; the last column is the difference seed by "
+        "seed.\n\n" + "\n\n".join(sections)
+    )
+
+
 def status(evaluations: pd.DataFrame) -> str:
     """How many of the grid's runs are finished, scenario by scenario."""
     done = evaluations.drop_duplicates(["algo", "scenario", "seed"]).groupby("scenario").size()
@@ -332,6 +372,9 @@ def report(out: Path, figure: Path) -> str:
     head_to_head = head_to_head_tables(out)
     if head_to_head:
         sections.append(head_to_head)
+    messages = messages_table(out)
+    if messages:
+        sections.append(messages)
     if len(evaluations):
         plot_curves(evaluations, figure)
     return "\n\n".join(sections)
