@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -246,6 +246,17 @@ def plot_curves(evaluations: pd.DataFrame, path: Path) -> Path:
     return path
 
 
+def _scenario_frames(path: Path) -> Iterator[tuple[str, pd.DataFrame]]:
+    """Each scenario's rows of a CSV with an ``env_id`` column, in the grid's order; nothing where there is no file."""
+    if not path.is_file():
+        return
+    frame = pd.read_csv(path)
+    for scenario in grid.SCENARIOS:
+        here = frame[frame["env_id"] == grid.env_id_of(scenario)]
+        if len(here):
+            yield scenario, here
+
+
 def head_to_head_tables(out: Path) -> str:
     """
     The head-to-head section (``<out>/head_to_head.csv`` of :mod:`~sb3_demaddpg.experiments.mpe2_head_to_head`): for
@@ -254,13 +265,8 @@ def head_to_head_tables(out: Path) -> str:
 
     :param out: the experiment's folder
     """
-    path = out / "head_to_head.csv"
-    if not path.is_file():
-        return ""
-    played = pd.read_csv(path)
     sections = []
-    for scenario in grid.SCENARIOS:
-        here = played[played["env_id"] == grid.env_id_of(scenario)]
+    for scenario, here in _scenario_frames(out / "head_to_head.csv"):
         teams = list(dict.fromkeys(here["team"]))
         if len(teams) != 2:
             continue
@@ -301,15 +307,8 @@ def messages_table(out: Path) -> str:
 
     :param out: the experiment's folder
     """
-    path = out / "messages.csv"
-    if not path.is_file():
-        return ""
-    heard = pd.read_csv(path)
     sections = []
-    for scenario in grid.SCENARIOS:
-        here = heard[heard["env_id"] == grid.env_id_of(scenario)]
-        if not len(here):
-            continue
+    for scenario, here in _scenario_frames(out / "messages.csv"):
         for team in dict.fromkeys(here["team"]):
             returns = here[here["team"] == team].pivot_table(index=["algo", "seed"], columns="hearing", values="mean_return")
             rows = []
