@@ -56,7 +56,7 @@ def heard_widths(env: PettingZooJointEnv) -> np.ndarray:
     world = getattr(env.parallel_env.unwrapped, "world", None)
     if world is None:
         raise ValueError(
-            f"env must be the joint view of an MPE2 scenario, got one of {type(env.parallel_env.unwrapped).__name__}"
+            f"env must be the joint view of an MPE2 scenario, got a view of {type(env.parallel_env.unwrapped).__name__}"
         )
     agents = {agent.name: agent for agent in world.agents}
     return np.array(
@@ -137,7 +137,9 @@ def listen(out: Path, specs: Sequence[RunSpec], verbose: int = 1) -> Path:
             if verbose:
                 print(f"[{spec.name}] skipped: {error}", flush=True)
             continue
-        env = envs.get(spec.env_id) or envs.setdefault(spec.env_id, make_team_test_env(spec.env_id, spec.env_kwargs))
+        if spec.env_id not in envs:
+            envs[spec.env_id] = make_team_test_env(spec.env_id, spec.env_kwargs)
+        env = envs[spec.env_id]
         widths = heard_widths(env)
         rows = []
         for hearing in todo:
