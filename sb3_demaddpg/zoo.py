@@ -68,7 +68,7 @@ from sb3_demaddpg.cluster.vec_env import ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.common.policies import check_joint_spaces
 from sb3_demaddpg.experiments.algorithms import joint_algorithms
 from sb3_demaddpg.experiments.configs import eval_config_string, parse_schedule
-from sb3_demaddpg.experiments.studies import open_study, optuna_storage
+from sb3_demaddpg.experiments.studies import open_study, optuna_storage, skip_unqueued
 from sb3_demaddpg.pettingzoo_ids import register_pettingzoo_id
 from uav_cluster.gym_env import UAVClusterEnv
 
@@ -446,6 +446,7 @@ class ClusterExperimentManager(ExperimentManager):
             exp_manager.optuna = optuna
 
     def objective(self, trial: optuna.Trial) -> float:
+        skip_unqueued(trial)  # a sweep of enqueued candidates trains nothing else
         if not self._is_cluster_env:
             return super().objective(trial)
         kwargs = self._hyperparams.copy()

@@ -1,7 +1,9 @@
 """Optuna studies several workers share: SQLite with heartbeats, no duplicate trials, a dead worker's trial retried."""
 
 import os
+import pickle
 import signal
+import sqlite3
 import subprocess
 import sys
 import textwrap
@@ -13,7 +15,7 @@ import pytest
 from optuna.trial import TrialState
 
 from sb3_demaddpg.experiments import tune
-from sb3_demaddpg.experiments.studies import METRIC_ATTR, open_study, optuna_storage
+from sb3_demaddpg.experiments.studies import METRIC_ATTR, QUEUE_ONLY_ATTR, open_study, optuna_storage, skip_unqueued
 
 # A worker like the zoo's: it opens the study through open_study and optimizes until MaxTrialsCallback says stop
 WORKER = textwrap.dedent(
@@ -22,13 +24,14 @@ WORKER = textwrap.dedent(
     import optuna
     from optuna.study import MaxTrialsCallback
     from optuna.trial import TrialState
-    from sb3_demaddpg.experiments.studies import open_study, optuna_storage
+    from sb3_demaddpg.experiments.studies import open_study, optuna_storage, skip_unqueued
 
     url, total, sleep = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = open_study(optuna_storage(url, heartbeat_interval=1, grace_period=2), "sweep", "score")
 
     def objective(trial):
+        skip_unqueued(trial)
         trial.set_user_attr("worker", os.getpid())
         time.sleep(sleep)
         return trial.suggest_float("x", 0.0, 100.0)  # the enqueued value
@@ -45,6 +48,7 @@ def start_worker(url: str, total: int, sleep: float) -> subprocess.Popen:
 
 def enqueue(url: str, n: int) -> optuna.Study:
     study = open_study(url, "sweep", "score")
+    study.set_user_attr(QUEUE_ONLY_ATTR, True)
     for x in range(n):
         study.enqueue_trial({"x": float(x)}, user_attrs={"candidate": f"c{x}"})
     return study
@@ -76,15 +80,42 @@ def test_storages_and_the_refusal_of_a_study_with_another_direction_or_metric(tm
         open_study(url, "older", "success_score", direction="minimize")
 
 
-def test_two_workers_on_one_sqlite_study_run_every_queued_trial_once(tmp_path: Path) -> None:
+def test_a_sqlite_transaction_holds_the_write_lock_from_its_first_read_also_unpickled(tmp_path: Path) -> None:
+    path = tmp_path / "sweep.db"
+    storage = optuna_storage(f"sqlite:///{path}")
+    for copy in (storage, pickle.loads(pickle.dumps(storage))):
+        with copy.engine.connect() as connection:  # type: ignore[attr-defined]
+            connection.exec_driver_sql("SELECT count(*) FROM trials").scalar()
+            other = sqlite3.connect(path, timeout=0)
+            with pytest.raises(sqlite3.OperationalError, match="locked"):
+                other.execute("BEGIN IMMEDIATE")  # another writer must wait for this reader's transaction
+            other.close()
+        assert copy.get_all_studies() == []  # the storage itself still reads and writes
+    with sqlite3.connect(path, timeout=0) as other:
+        other.execute("BEGIN IMMEDIATE")  # free once the transactions ended
+
+
+def test_workers_on_one_sqlite_study_run_every_queued_trial_once_and_train_nothing_else(tmp_path: Path) -> None:
+    # Four workers racing for 40 short trials: each pops trials between the others' reads and writes, and counts
+    # trials for MaxTrialsCallback while another takes the last waiting one
     url = f"sqlite:///{tmp_path / 'sweep.db'}"
-    enqueue(url, 6)
-    workers = [start_worker(url, 6, 0.3) for _ in range(2)]
-    assert [w.wait(timeout=120) for w in workers] == [0, 0]
+    enqueue(url, 40)
+    workers = [start_worker(url, 40, 0.01) for _ in range(4)]
+    assert [w.wait(timeout=240) for w in workers] == [0] * 4
     study = optuna.load_study(study_name="sweep", storage=url)
-    assert candidates_of(study, TrialState.COMPLETE) == [f"c{x}" for x in range(6)]
-    assert len(study.trials) == 6  # no duplicate, nothing failed
-    assert len({t.user_attrs["worker"] for t in study.trials}) == 2  # both took trials
+    assert candidates_of(study, TrialState.COMPLETE) == sorted(f"c{x}" for x in range(40))  # each once
+    others = [t for t in study.trials if t.state != TrialState.COMPLETE]
+    assert all(t.state == TrialState.PRUNED and not t.params and "candidate" not in t.user_attrs for t in others)
+    assert len({t.user_attrs["worker"] for t in study.get_trials(states=[TrialState.COMPLETE])}) >= 2
+
+
+def test_skip_unqueued_prunes_only_a_drawn_trial_of_a_queue_only_study(tmp_path: Path) -> None:
+    study = enqueue(f"sqlite:///{tmp_path / 'sweep.db'}", 1)
+    skip_unqueued(study.ask())  # the enqueued one passes
+    with pytest.raises(optuna.TrialPruned, match="runs only its enqueued trials"):
+        skip_unqueued(study.ask())  # drawn by the sampler
+    free = optuna.create_study()
+    skip_unqueued(free.ask())  # a study without the attribute runs whatever it draws
 
 
 def test_a_dead_workers_trial_is_retried_by_a_live_one_once_its_heartbeats_stop(tmp_path: Path) -> None:

@@ -9,12 +9,22 @@ MySQL) for many, with heartbeats.
   the next worker that asks for a trial, on any host, and a retry callback enqueues it again with
   the same parameters (at most :data:`MAX_RETRY` times; Optuna's ``RetryHeartbeatStaleTrialCallback``). A live
   trial of another host is never touched.
-- SQLite: every connection waits up to :data:`SQLITE_TIMEOUT_S` seconds for the database's lock (SQLite's
-  ``busy_timeout``) instead of failing at once with "database is locked"; a wait longer than that still raises
-  ``sqlalchemy.exc.OperationalError``. SQLite suits the workers of one machine or a shared disk with working locks;
-  across machines use PostgreSQL.
+- SQLite (:class:`SQLiteStorage`): every transaction takes the database's write lock when it begins (``BEGIN
+  IMMEDIATE``), so Optuna's read-then-write steps are atomic: two workers cannot both pop one enqueued trial.
+  SQLite ignores the row locks (``SELECT ... FOR UPDATE``) Optuna relies on elsewhere, and Python's ``sqlite3``
+  begins a transaction only at the first write, so without this a worker that reads a WAITING trial between another
+  worker's read and write runs it a second time. Every connection waits up to :data:`SQLITE_TIMEOUT_S` seconds for
+  the lock (SQLite's ``busy_timeout``) instead of failing at once with "database is locked"; a wait longer than that
+  still raises ``sqlalchemy.exc.OperationalError``. SQLite suits the workers of one machine or a shared disk with
+  working locks; across machines use PostgreSQL.
 
 :func:`open_study` refuses a study that exists with another direction or metric.
+
+A study whose user attribute :data:`QUEUE_ONLY_ATTR` is true runs only its enqueued trials (each named by the user
+attribute :data:`CANDIDATE_ATTR`); :func:`skip_unqueued`, called first in the objective, prunes any other trial
+before it trains. Optuna's ``MaxTrialsCallback`` counts the study's trials after a trial ends, so a worker that
+counts a waiting trial which another worker takes a moment later asks for one more trial and is given a new one from
+the sampler.
 """
 
 from __future__ import annotations
@@ -22,6 +32,7 @@ from __future__ import annotations
 from typing import Any, Literal
 
 import optuna
+import sqlalchemy
 from optuna.storages.journal import JournalFileBackend
 
 try:  # Optuna 4.9 renamed the callback
@@ -39,6 +50,42 @@ SQLITE_TIMEOUT_S = 60.0
 """Seconds an SQLite connection waits for the database's lock."""
 METRIC_ATTR = "metric"
 """The study's user attribute that names what its values measure."""
+QUEUE_ONLY_ATTR = "queue_only"
+"""The study's user attribute that, true, limits it to its enqueued trials (:func:`skip_unqueued`)."""
+CANDIDATE_ATTR = "candidate"
+"""The user attribute that names an enqueued trial's candidate."""
+
+
+class SQLiteStorage(optuna.storages.RDBStorage):
+    """
+    Optuna's ``RDBStorage`` on SQLite whose transactions each hold the database's write lock from their first
+    statement (``BEGIN IMMEDIATE``), also in a copy unpickled on another process (a Ray task's). The arguments are
+    ``RDBStorage``'s.
+    """
+
+    def __init__(self, url: str, **kwargs: Any) -> None:
+        if not url.startswith("sqlite"):
+            raise ValueError(f"SQLiteStorage takes an sqlite:/// URL, got {url!r}")
+        super().__init__(url, **kwargs)
+        _begin_immediate(self.engine)
+
+    def __setstate__(self, state: dict[Any, Any]) -> None:
+        super().__setstate__(state)
+        _begin_immediate(self.engine)
+
+
+def _begin_immediate(engine: sqlalchemy.engine.Engine) -> None:
+    """Make every transaction of ``engine`` (pysqlite) begin with ``BEGIN IMMEDIATE`` (SQLAlchemy's pysqlite recipe)."""
+
+    def no_implicit_begin(dbapi_connection: Any, _record: Any) -> None:
+        dbapi_connection.isolation_level = None  # sqlite3 emits no BEGIN of its own; the listener below does
+
+    def begin(connection: sqlalchemy.engine.Connection) -> None:
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+
+    sqlalchemy.event.listen(engine, "connect", no_implicit_begin)
+    sqlalchemy.event.listen(engine, "begin", begin)
+    engine.dispose()  # the connections opened while the tables were made lack the first listener
 
 
 def is_database(storage: str) -> bool:
@@ -64,16 +111,14 @@ def optuna_storage(
         if not storage.endswith(".log"):
             raise ValueError(f"storage must be a .log journal file or a database URL (sqlite:///study.db), got {storage!r}")
         return optuna.storages.JournalStorage(JournalFileBackend(storage))
-    engine_kwargs: dict[str, Any] = {}
+    kwargs: dict[str, Any] = {
+        "heartbeat_interval": heartbeat_interval,
+        "grace_period": grace_period,
+        "heartbeat_stale_trial_callback": RetryCallback(max_retry=max_retry),
+    }
     if storage.startswith("sqlite"):
-        engine_kwargs["connect_args"] = {"timeout": SQLITE_TIMEOUT_S}
-    return optuna.storages.RDBStorage(
-        storage,
-        engine_kwargs=engine_kwargs,
-        heartbeat_interval=heartbeat_interval,
-        grace_period=grace_period,
-        heartbeat_stale_trial_callback=RetryCallback(max_retry=max_retry),
-    )
+        return SQLiteStorage(storage, engine_kwargs={"connect_args": {"timeout": SQLITE_TIMEOUT_S}}, **kwargs)
+    return optuna.storages.RDBStorage(storage, **kwargs)
 
 
 def open_study(
@@ -113,3 +158,16 @@ def open_study(
     study = optuna.create_study(study_name=study_name, storage=storage, direction=direction, **kwargs)
     study.set_user_attr(METRIC_ATTR, metric)
     return study
+
+
+def skip_unqueued(trial: optuna.Trial) -> None:
+    """
+    In a study that runs only its queue (:data:`QUEUE_ONLY_ATTR`), prune ``trial`` where it was not enqueued (it has
+    no :data:`CANDIDATE_ATTR`): the queue is empty. Call it first in the objective; a ``MaxTrialsCallback`` that counts
+    pruned trials (rl-zoo3's ``--max-total-trials``) then ends the worker's optimization. Other studies' trials pass.
+
+    :param trial: the trial the objective was given
+    :raises optuna.TrialPruned: for a trial the study does not run
+    """
+    if trial.study.user_attrs.get(QUEUE_ONLY_ATTR) and CANDIDATE_ATTR not in trial.user_attrs:
+        raise optuna.TrialPruned(f"study {trial.study.study_name!r} runs only its enqueued trials and none is left")

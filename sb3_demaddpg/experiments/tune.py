@@ -39,7 +39,7 @@ import numpy as np
 import optuna
 from optuna.trial import TrialState
 
-from sb3_demaddpg.experiments.studies import is_database, open_study, optuna_storage
+from sb3_demaddpg.experiments.studies import CANDIDATE_ATTR, QUEUE_ONLY_ATTR, is_database, open_study, optuna_storage
 
 # The sweep's base: the sampler's parameters (sb3_demaddpg.zoo._sample_shared) at the shared defaults of
 # MultiAgentOffPolicyAlgorithm before the sweep. Its winner, "buf1M,tf2,g0.95", became the shared defaults.
@@ -126,14 +126,15 @@ def prepare_study(out: Path, algo: str, names: Sequence[str], storage: str | Non
     url = storage_url(out, algo, storage)
     optuna_store = optuna_storage(url)
     study = open_study(optuna_store, f"{algo}-sweep", METRIC)
+    study.set_user_attr(QUEUE_ONLY_ATTR, True)  # no worker trains a trial the sampler draws once the queue is empty
     if not is_database(url):
         for trial in study.get_trials(deepcopy=False, states=[TrialState.RUNNING]):
             optuna_store.set_trial_state_values(trial._trial_id, TrialState.FAIL)
     queued = (TrialState.COMPLETE, TrialState.WAITING, TrialState.RUNNING)
-    done = {t.user_attrs.get("candidate") for t in study.get_trials(states=queued)}
+    done = {t.user_attrs.get(CANDIDATE_ATTR) for t in study.get_trials(states=queued)}
     for name in names:
         if name not in done:
-            study.enqueue_trial(candidate_params(algo, name), user_attrs={"candidate": name})
+            study.enqueue_trial(candidate_params(algo, name), user_attrs={CANDIDATE_ATTR: name})
     return planned_trials(study)
 
 
@@ -176,7 +177,7 @@ def table(out: Path, algo: str, hold_from: int, storage: str | None = None) -> s
         "|---|---|---:|---:|---:|---:|",
     ]
     for trial in study.get_trials(states=[TrialState.COMPLETE]):
-        name = trial.user_attrs.get("candidate", f"trial {trial.number}")
+        name = trial.user_attrs.get(CANDIDATE_ATTR, f"trial {trial.number}")
         changes = ", ".join(f"{k}={v}" for k, v in CANDIDATES.get(name, {}).items()) or "(the base)"
         steps = trial.user_attrs.get("mean_steps_to_connect")
         assert trial.datetime_start is not None and trial.datetime_complete is not None
