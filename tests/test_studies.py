@@ -119,11 +119,17 @@ def test_skip_unqueued_prunes_only_a_drawn_trial_of_a_queue_only_study(tmp_path:
 
 
 def test_a_dead_workers_trial_is_retried_by_a_live_one_once_its_heartbeats_stop(tmp_path: Path) -> None:
-    url = f"sqlite:///{tmp_path / 'sweep.db'}"
+    path = tmp_path / "sweep.db"
+    url = f"sqlite:///{path}"
     study = enqueue(url, 3)
     doomed = start_worker(url, 3, 60.0)
+
+    def heartbeats() -> int:  # Optuna takes a running trial without any heartbeat for a live one
+        with sqlite3.connect(path, timeout=60) as database:
+            return database.execute("SELECT count(*) FROM trial_heartbeats").fetchone()[0]
+
     deadline = time.time() + 60
-    while not study.get_trials(states=[TrialState.RUNNING]) and time.time() < deadline:
+    while not heartbeats() and time.time() < deadline:
         time.sleep(0.1)
     (running,) = study.get_trials(states=[TrialState.RUNNING])
     os.kill(doomed.pid, signal.SIGKILL)

@@ -8,7 +8,8 @@ MySQL) for many, with heartbeats.
   record a heartbeat every :data:`HEARTBEAT_S` seconds. A trial without one for :data:`GRACE_S` seconds is failed by
   the next worker that asks for a trial, on any host, and a retry callback enqueues it again with
   the same parameters (at most :data:`MAX_RETRY` times; Optuna's ``RetryHeartbeatStaleTrialCallback``). A live
-  trial of another host is never touched.
+  trial of another host is never touched. Optuna counts only a trial with a heartbeat as stale: a worker killed
+  between taking a trial and its first heartbeat (the heartbeat thread's start) leaves that trial RUNNING.
 - SQLite (:class:`SQLiteStorage`): every transaction takes the database's write lock when it begins (``BEGIN
   IMMEDIATE``), so Optuna's read-then-write steps are atomic: two workers cannot both pop one enqueued trial.
   SQLite ignores the row locks (``SELECT ... FOR UPDATE``) Optuna relies on elsewhere, and Python's ``sqlite3``
