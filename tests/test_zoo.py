@@ -24,6 +24,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, PettingZooJointEnv, make_cluster_vec_env
 from sb3_demaddpg.cluster.callbacks import ClusterEvalCallback, success_score
+from sb3_demaddpg.experiments.studies import QUEUE_ONLY_ATTR
 from sb3_demaddpg.teams import TEAMS_FILE
 from sb3_demaddpg.zoo import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, ClusterExperimentManager, enjoy_argv, main
 from uav_cluster import UAVClusterEnv, evaluate_cluster
@@ -254,6 +255,16 @@ def test_sampler_and_converter(algo: str) -> None:
         model = ALGOS[algo]("MlpPolicy", env, **sampled)
         assert model.batch_size == sampled["batch_size"]
         study.tell(trial, 0.0)
+
+
+def test_the_objective_of_a_queue_only_study_prunes_a_trial_the_sampler_drew(tmp_path: Path) -> None:
+    manager = _manager(tmp_path, "maddpg", CONFIGS / "maddpg.yml")
+    study = optuna.create_study(direction="maximize")
+    study.set_user_attr(QUEUE_ONLY_ATTR, True)
+    trial = study.ask()  # the queue is empty: a drawn trial
+    with pytest.raises(optuna.TrialPruned, match="runs only its enqueued trials"):
+        manager.objective(trial)
+    assert trial.params == {} and not (tmp_path / "logs").exists()  # nothing sampled, nothing trained
 
 
 def test_cluster_eval_callback_direct_use(tmp_path: Path) -> None:
