@@ -305,6 +305,32 @@ def test_the_report_gives_each_teams_return_with_intervals_and_flags_rising_curv
     assert (tmp_path / "curves.png").stat().st_size > 0
 
 
+def test_the_differences_are_seed_by_seed_over_the_seeds_every_learner_finished(tmp_path):
+    from sb3_demaddpg.experiments import mpe2_report as report
+    from sb3_demaddpg.experiments.stats import t_interval
+
+    finals = {"maddpg": (30, 32, 50), "demaddpg": (33, 36, 0), "ppo": (20, 31, 0)}  # at 300k, seeds 801-803
+    for algo, values in finals.items():
+        for seed, value in zip((801, 802, 803), values):
+            if not (algo != "maddpg" and seed == 803):  # seed 803 has MADDPG's run only
+                fake_run(tmp_path, algo, seed, {"adversaries": [0, 0, 0, value], "agents": [0, 0, 0, -value]})
+    fake_run(tmp_path, "random", 801, {"adversaries": [9], "agents": [-3]})
+    fake_run(tmp_path, "maddpg", 801, {"agents": [0, 0, 0, -9]}, scenario="simple_v3")  # one learner: no row
+    assert report.differences_table(report.read_grid(tmp_path / "none")) == ""
+    lines = report.differences_table(report.read_grid(tmp_path)).splitlines()
+    pairs = "DE-MADDPG minus MADDPG | shared PPO minus MADDPG | shared PPO minus DE-MADDPG"
+    assert lines[0] == f"| scenario | team | seeds | {pairs} |"
+    assert len(lines) == 4 and not any("simple_v3" in line for line in lines)
+
+    def cells(*pairs):
+        return " | ".join(report._fmt(t_interval(np.subtract(*pair))) for pair in pairs)
+
+    adversaries = cells(([33, 36], [30, 32]), ([20, 31], [30, 32]), ([20, 31], [33, 36]))
+    assert lines[2] == f"| simple_tag_v4 | adversaries | 2 | {adversaries} |"
+    agents = cells(([-33, -36], [-30, -32]), ([-20, -31], [-30, -32]), ([-20, -31], [-33, -36]))
+    assert lines[3] == f"| simple_tag_v4 | agents | 2 | {agents} |"
+
+
 def test_a_change_smaller_than_a_hundredth_of_the_return_is_no_trend():
     from sb3_demaddpg.experiments.mpe2_report import trend
     from sb3_demaddpg.experiments.stats import Interval

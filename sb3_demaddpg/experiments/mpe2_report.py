@@ -7,7 +7,8 @@ For each scenario and method (random, MADDPG, DE-MADDPG, shared PPO), over the g
 - the change of that return over the last 100,000 env steps, with its interval: a curve whose interval lies above 0
   is still rising at the end;
 - env steps per second of training (the run's env steps over its time without evaluations and checkpoints) and the
-  wall time per run, means over seeds (two runs at a time on this machine).
+  wall time per run, means over seeds (two runs at a time on this machine);
+- each pair of learners' difference in each team's final return, seed by seed, with its 95% interval.
 
 Usage::
 
@@ -38,6 +39,8 @@ NAMES = {"random": "random moves", "maddpg": "MADDPG", "demaddpg": "DE-MADDPG", 
 METHODS = ("random", *grid.LEARNERS)
 RISING_WINDOW = 100_000
 TREND_FRACTION = 0.01
+PAIRS: tuple[tuple[str, str], ...] = (("demaddpg", "maddpg"), ("ppo", "maddpg"), ("ppo", "demaddpg"))
+"""The learners compared seed by seed (:func:`differences_table`): the first's return minus the second's."""
 BEGIN, END = "<!-- mpe2_report: begin -->", "<!-- mpe2_report: end -->"
 
 
@@ -155,6 +158,33 @@ def scenario_rows(scenario: str, evaluations: pd.DataFrame, settings: dict[str, 
             row.append(f"{float(np.mean(per_run['wall_time_s'])) / 60:.1f}")
         rows.append(row)
     return header, rows
+
+
+def differences_table(evaluations: pd.DataFrame) -> str:
+    """
+    Each pair of :data:`PAIRS`, seed by seed: the difference of each team's final return summed over its members
+    (the first learner's minus the second's, the same seed's runs on the same test episodes), mean over the seeds
+    with its 95% t-interval, on every scenario's seeds where all the learners finished. Empty without such a seed.
+
+    :param evaluations: :func:`read_grid`'s rows
+    """
+    finals = final_frame(evaluations)
+    finals = finals[finals["algo"].isin(grid.LEARNERS)]
+    header = ["scenario", "team", "seeds", *(f"{NAMES[first]} minus {NAMES[second]}" for first, second in PAIRS)]
+    rows = []
+    for scenario in grid.SCENARIOS:
+        here = finals[finals["scenario"] == scenario]
+        by_run = here.pivot(index=["team", "seed"], columns="algo", values="mean_return")
+        if set(by_run.columns) != set(grid.LEARNERS):
+            continue
+        by_run = by_run.dropna()
+        for team in dict.fromkeys(here["team"]):
+            if team not in by_run.index.get_level_values("team"):
+                continue
+            of_team = by_run.loc[team]
+            cells = [_fmt(t_interval(of_team[first] - of_team[second])) for first, second in PAIRS]
+            rows.append([scenario, team, str(len(of_team)), *cells])
+    return markdown(header, rows) if rows else ""
 
 
 def markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
@@ -368,6 +398,14 @@ def report(out: Path, figure: Path) -> str:
             continue
         header, rows = scenario_rows(scenario, evaluations, settings[scenario])
         sections.append(f"### {scenario}\n\n{markdown(header, rows)}")
+    differences = differences_table(evaluations)
+    if differences:
+        sections.append(
+            "## Differences seed by seed\n\nEach team's return at the last evaluation, summed over its members: one "
+            "learner's minus another's on the same seed (the same test episodes), the mean over the seeds where every "
+            f"learner finished, with its 95% interval; an interval that excludes 0 is a difference these seeds show.\n\n"
+            f"{differences}"
+        )
     head_to_head = head_to_head_tables(out)
     if head_to_head:
         sections.append(head_to_head)
