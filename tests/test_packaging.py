@@ -6,6 +6,7 @@ user's ``pip install .`` does.
 """
 
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -26,11 +27,22 @@ def _source_packages() -> set[str]:
     return packages
 
 
+# What a build reads: a build of the checkout itself writes build/ and *.egg-info there, which two xdist workers
+# building at once would share
+BUILD_INPUTS = ("setup.cfg", "pyproject.toml", "README.md", "sb3_demaddpg", "envs")
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    source = tmp_path_factory.mktemp("source")
+    for name in BUILD_INPUTS:
+        if (ROOT / name).is_dir():
+            shutil.copytree(ROOT / name, source / name, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+        else:
+            shutil.copy2(ROOT / name, source / name)
     out = tmp_path_factory.mktemp("wheel")
     subprocess.run(
-        [sys.executable, "-m", "build", "--wheel", "--outdir", str(out), str(ROOT)], check=True, capture_output=True
+        [sys.executable, "-m", "build", "--wheel", "--outdir", str(out), str(source)], check=True, capture_output=True
     )
     (path,) = out.glob("*.whl")
     return path
