@@ -322,8 +322,8 @@ def test_the_differences_are_seed_by_seed_over_the_seeds_every_learner_finished(
     assert lines[0] == f"| scenario | team | seeds | {pairs} |"
     assert len(lines) == 4 and not any("simple_v3" in line for line in lines)
 
-    def cells(*pairs):
-        return " | ".join(report._fmt(t_interval(np.subtract(*pair))) for pair in pairs)
+    def cells(*compared):
+        return " | ".join(report._fmt(t_interval(np.subtract(first, second))) for first, second in compared)
 
     adversaries = cells(([33, 36], [30, 32]), ([20, 31], [30, 32]), ([20, 31], [33, 36]))
     assert lines[2] == f"| simple_tag_v4 | adversaries | 2 | {adversaries} |"
