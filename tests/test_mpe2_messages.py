@@ -5,10 +5,11 @@ import csv
 import numpy as np
 import pytest
 import torch as th
+from short_runs import SHORT, three_short_runs
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED
-from sb3_demaddpg.experiments import RunSpec, run
 from sb3_demaddpg.experiments import mpe2_grid as grid
+from sb3_demaddpg.experiments import run
 from sb3_demaddpg.experiments.files import write_rows
 from sb3_demaddpg.experiments.mpe2_head_to_head import trained_policy
 from sb3_demaddpg.experiments.mpe2_messages import COLUMNS, Hearer, heard_widths, listen
@@ -76,21 +77,7 @@ def test_a_hearer_replaces_the_heard_entries_only():
 
 
 def test_listen_plays_each_run_three_ways_and_its_as_trained_return_is_the_runs_last_evaluation(tmp_path):
-    short = {"max_cycles": 10}
-    specs = [
-        RunSpec(
-            algo,
-            seed=3,
-            budget=budget,
-            eval_interval=80,
-            hyperparams={"learning_starts": 0, "batch_size": 32, "buffer_size": 2000} if budget else {},
-            env_kwargs=short,
-            n_envs=4 if budget else None,
-            eval_episodes=3,
-            env_id=REFERENCE,
-        )
-        for algo, budget in (("maddpg", 160), ("random", 0), ("demaddpg", 160))
-    ]
+    specs = three_short_runs(REFERENCE)
     for spec in specs[:2]:
         run(spec, tmp_path / "runs")  # DE-MADDPG's is not run: skipped, and random moves have no model
     path = listen(tmp_path, specs, verbose=0)
@@ -100,7 +87,7 @@ def test_listen_plays_each_run_three_ways_and_its_as_trained_return_is_the_runs_
     with (specs[0].run_dir(tmp_path / "runs") / "evaluations.csv").open() as file:
         last = list(csv.DictReader(file))[-1]
     assert float(played[0]["mean_return"]) == pytest.approx(float(last["mean_return"]), abs=1e-4)
-    env = make_team_test_env(REFERENCE, short)
+    env = make_team_test_env(REFERENCE, SHORT)
     policy = trained_policy(specs[0], tmp_path / "runs")
     silenced = evaluate_teams(Hearer(policy, heard_widths(env), env.observation_dims, "silenced"), env, 3, EVAL_SEED)
     assert float(played[1]["mean_return"]) == pytest.approx(silenced["agents"].mean, abs=1e-4)

@@ -5,10 +5,11 @@ import csv
 import numpy as np
 import pytest
 import torch as th
+from short_runs import three_short_runs
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED
-from sb3_demaddpg.experiments import RunSpec, run
 from sb3_demaddpg.experiments import mpe2_grid as grid
+from sb3_demaddpg.experiments import run
 from sb3_demaddpg.experiments.files import write_rows
 from sb3_demaddpg.experiments.mpe2_treasure import COLUMNS, EventCounter, count, step_events, treasure_world
 from sb3_demaddpg.experiments.team_runs import make_team_test_env
@@ -69,21 +70,7 @@ def test_the_counter_agrees_with_the_scenarios_reward_episode_by_episode():
 
 
 def test_count_plays_each_finished_run_once_and_its_return_is_the_runs_last_evaluation(tmp_path):
-    short = {"max_cycles": 10}
-    specs = [
-        RunSpec(
-            algo,
-            seed=3,
-            budget=budget,
-            eval_interval=80,
-            hyperparams={"learning_starts": 0, "batch_size": 32, "buffer_size": 2000} if budget else {},
-            env_kwargs=short,
-            n_envs=4 if budget else None,
-            eval_episodes=3,
-            env_id=TREASURE,
-        )
-        for algo, budget in (("maddpg", 160), ("random", 0), ("demaddpg", 160))
-    ]
+    specs = three_short_runs(TREASURE)
     for spec in specs[:2]:
         run(spec, tmp_path / "runs")  # DE-MADDPG's is not run: skipped
     path = count(tmp_path, specs, verbose=0)
