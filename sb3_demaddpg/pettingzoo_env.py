@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Literal, Protocol
 
@@ -323,6 +324,32 @@ class PettingZooJointEnv(gym.Env):
         info = {"agent_infos": [infos.get(agent, {}) for agent in self.possible_agents], "alive": self.alive.copy()}
         return self._joint_obs(observations, self._live), info
 
+    def _agent_actions(self, action: np.ndarray, live: list[tuple[int, Any]]) -> dict[Any, Any]:
+        """
+        The PettingZoo actions of the agents in the episode, from the joint action: a move of ``Discrete(k)`` must be a
+        whole number in [0, k) (an integer-valued float is taken as that integer), a ``Box`` action must lie within its
+        bounds; anything else is refused (``ValueError`` naming the agent, its space and the value), never clipped.
+        """
+        actions: dict[Any, Any] = {}
+        for i, agent in live:
+            space = self._agent_action_spaces[i]
+            if self.discrete:
+                move = action[i].item()
+                n = int(space.n)  # type: ignore[attr-defined]
+                if not (math.isfinite(move) and float(move).is_integer() and 0 <= move < n):
+                    raise ValueError(f"agent {agent!r}'s move must be an int in [0, {n}) for its space {space}, got {move!r}")
+                actions[agent] = int(move)
+            else:  # agent i's own entries of its row
+                box = action[i, : self.action_dims[i]].astype(space.dtype)  # type: ignore[arg-type]
+                low, high = space.low, space.high  # type: ignore[attr-defined]
+                if not (np.all(np.isfinite(box)) and np.all(box >= low) and np.all(box <= high)):
+                    raise ValueError(
+                        f"agent {agent!r}'s action must lie within its space {space} (out-of-range actions are refused, "
+                        f"not clipped), got {box.tolist()}"
+                    )
+                actions[agent] = box
+        return actions
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._running:
             raise RuntimeError("the episode is over (or never started): call reset() before step()")
@@ -330,15 +357,7 @@ class PettingZooJointEnv(gym.Env):
         if action.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {action.shape}")
         live = self._live
-        actions: dict[Any, Any]
-        if self.discrete:
-            moves = action.tolist()
-            actions = {agent: int(moves[i]) for i, agent in live}
-        else:  # agent i's own entries of its row
-            actions = {
-                agent: action[i, : self.action_dims[i]].astype(self._agent_action_spaces[i].dtype)  # type: ignore[arg-type]
-                for i, agent in live
-            }
+        actions = self._agent_actions(action, live)
         if self.opponents:
             actions_sent = {**actions, **self._opponent_actions()}
         else:

@@ -73,3 +73,13 @@ def test_controller_input_checks() -> None:
         fly.predict(np.zeros((3, 5, 3)))
     single, _ = fly.predict(np.full((8, 3), 0.5, dtype=np.float32))
     assert single.shape == (8,)
+
+
+def test_an_evaluation_prints_as_its_summary_and_keeps_its_fields() -> None:
+    result = evaluate_cluster(FlyToNavigator(UAVClusterEnv().action_space), n_episodes=40, seed=0)
+    printed = str(result)
+    assert printed == repr(result) and len(printed.splitlines()) == 1
+    assert printed.startswith("ClusterEvaluation(n_episodes=40, success_rate=1, mean_steps_to_connect=")
+    assert "per episode: success, steps, exceeded, team_return" in printed and "[" not in printed
+    assert result._asdict()["steps"].shape == (40,) and result.summary()["n_episodes"] == 40
+    assert result._fields[:3] == ("n_episodes", "success_rate", "mean_steps_to_connect")

@@ -1,6 +1,7 @@
 """A number of UAVs drawn per episode (min_uavs): absent UAVs padded and masked from the start, in every face."""
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -17,12 +18,36 @@ from uav_cluster.tasks import task_config
 MIXED = {"n_uavs": (3, 8), "cube_size": 80.0, "max_steps": 30}
 
 
+def test_a_pair_of_equal_numbers_flies_the_episodes_of_that_fixed_number():
+    # (8, 8) draws 8 every episode and takes nothing from the random stream: the same episodes as n_uavs=8
+    drawn, fixed = ClusterSim(ClusterConfig(n_uavs=(8, 8)), 2), ClusterSim(ClusterConfig(n_uavs=8), 2)
+    assert (drawn.config.n_uavs, drawn.config.min_uavs) == (8, 8)
+    np.testing.assert_array_equal(drawn.reset(seed=3), fixed.reset(seed=3))
+    rng = np.random.default_rng(0)
+    for _ in range(150):
+        actions = rng.integers(0, 6, size=(2, 8))
+        a, b = drawn.step(actions), fixed.step(actions)
+        np.testing.assert_array_equal(a.local_rewards, b.local_rewards)
+        np.testing.assert_array_equal(a.global_reward, b.global_reward)
+        done = np.flatnonzero(a.terminated | a.truncated)
+        np.testing.assert_array_equal(done, np.flatnonzero(b.terminated | b.truncated))
+        if done.size:
+            drawn.reset(indices=done)
+            fixed.reset(indices=done)
+    np.testing.assert_array_equal(drawn.observations(), fixed.observations())
+    assert drawn.alive.all()
+
+
 def test_a_pair_of_n_uavs_draws_the_number_per_episode():
     config = ClusterConfig(n_uavs=(4, 16))
     assert (config.n_uavs, config.min_uavs) == (16, 4)
     assert ClusterConfig(n_uavs=8).min_uavs == 0
-    with pytest.raises(ValueError, match=r"min_uavs must be 0 .* or an int in \[2, n_uavs\]"):
-        ClusterConfig(n_uavs=(1, 8))
+    for pair in ((0, 8), (1, 8), (9, 8), (2, 129), (2.5, 8)):
+        # the message names the field the caller set and the pair, never min_uavs
+        with pytest.raises(
+            ValueError, match=r"ClusterConfig\.n_uavs must be a pair \(min, max\) .*got " + re.escape(repr(pair))
+        ):
+            ClusterConfig(n_uavs=pair)
     with pytest.raises(ValueError, match="n_uavs must be an int, or a pair"):
         ClusterConfig(n_uavs=(4, 8, 12))
     with pytest.raises(ValueError, match=r"losses must be an int in \[0, min_uavs - 2\] = \[0, 1\]"):

@@ -194,3 +194,34 @@ def test_agents_that_differ_are_padded_and_a_wrong_action_shape_is_refused():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros(3, dtype=np.int64))
+
+
+def test_a_move_out_of_an_agents_range_or_not_whole_is_refused_by_name():
+    from mpe2 import simple_spread_v4
+
+    env = PettingZooJointEnv(simple_spread_v4.parallel_env(N=3, max_cycles=10))
+    env.reset(seed=0)
+    for bad in (9, -1):
+        with pytest.raises(ValueError, match=rf"agent 'agent_1''s move must be an int in \[0, 5\) .*Discrete\(5\).*got {bad}"):
+            env.step(np.array([0, bad, 0]))
+    with pytest.raises(ValueError, match=r"agent 'agent_2''s move .*got 2\.7"):
+        env.step(np.array([0.0, 1.0, 2.7]))
+    env.step(np.array([0.0, 1.0, 2.0]))  # a whole number as a float is that move
+    env.step(np.array([4, 0, 3]))
+
+
+def test_a_box_action_out_of_its_bounds_is_refused_not_clipped():
+    from mpe2 import simple_spread_v4
+
+    env = PettingZooJointEnv(simple_spread_v4.parallel_env(N=3, max_cycles=10, continuous_actions=True))
+    env.reset(seed=0)
+    inside = np.full(env.action_space.shape, 0.5, dtype=np.float32)
+    for bad in (1.5, -0.25, np.nan):
+        action = inside.copy()
+        action[0, 2] = bad
+        with pytest.raises(
+            ValueError, match=r"agent 'agent_0''s action must lie within its space Box\(0\.0, 1\.0.*not clipped"
+        ):
+            env.step(action)
+    env.step(np.ones(env.action_space.shape, dtype=np.float32))  # the bounds themselves are in the space
+    env.step(inside)

@@ -163,6 +163,29 @@ def test_other_n_is_refused_with_the_reason():
         DEMADDPG("MlpPolicy", VecNormalize(sensing_env(), norm_reward=False), share_parameters=True, policy_kwargs=ANY_N)
 
 
+def test_loading_onto_an_env_of_another_n_gives_predicts_reason(tmp_path: Path):
+    ten = sensing_env(n_uavs=10)
+    per_agent = DEMADDPG("MlpPolicy", sensing_env(), policy_kwargs=ANY_N)
+    per_agent.save(tmp_path / "per_agent.zip")
+    with pytest.raises(
+        ValueError, match=r"one actor per agent \(share_parameters=False\), built for n_agents=6; an observation of 10"
+    ):
+        DEMADDPG.load(tmp_path / "per_agent.zip", env=ten)
+    mlp_critics = MADDPG("MlpPolicy", sensing_env(), share_parameters=True, policy_kwargs={"set_encoder": "deepsets"})
+    mlp_critics.save(tmp_path / "mlp_critics.zip")
+    with pytest.raises(ValueError, match=r"critics take the joint input of n_agents=6 .*critic_encoder='set'"):
+        MADDPG.load(tmp_path / "mlp_critics.zip", env=ten)
+    any_n = DEMADDPG("MlpPolicy", sensing_env(), share_parameters=True, policy_kwargs=ANY_N)
+    any_n.save(tmp_path / "any_n.zip")
+    with pytest.raises(
+        ValueError, match=r"trained with n_agents=6 and is loaded onto an env of 10: it acts for 10 agents through predict"
+    ):
+        DEMADDPG.load(tmp_path / "any_n.zip", env=ten)
+    assert DEMADDPG.load(tmp_path / "any_n.zip").predict(ten.reset())[0].shape == (2, 10)
+    with pytest.raises(ValueError, match="Observation spaces do not match"):  # not a number of agents: SB3's message
+        DEMADDPG.load(tmp_path / "any_n.zip", env=sensing_env(observation="own"))
+
+
 def test_exported_set_actor_is_self_contained(tmp_path: Path):
     model = MADDPG("MlpPolicy", sensing_env(), policy_kwargs={**ANY_N, "set_encoder": "attention"}, seed=0)
     obs = sensing_env(n_envs=3, seed=4).reset()

@@ -63,7 +63,7 @@ def test_storages_and_the_refusal_of_a_study_with_another_direction_or_metric(tm
     database = optuna_storage(f"sqlite:///{tmp_path / 'a.db'}", heartbeat_interval=7, grace_period=30)
     assert isinstance(database, optuna.storages.RDBStorage) and database.get_heartbeat_interval() == 7
     for bad in ("", "study.json", None):
-        with pytest.raises(ValueError, match=r"storage must be a \.log"):
+        with pytest.raises(ValueError, match=r"storage must be a journal file path ending in \.log"):
             optuna_storage(bad)  # type: ignore[arg-type]
     url = f"sqlite:///{tmp_path / 'b.db'}"
     study = open_study(url, "s", "success_score")
@@ -162,3 +162,11 @@ def test_the_zoo_sweep_on_sqlite_with_two_workers(tmp_path: Path) -> None:
     open_study(url, "demaddpg-sweep", "mean_reward")
     with pytest.raises(ValueError, match="study 'demaddpg-sweep' exists with direction 'maximize' and metric 'mean_reward'"):
         tune.prepare_study(tmp_path, "demaddpg", ["defaults"], url)
+
+
+@pytest.mark.parametrize("storage", ["notadb://x/y", "study.txt", ""])
+def test_a_storage_of_no_known_form_is_refused_naming_the_forms(storage):
+    with pytest.raises(
+        ValueError, match=r"storage must be a journal file path ending in \.log, or a database URL: sqlite:///"
+    ):
+        optuna_storage(storage)

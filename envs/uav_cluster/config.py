@@ -56,8 +56,11 @@ class ClusterConfig:
     The one list of the task's fields: every face (``UAVClusterEnv``, ``parallel_env``, ``ClusterVecEnv``) takes them
     as keywords. The defaults, shown in the signature, are the task ``UAVCluster-v0``.
 
-    :param n_uavs: number of UAVs n (2..128; the paper uses 8, 10, 12), or a pair ``(min, max)``: each episode then
-        has a number of UAVs drawn uniformly in [min, max] (``min_uavs = min``, ``n_uavs = max``)
+    :param n_uavs: number of UAVs n (2..128; the paper uses 8, 10, 12), or a pair ``(min, max)`` of ints with
+        2 <= min <= max <= 128: each episode then has a number of UAVs drawn uniformly in [min, max]
+        (``min_uavs = min``, ``n_uavs = max``). ``(8, 8)`` draws 8 every episode; the draw of a single value takes
+        nothing from the cluster's random stream, so its episodes are those of ``n_uavs=8``, but the config still
+        declares that UAVs may be absent (``min_uavs > 0``: alive masks are stored and masked as for a drawn number)
     :param cube_size: edge of the cubic state space S in metres, centred on the virtual navigator
     :param v_max: maximum speed of a UAV relative to the navigator, m/s
     :param dt: duration of one step in seconds; ``v_max * dt`` may not exceed half the cube
@@ -100,7 +103,9 @@ class ClusterConfig:
         received interference, its alive flag and up to ``neighbour_slots`` neighbours it has a
         link to, nearest first, as relative positions with a presence mask
         (:class:`uav_cluster.scenario.NeighbourSensing`)
-    :param neighbour_slots: K, the neighbour slots of ``observation="neighbours"`` (an int >= 0)
+    :param neighbour_slots: K, the neighbour slots of ``observation="neighbours"`` (an int >= 0). With K = 0 a UAV
+        observes its own position, its received interference and its alive flag, and no neighbour (the jamming task's
+        sensing without the links); with ``observation="own"`` it is unused
     :param separation: minimum separation in metres (0: none), below the link range. Two alive
         UAVs closer than it after a step collide: ``r_sep`` each in the training env
         (``boundary="rebound"``), the end of the episode as a failure in the test env
@@ -159,8 +164,11 @@ class ClusterConfig:
         if isinstance(self.n_uavs, tuple | list):  # (min, max): a number of UAVs drawn per episode
             if len(self.n_uavs) != 2 or self.min_uavs != 0:
                 self._fail("n_uavs", "an int, or a pair (min, max) of ints (then min_uavs must be left at 0)")
-            object.__setattr__(self, "min_uavs", self.n_uavs[0])
-            object.__setattr__(self, "n_uavs", self.n_uavs[1])
+            low, high = self.n_uavs
+            if not (_is_int(low) and _is_int(high) and MIN_UAVS <= low <= high <= MAX_UAVS):
+                self._fail("n_uavs", f"a pair (min, max) of ints with {MIN_UAVS} <= min <= max <= {MAX_UAVS}")
+            object.__setattr__(self, "min_uavs", low)
+            object.__setattr__(self, "n_uavs", high)
         if isinstance(self.comm_range, Mapping):  # a RadioModel's fields, as JSON and YAML write it
             unknown = set(self.comm_range) - {f.name for f in fields(RadioModel)}
             if unknown:

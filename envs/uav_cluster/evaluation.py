@@ -79,6 +79,12 @@ class ClusterEvaluation(NamedTuple):
     distance_flown: np.ndarray = np.zeros(0)  # (episodes,) world-frame distance per UAV, metres
     collided: np.ndarray = np.zeros(0, dtype=bool)  # (episodes,)
 
+    def __repr__(self) -> str:
+        """The scalar metrics (:meth:`summary`); the per-episode arrays are named, not printed."""
+        scalars = ", ".join(f"{key}={value:.4g}" for key, value in self.summary().items())
+        arrays = ", ".join(name for name in self._fields if isinstance(getattr(self, name), np.ndarray))
+        return f"ClusterEvaluation({scalars}; per episode: {arrays})"
+
     def summary(self) -> dict[str, float]:
         """The scalar metrics as a dict."""
         return {

@@ -410,6 +410,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self._ep_global = np.zeros(self.n_envs)
         self._ep_local = np.zeros(self.n_envs)
         self._ep_flagged = {key: np.zeros(self.n_envs, dtype=bool) for key in self._episode_flags}
+        # dump_logs' once-per-step guard: the timestep of the last table, and (timestep, episodes after that step)
+        self._logs_dumped_at: int | None = None
+        self._step_episodes: tuple[int | None, int] = (None, 0)
         return result
 
     def _excluded_save_params(self) -> list[str]:
@@ -426,6 +429,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             "_episode_flags",
             "_watch_leaving",
             "_agent_teams_t",
+            "_logs_dumped_at",
+            "_step_episodes",
         ]
 
     @classmethod
@@ -439,9 +444,27 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         force_reset: bool = True,
         **kwargs: Any,
     ) -> SelfMultiAgentOffPolicyAlgorithm:
-        """SB3's ``load``, refusing with a ``ValueError`` a file that another algorithm saved (it names that one)."""
+        """
+        SB3's ``load``, refusing with a ``ValueError`` a file that another algorithm saved (it names that one), and an
+        env of another number of agents with the message :meth:`predict` gives for that observation.
+        """
         _check_saved_algorithm(cls, path)
-        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        try:
+            return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        except ValueError as error:
+            mismatch = env is not None and str(error).startswith("Observation spaces do not match")
+            if not mismatch or not isinstance(path, str | pathlib.Path):
+                raise
+            saved = super().load(path, None, device, custom_objects, **kwargs)
+            other_n = _other_n(saved.observation_space, env.observation_space)  # type: ignore[union-attr]
+            if other_n is None:
+                raise
+            saved.policy.check_other_n(other_n)  # type: ignore[attr-defined]
+            raise ValueError(
+                f"this model was trained with n_agents={saved.n_agents} and is loaded onto an env of {other_n}: it acts "
+                f"for {other_n} agents through predict (load it without an env), and it trains only on envs of "
+                f"{saved.n_agents}"
+            ) from error
 
     # ------------------------------------------------------------------ acting
 
@@ -542,6 +565,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
         super()._update_info_buffer(infos, dones)
+        if dones is not None:  # SB3 counts this step's episodes after this call, in the loop that calls dump_logs
+            self._step_episodes = (self.num_timesteps, self._episode_num + int(np.sum(dones)))
         if dones is None or getattr(self, "_ep_global", None) is None or len(self._ep_global) != len(infos):
             return
         for idx, info in enumerate(infos):
@@ -562,7 +587,13 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def dump_logs(self) -> None:
         """SB3's rollout logs, plus the episodes' global reward, local reward (summed over agents) and the rate of each
-        episode flag the env declares (``rollout/exceed_rate`` on the UAV task)."""
+        episode flag the env declares (``rollout/exceed_rate`` on the UAV task); one table per vectorised step."""
+        # SB3's collect_rollouts calls dump_logs in its loop over the envs whose episode ended in this step, at every
+        # log_interval-th episode: envs that finish together would write the same table several times. Write it once
+        # per step, with time/episodes counted after the whole step (the buffers already hold all its episodes).
+        if self._logs_dumped_at == self.num_timesteps:
+            return
+        self._logs_dumped_at = self.num_timesteps
         if getattr(self, "ep_global_reward_buffer", None):
             self.logger.record("rollout/ep_global_reward_mean", safe_mean(self.ep_global_reward_buffer))
         if getattr(self, "ep_local_reward_buffer", None):
@@ -570,7 +601,14 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         for key, name in getattr(self, "_episode_flags", {}).items():
             if self.ep_flag_buffers.get(key):
                 self.logger.record(f"rollout/{name}", safe_mean(self.ep_flag_buffers[key]))
-        super().dump_logs()
+        step, episodes = self._step_episodes
+        counted = self._episode_num
+        if step == self.num_timesteps:
+            self._episode_num = max(counted, episodes)
+        try:
+            super().dump_logs()
+        finally:
+            self._episode_num = counted  # SB3's loop goes on counting this step's episodes from here
 
     # ------------------------------------------------------------------ update helpers
 
@@ -705,6 +743,15 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         if len(online_params) != len(target_params):
             raise ValueError("polyak: the online and target networks have different numbers of parameters")
         th._foreach_lerp_(target_params, online_params, self.tau)
+
+
+def _other_n(saved: spaces.Space, given: spaces.Space) -> int | None:
+    """The env's number of agents where two joint observation spaces differ in that number only."""
+    if not (isinstance(saved, spaces.Box) and isinstance(given, spaces.Box)):
+        return None
+    if len(saved.shape) != 2 or len(given.shape) != 2 or saved.shape[1] != given.shape[1] or saved.shape == given.shape:
+        return None
+    return int(given.shape[0])
 
 
 def _check_saved_algorithm(cls: type[MultiAgentOffPolicyAlgorithm], path: str | pathlib.Path | io.BufferedIOBase) -> None:

@@ -714,9 +714,12 @@ class MultiAgentPolicy(BasePolicy):
             return self._predict_any_n(observation), state
         return super().predict(observation, state, episode_start, deterministic)
 
-    def _predict_any_n(self, observation: np.ndarray) -> np.ndarray:
-        """Actions for an observation of ``n != n_agents`` agents, (n, obs_dim) or (batch, n, obs_dim)."""
-        n = observation.shape[-2]
+    def check_other_n(self, n: int) -> None:
+        """
+        A ``ValueError`` that says why this model cannot act for ``n`` agents, unless it takes any number (:attr:`any_n`).
+
+        :param n: the number of agents of an observation or of an env
+        """
         if not self.share_parameters:
             raise ValueError(
                 f"this model has one actor per agent (share_parameters=False), built for n_agents={self.n_agents}; an "
@@ -727,6 +730,11 @@ class MultiAgentPolicy(BasePolicy):
                 f"this model's critics take the joint input of n_agents={self.n_agents} (critic_encoder="
                 f"{self.critic_encoder!r}); an observation of {n} agents needs policy_kwargs critic_encoder='set'"
             )
+
+    def _predict_any_n(self, observation: np.ndarray) -> np.ndarray:
+        """Actions for an observation of ``n != n_agents`` agents, (n, obs_dim) or (batch, n, obs_dim)."""
+        n = observation.shape[-2]
+        self.check_other_n(n)
         if not self.discrete:
             assert isinstance(self.action_space, spaces.Box)
             low, high = self.action_space.low, self.action_space.high

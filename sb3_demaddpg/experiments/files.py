@@ -39,14 +39,21 @@ def read_rows(path: Path) -> list[dict[str, str]]:
 
 
 def write_rows(path: Path, columns: Sequence[str], rows: Iterable[Mapping[str, Any]], append: bool) -> None:
+    """
+    Append ``rows`` to the CSV ``path`` (its header first where it is new or empty), or write it anew through a
+    temporary file, so that a process killed while writing leaves either the old file or the new one.
+    """
     new = not append or not path.is_file() or path.stat().st_size == 0
-    with path.open("w" if not append else "a", newline="") as file:
+    target = path.with_name(path.name + ".tmp") if not append else path
+    with target.open("w" if not append else "a", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=list(columns), lineterminator="\n")
         if new:
             writer.writeheader()
         writer.writerows(rows)
         file.flush()
         os.fsync(file.fileno())
+    if not append:
+        os.replace(target, path)
 
 
 def truncate_rows(path: Path, columns: Sequence[str], key: str, last: int) -> list[dict[str, str]]:

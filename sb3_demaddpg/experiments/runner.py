@@ -43,7 +43,7 @@ import numpy as np
 import torch as th
 from filelock import FileLock, Timeout
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED  # the first test episode's seed; training seeds stay below it
 from sb3_demaddpg.experiments.algorithms import EpisodeRecord
@@ -373,6 +373,7 @@ def run(
     progress_bar: bool = False,
     verbose: int = 0,
     on_checkpoint: Callable[[Path], None] | None = None,
+    callback: BaseCallback | None = None,
 ) -> RunResult:
     """
     Train and evaluate one run, resume it from its checkpoint, or skip it if it is finished (module docstring).
@@ -386,6 +387,8 @@ def run(
     :param verbose: 1: a line per evaluation
     :param on_checkpoint: called with the run folder after each checkpoint (its files are consistent then), the last
         one included (the Ray runner sends them to the driver's results folder)
+    :param callback: an SB3 callback run after the runner's own on every step of training (e.g. the soak's
+        memory and loss records, :mod:`~sb3_demaddpg.experiments.soak`)
     :return: what was done, and the last evaluation
     """
     if not isinstance(spec, RunSpec):
@@ -420,7 +423,7 @@ def run(
         remaining = spec.budget - session.steps
         model.learn(
             spec.adapter.sb3_timesteps(remaining, session.n),
-            callback=_RunCallback(session),
+            callback=_RunCallback(session) if callback is None else CallbackList([_RunCallback(session), callback]),
             reset_num_timesteps=False,
             progress_bar=progress_bar,
         )

@@ -48,6 +48,8 @@ GRACE_S = 180
 MAX_RETRY = 3
 """Times a dead trial's parameters are enqueued again."""
 SQLITE_TIMEOUT_S = 60.0
+#: The forms of a storage, for the messages that refuse another
+STORAGE_FORMS = "a journal file path ending in .log, or a database URL: sqlite:///<file>.db, postgresql://<user>@<host>/<db>"
 """Seconds an SQLite connection waits for the database's lock."""
 METRIC_ATTR = "metric"
 """The study's user attribute that names what its values measure."""
@@ -107,17 +109,23 @@ def optuna_storage(
     :param max_retry: times a dead trial is enqueued again (database)
     """
     if not isinstance(storage, str) or not storage:
-        raise ValueError(f"storage must be a .log path or a database URL, got {storage!r}")
+        raise ValueError(f"storage must be {STORAGE_FORMS}, got {storage!r}")
     if not is_database(storage):
         if not storage.endswith(".log"):
-            raise ValueError(f"storage must be a .log journal file or a database URL (sqlite:///study.db), got {storage!r}")
+            raise ValueError(f"storage must be {STORAGE_FORMS}, got {storage!r}")
         return optuna.storages.JournalStorage(JournalFileBackend(storage))
     kwargs: dict[str, Any] = {
         "heartbeat_interval": heartbeat_interval,
         "grace_period": grace_period,
         "heartbeat_stale_trial_callback": RetryCallback(max_retry=max_retry),
     }
-    if storage.startswith("sqlite"):
+    try:
+        dialect = sqlalchemy.engine.make_url(storage).get_dialect()
+    except (sqlalchemy.exc.ArgumentError, sqlalchemy.exc.NoSuchModuleError) as error:
+        raise ValueError(f"storage must be {STORAGE_FORMS}, got {storage!r} ({error})") from None
+    except ImportError as error:  # a known database whose driver is not installed
+        raise ValueError(f"storage {storage!r} needs its database driver: {error}") from None
+    if dialect.name == "sqlite":
         return SQLiteStorage(storage, engine_kwargs={"connect_args": {"timeout": SQLITE_TIMEOUT_S}}, **kwargs)
     return optuna.storages.RDBStorage(storage, **kwargs)
 
