@@ -9,8 +9,12 @@
 
 ``--task jam`` or ``--task hold`` (``make demo-task TASK=...``) does the same on ``UAVClusterJam-v0`` or
 ``UAVClusterHold-v0`` with n = 8 and the hyperparameters the tasks' learning grid chose
-(:data:`sb3_demaddpg.experiments.tasks_grid.TUNED`), compares it with the planner as well, and draws the tracks
-with the jammer's path or the lost UAVs.
+(:data:`sb3_demaddpg.experiments.tasks_grid.TUNED`, as ``zoo_configs/demaddpg.yml`` holds them for the task's id:
+read from there, the demo needs neither Optuna nor the grid's other tools), compares it with the planner as well, and
+draws the tracks with the jammer's path or the lost UAVs.
+
+Training runs on one torch thread (the demo says so when it starts): the networks are small, and on a CPU shared
+with other processes torch's default threads run them several times slower.
 
 Usage: ``python -m sb3_demaddpg.demo [--task v0|jam|hold] [--timesteps 200000] [--seed 0] [--out runs/demo]``
 """
@@ -20,6 +24,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 import torch as th
 
@@ -28,6 +33,54 @@ from sb3_demaddpg.cluster.callbacks import EVAL_SEED
 from uav_cluster import ClusterEvaluation, FlyToNavigator, RandomController, UAVClusterEnv, evaluate_cluster
 from uav_cluster.evaluation import rollout_track
 from uav_cluster.render import plot_tracks
+
+DEFAULT_TIMESTEPS = 200_000
+"""The training env steps of both demos (``make demo STEPS=...`` changes them)."""
+TASK_IDS: dict[str, str] = {"jam": "UAVClusterJam-v0", "hold": "UAVClusterHold-v0"}
+"""The tasks of ``--task`` by their short name (as :data:`~sb3_demaddpg.experiments.tasks_grid.GRID_TASKS` names them)."""
+ZOO_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+"""The repository's rl-zoo3 files: ``demaddpg.yml`` has the grid's tuned settings under each task's id."""
+THREADS_NOTE = (
+    "torch runs on 1 thread here (torch.set_num_threads(1)): these networks are small, and on a CPU shared with other "
+    "processes torch's default threads run them several times slower. Do the same in your own scripts."
+)
+
+
+def track_title(
+    name: str, where: str, success: bool, steps: int, note: str = "", words: tuple[str, str] = ("connected", "not connected")
+) -> str:
+    """
+    The title of a track plot, the same for every panel: the policy, the env, and the episode's outcome.
+
+    :param name: the policy's name
+    :param where: the env, in words (``"test env, n = 8"``, an id)
+    :param success: the last step's ``is_success``
+    :param steps: the episode's env steps
+    :param note: what else the picture shows (``"jammer dashed"``)
+    :param words: the outcome's words for a success and for a failure
+    """
+    tail = f", {note}" if note else ""
+    return f"{name}, {where}\n{words[0] if success else words[1]}, {steps} steps{tail}"
+
+
+def task_settings(task: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """
+    The DEMADDPG hyperparameters of ``--task`` (JSON values, as the zoo file writes them) and the part of them that
+    differs from UAVCluster-v0's, both read from ``zoo_configs/demaddpg.yml`` (no Optuna, no Ray).
+
+    :param task: a key of :data:`TASK_IDS`
+    """
+    from sb3_demaddpg.experiments.configs import ZOO_ENV_ID, read_zoo_settings
+
+    tuned = read_zoo_settings("demaddpg", ZOO_DIR, TASK_IDS[task])
+    base = read_zoo_settings("demaddpg", ZOO_DIR, ZOO_ENV_ID)
+    if tuned is None or base is None:
+        raise FileNotFoundError(
+            f"--task {task} reads its settings from {ZOO_DIR / 'demaddpg.yml'} [{TASK_IDS[task]}], which is not there: "
+            "run the demo from a checkout of the repository (pip install -e .)"
+        )
+    changed = {key: value for key, value in tuned.hyperparams.items() if base.hyperparams.get(key) != value}
+    return tuned.hyperparams, changed
 
 
 def _row(name: str, n: int, result: ClusterEvaluation) -> str:
@@ -41,15 +94,14 @@ def task_demo(task: str, timesteps: int, n_envs: int, seed: int, episodes: int, 
     """
     ``--task jam`` / ``--task hold``: the references, DEMADDPG trained with the grid's settings, and the tracks.
 
-    :param task: a key of :data:`sb3_demaddpg.experiments.tasks_grid.GRID_TASKS` other than ``"v0"``
+    :param task: a key of :data:`TASK_IDS`
     """
     from sb3_demaddpg.experiments.configs import build_hyperparams
-    from sb3_demaddpg.experiments.tasks_grid import GRID_TASKS, tuned_hyperparams
     from uav_cluster import CentralPlanner
     from uav_cluster.evaluation import rollout_scene
     from uav_cluster.tasks import task_fields
 
-    env_id = GRID_TASKS[task]
+    env_id = TASK_IDS[task]
     fields = {**task_fields(env_id), "n_uavs": 8}
     test = {**fields, "boundary": "fail"}
     config = UAVClusterEnv(**test).config
@@ -76,7 +128,7 @@ def task_demo(task: str, timesteps: int, n_envs: int, seed: int, episodes: int, 
     print(f"{env_id}, n = 8, references on the test env ({episodes} episodes):\n{header}\n" + "\n".join(rows))
     scenes = {"FlyToNavigator": rollout_scene(FlyToNavigator(space), seed=EVAL_SEED, **test)}
 
-    hyperparams = tuned_hyperparams("demaddpg", task)
+    hyperparams, changed = task_settings(task)
     env = make_cluster_vec_env(n_envs, seed=seed, **fields)
     model = DEMADDPG("MlpPolicy", env, seed=seed, tensorboard_log=str(out / "tensorboard"), **build_hyperparams(hyperparams))
     start = time.time()
@@ -84,27 +136,30 @@ def task_demo(task: str, timesteps: int, n_envs: int, seed: int, episodes: int, 
     wall = time.time() - start
     trained = evaluate_cluster(model, episodes, seed=EVAL_SEED, **test)
     rows.insert(0, row(f"DEMADDPG ({timesteps:,} steps, {wall:.0f} s)", trained))
-    print(f"\nAfter training ({hyperparams or 'defaults'}), on the test env:\n{header}\n" + "\n".join(rows))
+    settings = f"zoo_configs/demaddpg.yml [{env_id}]: UAVCluster-v0's with {changed}"
+    print(f"\nAfter training ({settings}), on the test env:\n{header}\n" + "\n".join(rows))
     model_path = out / f"demaddpg_{task}.zip"
     model.save(model_path)
     scenes["DEMADDPG"] = rollout_scene(model, seed=EVAL_SEED, **test)
     pictures = []
     for name, scene in scenes.items():
-        outcome = "success" if scene.info["is_success"] else "failure"
         path = out / f"tracks_{task}_{name.lower()}.png"
         lost = int((~scene.alive[-1]).sum())
         what = f"{lost} lost" if scene.jammer is None else "jammer dashed"
-        plot_tracks(
-            scene.track, config, path=path, alive=scene.alive, jammer=scene.jammer, links=scene.links,
-            title=f"{name}, {env_id}\n{outcome} in {len(scene.track) - 1} steps, {what}",
-        )  # fmt: skip
+        title = track_title(name, env_id, scene.info["is_success"], len(scene.track) - 1, what, ("success", "failure"))
+        plot_tracks(scene.track, config, path=path, alive=scene.alive, jammer=scene.jammer, links=scene.links, title=title)
         pictures.append(str(path))
-    print(f"\nSaved:\n  model   {model_path}\n  tracks  {', '.join(pictures)}\n  TensorBoard --logdir {out / 'tensorboard'}")
+    print(
+        f"\nSaved:\n  model        {model_path}   (DEMADDPG.load)\n  tracks       {', '.join(pictures)}\n"
+        f"  TensorBoard  tensorboard --logdir {out / 'tensorboard'}"
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--timesteps", type=int, default=200_000, help="training env steps (one step moves every UAV once)")
+    parser.add_argument(
+        "--timesteps", type=int, default=DEFAULT_TIMESTEPS, help="training env steps (one step moves every UAV once)"
+    )
     parser.add_argument("--n-envs", type=int, default=16, help="clusters trained in parallel")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--episodes", type=int, default=100, help="test episodes of each evaluation")
@@ -115,6 +170,7 @@ def main(argv: list[str] | None = None) -> None:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     th.set_num_threads(1)
+    print(THREADS_NOTE)
     if args.task != "v0":
         task_demo(args.task, args.timesteps, args.n_envs, args.seed, args.episodes, out, not args.no_progress_bar)
         return
@@ -128,9 +184,10 @@ def main(argv: list[str] | None = None) -> None:
         rows.append(_row("FlyToNavigator", n, evaluate_cluster(fly, args.episodes, seed=EVAL_SEED, n_uavs=n)))
     random_controller = RandomController(UAVClusterEnv().action_space, seed=args.seed)
     rows.append(_row("random", 8, evaluate_cluster(random_controller, args.episodes, seed=EVAL_SEED)))
-    track, _ = rollout_track(FlyToNavigator(UAVClusterEnv().action_space), seed=EVAL_SEED)
+    track, info = rollout_track(FlyToNavigator(UAVClusterEnv().action_space), seed=EVAL_SEED)
     fly_png = out / "tracks_fly_to_navigator.png"
-    plot_tracks(track, UAVClusterEnv().config, path=fly_png, title="FlyToNavigator, test env, n = 8")
+    title = track_title("FlyToNavigator", "test env, n = 8", info["is_success"], len(track) - 1)
+    plot_tracks(track, UAVClusterEnv().config, path=fly_png, title=title)
     print(f"Scripted controllers on the test env ({args.episodes} episodes):\n{header}\n" + "\n".join(rows))
 
     env = make_cluster_vec_env(args.n_envs, seed=args.seed, n_uavs=8)
@@ -148,10 +205,8 @@ def main(argv: list[str] | None = None) -> None:
     model.policy.export_actor(0).save(str(actor_path))
     track, info = rollout_track(model, seed=EVAL_SEED)
     track_png = out / "tracks_demaddpg.png"
-    outcome = "connected" if info["is_success"] else "not connected"
-    plot_tracks(
-        track, UAVClusterEnv().config, path=track_png, title=f"DEMADDPG, test env, n = 8 ({outcome}, {len(track) - 1} steps)"
-    )
+    title = track_title("DEMADDPG", "test env, n = 8", info["is_success"], len(track) - 1)
+    plot_tracks(track, UAVClusterEnv().config, path=track_png, title=title)
     print(
         f"\nSaved:\n  model           {model_path}   (DEMADDPG.load)\n  actor of UAV 0  {actor_path}   (torch.jit.load)\n"
         f"  tracks          {track_png}, {fly_png}\n  TensorBoard     tensorboard --logdir {out / 'tensorboard'}"
