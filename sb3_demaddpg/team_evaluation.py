@@ -2,15 +2,18 @@
 Each team's return on a joint-view PettingZoo env, summed over its members and per member.
 
 Published MPE returns are sometimes the sum over a team's agents and sometimes their mean; :func:`evaluate_teams`
-gives both, for the learning teams and the fixed ones alike, so that a figure says which it is.
+gives both, for the learning teams and the fixed ones alike, so that a figure says which it is. :class:`VecTeamReturns`
+counts the same returns in the episodes a VecEnv of joint views plays (``sb3-demaddpg enjoy`` prints them).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Literal, NamedTuple, Protocol
 
 import numpy as np
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from sb3_demaddpg.pettingzoo_env import PettingZooJointEnv
 
@@ -46,6 +49,41 @@ class TeamReturn(NamedTuple):
 
 
 _Act = Callable[[np.ndarray, bool], np.ndarray]
+
+
+def team_members(
+    possible_agents: Sequence[Any], agent_teams: np.ndarray, team_names: Sequence[str], opponent_agents: Mapping[str, Any]
+) -> dict[str, tuple[Any, ...]]:
+    """
+    Each team's members in a joint view: the learning teams first (in ``team_names`` order), then the fixed ones.
+
+    :param possible_agents: the view's agents (``PettingZooJointEnv.possible_agents``)
+    :param agent_teams: (n_agents,) each agent's learning team index (``agent_teams``)
+    :param team_names: the learning teams (``team_names``)
+    :param opponent_agents: the fixed teams' agents by team (``opponent_agents``)
+    """
+    learning = {
+        team: tuple(agent for agent, k in zip(possible_agents, agent_teams) if k == t) for t, team in enumerate(team_names)
+    }
+    return {**learning, **{team: tuple(agents) for team, agents in opponent_agents.items()}}
+
+
+def team_step_rewards(
+    info: Mapping[str, Any], agent_teams: np.ndarray, team_names: Sequence[str], opponent_agents: Mapping[str, Any]
+) -> dict[str, float]:
+    """
+    Each team's reward in one step of a joint view, summed over its members: a learning team's from
+    ``info["agent_rewards"]``, a fixed team's from ``info["opponent_rewards"]``; in :func:`team_members`'s order.
+
+    :param info: the step's info
+    :param agent_teams: (n_agents,) each agent's learning team index
+    :param team_names: the learning teams
+    :param opponent_agents: the fixed teams' agents by team
+    """
+    rewards = {team: float(info["agent_rewards"][agent_teams == t].sum()) for t, team in enumerate(team_names)}
+    for team, agents in opponent_agents.items():
+        rewards[team] = sum(info["opponent_rewards"].get(agent, 0.0) for agent in agents)
+    return rewards
 
 
 def _check_policy(policy: Any, name: str) -> _Predictor | Literal["random"]:
@@ -129,13 +167,9 @@ def evaluate_teams(
         raise ValueError(f"env must be a PettingZooJointEnv, got {type(env).__name__}")
     if not isinstance(n_episodes, int) or n_episodes < 1:
         raise ValueError(f"n_episodes must be an int >= 1, got {n_episodes!r}")
-    teams: dict[str, tuple[str, ...]] = {
-        team: tuple(agent for agent, k in zip(env.possible_agents, env.agent_teams) if k == t)
-        for t, team in enumerate(env.team_names)
-    }
+    members = team_members(env.possible_agents, env.agent_teams, env.team_names, env.opponent_agents)
     act = _team_actor(policy, env) if isinstance(policy, Mapping) else _joint_actor(_check_policy(policy, "policy"), env)
-    fixed = {team: tuple(agents) for team, agents in env.opponent_agents.items()}
-    returns = {team: np.zeros(n_episodes) for team in [*teams, *fixed]}
+    returns = {team: np.zeros(n_episodes) for team in members}
     if action_seed is not None and not isinstance(action_seed, int):
         raise ValueError(f"action_seed must be None or an int, got {action_seed!r}")
     env.action_space.seed(seed if action_seed is None else action_seed)
@@ -148,9 +182,52 @@ def evaluate_teams(
             done = terminated or truncated
             if on_step is not None:
                 on_step(episode, info)
-            for t, team in enumerate(env.team_names):
-                returns[team][episode] += float(info["agent_rewards"][env.agent_teams == t].sum())
-            for team, agents in fixed.items():
-                returns[team][episode] += sum(info["opponent_rewards"].get(agent, 0.0) for agent in agents)
-    members = {**teams, **fixed}
-    return {team: TeamReturn(team, members[team], team in fixed, returns[team]) for team in returns}
+            for team, reward in team_step_rewards(info, env.agent_teams, env.team_names, env.opponent_agents).items():
+                returns[team][episode] += reward
+    return {team: TeamReturn(team, members[team], team in env.opponent_agents, returns[team]) for team in returns}
+
+
+class VecTeamReturns(VecEnvWrapper):
+    """
+    A VecEnv of joint views (:class:`~sb3_demaddpg.pettingzoo_env.PettingZooJointEnv`) that keeps each team's return
+    of every episode that ends, counted as :func:`evaluate_teams` counts it (from the infos, so the rewards are the
+    env's own, before any ``VecNormalize``). Episodes unfinished when it is read are left out.
+
+    :param venv: the VecEnv; its envs are one joint view (the first env's teams are read)
+    :param on_episode: called with each finished episode's returns by team (summed over the members), in
+        :func:`team_members`'s order
+    """
+
+    def __init__(self, venv: VecEnv, on_episode: Callable[[dict[str, float]], None] | None = None) -> None:
+        super().__init__(venv)
+        self.team_names = tuple(venv.get_attr("team_names", [0])[0])
+        self.agent_teams = np.asarray(venv.get_attr("agent_teams", [0])[0])
+        self.opponent_agents = dict(venv.get_attr("opponent_agents", [0])[0])
+        possible_agents = venv.get_attr("possible_agents", [0])[0]
+        self.members = team_members(possible_agents, self.agent_teams, self.team_names, self.opponent_agents)
+        self.on_episode = on_episode
+        self.episodes: list[dict[str, float]] = []  # one per finished episode, in the order they ended
+        self._running = [dict.fromkeys(self.members, 0.0) for _ in range(self.num_envs)]
+
+    def reset(self) -> VecEnvObs:
+        self._running = [dict.fromkeys(self.members, 0.0) for _ in range(self.num_envs)]
+        return self.venv.reset()
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for i, info in enumerate(infos):
+            for team, reward in team_step_rewards(info, self.agent_teams, self.team_names, self.opponent_agents).items():
+                self._running[i][team] += reward
+            if dones[i]:
+                self.episodes.append(self._running[i])
+                self._running[i] = dict.fromkeys(self.members, 0.0)
+                if self.on_episode is not None:
+                    self.on_episode(self.episodes[-1])
+        return obs, rewards, dones, infos
+
+    def results(self) -> dict[str, TeamReturn]:
+        """Each team's returns over the finished episodes (none: empty ``returns``), as :func:`evaluate_teams` gives them."""
+        return {
+            team: TeamReturn(team, members, team in self.opponent_agents, np.array([e[team] for e in self.episodes]))
+            for team, members in self.members.items()
+        }

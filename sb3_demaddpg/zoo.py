@@ -29,6 +29,14 @@ PettingZoo envs run in the joint view by id: ``--env PettingZoo/<module, "-" for
 For every env:
 
 - ``--env-kwargs`` are merged into the YAML's ``env_kwargs`` (rl-zoo3 replaces them); ``enjoy`` gets the merged ones.
+- With ``--eval-freq`` > 0, a run that ends before its first evaluation (fewer steps than ``--eval-freq``) evaluates
+  its final policy once at the end, so that ``best_model.zip`` exists; ``enjoy --load-best`` on a run without one
+  says why and what to do.
+- ``enjoy`` renders (rl-zoo3's default) only where a window can open: without a display (Linux without ``DISPLAY`` /
+  ``WAYLAND_DISPLAY``) it runs as with ``--no-render`` and says so.
+- ``enjoy`` on a PettingZoo id of several teams (learning or fixed) prints each team's return per episode and at the
+  end, summed over its members and per member (:class:`~sb3_demaddpg.team_evaluation.VecTeamReturns`); rl-zoo3's
+  ``Episode Reward`` is the sum over the learning teams.
 - ``noise_type`` / ``noise_std`` are refused for the multi-agent algorithms and joint-view envs: rl-zoo3 builds that
   noise with shape (n_actions,) = (n_agents,), not the joint action's (n_agents, act_dim). Use ``exploration_noise``
   or an ``action_noise`` string such as ``"NormalActionNoise(np.zeros((8, 3)), 0.1 * np.ones((8, 3)))"``.
@@ -58,9 +66,10 @@ import yaml
 from rl_zoo3.callbacks import SaveVecNormalizeCallback
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
-from rl_zoo3.utils import ALGOS, get_callback_list, get_class_by_name
+from rl_zoo3.utils import ALGOS, get_callback_list, get_class_by_name, get_latest_run_id, get_model_path
 from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv, VecFrameStack, VecMonitor
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED, ClusterEvalCallback
@@ -69,7 +78,9 @@ from sb3_demaddpg.common.policies import check_joint_spaces
 from sb3_demaddpg.experiments.algorithms import joint_algorithms
 from sb3_demaddpg.experiments.configs import eval_config_string, parse_schedule
 from sb3_demaddpg.experiments.studies import open_study, optuna_storage, skip_unqueued
+from sb3_demaddpg.pettingzoo_ids import ENTRY_POINT as PETTINGZOO_ENTRY_POINT
 from sb3_demaddpg.pettingzoo_ids import register_pettingzoo_id
+from sb3_demaddpg.team_evaluation import VecTeamReturns
 from uav_cluster.gym_env import UAVClusterEnv
 
 ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = joint_algorithms()  # the experiments' registry: demaddpg, maddpg
@@ -239,6 +250,32 @@ class ClusterTrialEvalCallback(ClusterEvalCallback):
         return True
 
 
+class EvalAtEndCallback(EvalCallback):
+    """
+    SB3's ``EvalCallback`` (rl-zoo3's evaluation of the ids that are not UAV clusters) that also evaluates when
+    training ends if it never has (a run shorter than ``eval_freq`` calls), so that ``best_model.zip`` exists; the
+    evaluations that do run are unchanged.
+
+    :param args: ``EvalCallback``'s arguments
+    :param kwargs: ``EvalCallback``'s keywords
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._evaluated_at_end = False  # rl-zoo3 may end training twice (its progress-bar cleanup)
+
+    def _on_training_end(self) -> None:
+        super()._on_training_end()
+        # Evaluations run at multiples of eval_freq: none ran while n_calls < eval_freq
+        if self.eval_freq > 0 and 0 < self.n_calls < self.eval_freq and not self._evaluated_at_end:
+            self._evaluated_at_end = True
+            eval_freq, self.eval_freq = self.eval_freq, self.n_calls  # EvalCallback evaluates where n_calls % eval_freq == 0
+            try:
+                self._on_step()
+            finally:
+                self.eval_freq = eval_freq
+
+
 class _WithStudy:
     """The ``optuna`` module with another ``create_study``."""
 
@@ -404,7 +441,14 @@ class ClusterExperimentManager(ExperimentManager):
 
     def create_callbacks(self) -> None:
         if not self._is_cluster_env:
-            super().create_callbacks()
+            import rl_zoo3.exp_manager as exp_manager
+
+            # rl-zoo3 builds its EvalCallback through its module's name: that name sees ours, nothing else changes
+            exp_manager.EvalCallback = EvalAtEndCallback  # type: ignore[misc]
+            try:
+                super().create_callbacks()
+            finally:
+                exp_manager.EvalCallback = EvalCallback  # type: ignore[misc]
             return
         # Progress bar and checkpoints as rl-zoo3; the evaluation is the task's
         eval_freq, self.eval_freq = self.eval_freq, -1
@@ -419,6 +463,7 @@ class ClusterExperimentManager(ExperimentManager):
                     best_model_save_path=self.save_path,
                     log_path=self.save_path,
                     callback_on_new_best=SaveVecNormalizeCallback(save_freq=1, save_path=self.params_path),
+                    eval_at_end_if_none=True,
                     verbose=self.verbose,
                 )
             )
@@ -553,6 +598,159 @@ def enjoy_argv(argv: Sequence[str]) -> list[str]:
     return [*remaining, "--env", known.env, *(["--env-kwargs", *env_kwargs] if env_kwargs else [])]
 
 
+def has_display() -> bool:
+    """Whether a window can open here: on Windows and macOS, elsewhere where ``DISPLAY`` or ``WAYLAND_DISPLAY`` is set."""
+    if sys.platform in ("win32", "darwin"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _load_yaml(path: Path) -> dict[str, Any]:
+    """A file rl-zoo3 saved in a run folder (``args.yml``, ``config.yml``); empty where it is missing."""
+    if not path.is_file():
+        return {}
+    loaded = yaml.load(path.read_text(), Loader=yaml.UnsafeLoader)
+    return dict(loaded) if isinstance(loaded, dict) else {}
+
+
+def no_best_model_message(log_path: str, env_name: str) -> str:
+    """
+    Why the run folder ``log_path`` has no ``best_model.zip`` and what to do instead, from its saved arguments.
+
+    :param log_path: The run folder (``<folder>/<algo>/<env name>_<id>``)
+    :param env_name: rl-zoo3's file name of the env id (``EnvironmentName``)
+    """
+    saved = Path(log_path) / env_name
+    args, config = _load_yaml(saved / "args.yml"), _load_yaml(saved / "config.yml")
+    eval_freq, steps = args.get("eval_freq"), args.get("n_timesteps", -1)
+    if not (isinstance(steps, int) and steps > 0):
+        steps = config.get("n_timesteps", "?")  # -n not given: the YAML's budget
+    if isinstance(eval_freq, int) and eval_freq <= 0:
+        why = f"it was trained with --eval-freq {eval_freq}, which turns evaluation off"
+    elif isinstance(eval_freq, int):
+        why = (
+            f"it was trained for -n {steps} steps with --eval-freq {eval_freq} and ended before its first evaluation "
+            "(it was stopped, or trained before sb3-demaddpg evaluated such a run at its end)"
+        )
+    else:
+        why = "no evaluation ran in it"
+    return (
+        f"--load-best: {log_path} has no best_model.zip, which an evaluation writes, because the run never evaluated its "
+        f"policy: {why}. Drop --load-best to enjoy its final model ({env_name}.zip), or train again with --eval-freq "
+        "at most -n (both in env steps)"
+    )
+
+
+def _get_model_path(
+    exp_id: int,
+    folder: str,
+    algo: str,
+    env_name: Any,
+    load_best: bool = False,
+    load_checkpoint: str | None = None,
+    load_last_checkpoint: bool = False,
+) -> tuple[str, str, str]:
+    """rl-zoo3's ``get_model_path``, which with ``load_best`` first says why a run has no ``best_model.zip``."""
+    if load_best:
+        run_id = get_latest_run_id(os.path.join(folder, algo), env_name) if exp_id == 0 else exp_id
+        log_path = os.path.join(folder, algo, f"{env_name}_{run_id}")
+        if run_id > 0 and os.path.isdir(log_path) and not os.path.isfile(os.path.join(log_path, "best_model.zip")):
+            raise SystemExit(no_best_model_message(log_path, str(env_name)))
+    return get_model_path(exp_id, folder, algo, env_name, load_best, load_checkpoint, load_last_checkpoint)
+
+
+def _is_team_id(env_id: str) -> bool:
+    """Whether an id makes the joint view of a PettingZoo env (:mod:`sb3_demaddpg.pettingzoo_ids`)."""
+    try:
+        return gym.spec(env_id).entry_point == PETTINGZOO_ENTRY_POINT
+    except gym.error.Error:
+        return False
+
+
+def _print_team_episode(members: dict[str, tuple[Any, ...]]) -> Callable[[dict[str, float]], None]:
+    """:class:`VecTeamReturns`'s ``on_episode`` that prints the episode's return of each team, summed and per member."""
+
+    def on_episode(returns: dict[str, float]) -> None:
+        each = [f"{team} {value:.2f} ({value / len(members[team]):.2f} per member)" for team, value in returns.items()]
+        print("Team returns:", ", ".join(each))
+
+    return on_episode
+
+
+def print_team_returns(counter: VecTeamReturns) -> None:
+    """
+    Each team's mean return over the episodes ``counter`` saw, summed over its members and per member.
+
+    :param counter: The counter of an enjoy run's env
+    """
+    if not counter.episodes:
+        return
+    print(
+        f"Team returns over {len(counter.episodes)} episodes, summed over each team's members and per member "
+        "(rl-zoo3's Episode Reward above: their sum over the learning teams):"
+    )
+    for result in counter.results().values():
+        members = f"{len(result.members)} member{'s' if len(result.members) > 1 else ''}"
+        fixed = ", fixed policy" if result.fixed else ""
+        print(
+            f"  {result.team} ({members}{fixed}): {result.mean:.2f} +/- {result.returns.std():.2f}, "
+            f"per member {result.mean_per_member:.2f} +/- {result.per_member.std():.2f}"
+        )
+
+
+@contextlib.contextmanager
+def _enjoy_hooks(verbose: int) -> Iterator[list[VecTeamReturns]]:
+    """
+    rl-zoo3's ``enjoy`` with ``--load-best`` explained where there is no best model, and the test env of a PettingZoo
+    id of several teams counting each team's return (yielded: those counters).
+    """
+    import rl_zoo3.enjoy
+
+    original_path, original_env = rl_zoo3.enjoy.get_model_path, rl_zoo3.enjoy.create_test_env
+    counters: list[VecTeamReturns] = []
+
+    def create_test_env(env_id: str, *args: Any, **kwargs: Any) -> VecEnv:
+        env: VecEnv = original_env(env_id, *args, **kwargs)
+        if not _is_team_id(env_id):
+            return env
+        counter = VecTeamReturns(env)
+        if len(counter.members) < 2:  # one team: rl-zoo3's reward is its return
+            return env
+        counter.on_episode = _print_team_episode(counter.members) if verbose > 0 else None
+        counters.append(counter)
+        return counter
+
+    rl_zoo3.enjoy.get_model_path = _get_model_path
+    rl_zoo3.enjoy.create_test_env = create_test_env
+    try:
+        yield counters
+    finally:
+        rl_zoo3.enjoy.get_model_path, rl_zoo3.enjoy.create_test_env = original_path, original_env
+
+
+def _enjoy(prog: str, argv: Sequence[str]) -> None:
+    """rl-zoo3's ``enjoy`` with :func:`enjoy_argv`'s arguments, not rendering where no window can open."""
+    import rl_zoo3.enjoy
+
+    args = enjoy_argv(argv)
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("-h", "--help", action="store_true")
+    parser.add_argument("--no-render", action="store_true")
+    parser.add_argument("--verbose", type=int, default=1)
+    options = parser.parse_known_args(args)[0]
+    if not (options.help or options.no_render or has_display()):
+        print(
+            "sb3-demaddpg enjoy: no display here (DISPLAY and WAYLAND_DISPLAY are unset), so no window can open: running "
+            "as with --no-render. Run it in a desktop session (or over ssh -X) to watch the episodes."
+        )
+        args.append("--no-render")
+    with _argv([prog, *args]), _enjoy_hooks(options.verbose) as counters:
+        rl_zoo3.enjoy.enjoy()
+    if options.verbose > 0:
+        for counter in counters:
+            print_team_returns(counter)
+
+
 USAGE = """usage: sb3-demaddpg {train,enjoy} [rl-zoo3 arguments]   (or: python -m sb3_demaddpg.zoo ...)
 
   train   rl-zoo3's train (rl_zoo3/train.py), with --algo demaddpg|maddpg
@@ -588,10 +786,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         with _argv([prog, *rest]), _cluster_experiment_manager():
             rl_zoo3.train.train()
     else:
-        import rl_zoo3.enjoy
-
-        with _argv([prog, *enjoy_argv(rest)]):
-            rl_zoo3.enjoy.enjoy()
+        _enjoy(prog, rest)
 
 
 if __name__ == "__main__":

@@ -5,12 +5,14 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import optuna
 import pytest
@@ -19,14 +21,23 @@ import torch as th
 import yaml
 from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
+from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, PettingZooJointEnv, make_cluster_vec_env
 from sb3_demaddpg.cluster.callbacks import ClusterEvalCallback, success_score
 from sb3_demaddpg.experiments.studies import QUEUE_ONLY_ATTR
+from sb3_demaddpg.team_evaluation import VecTeamReturns, evaluate_teams
 from sb3_demaddpg.teams import TEAMS_FILE
-from sb3_demaddpg.zoo import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, ClusterExperimentManager, enjoy_argv, main
+from sb3_demaddpg.zoo import (
+    HYPERPARAMS_CONVERTER,
+    HYPERPARAMS_SAMPLER,
+    ClusterExperimentManager,
+    enjoy_argv,
+    main,
+    no_best_model_message,
+)
 from uav_cluster import UAVClusterEnv, evaluate_cluster
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -156,6 +167,7 @@ def test_train_and_enjoy_a_pettingzoo_id(algo: str, tmp_path: Path, capsys: pyte
         [
             "train", "--algo", algo, "--env", env_id,  # the default config: zoo_configs/mpe2/<algo>.yml
             "-n", "400", "--seed", "0", "--num-threads", "1", "-f", str(logs), "--verbose", "0",
+            "--eval-freq", "100000", "--eval-episodes", "2",  # more than -n: one evaluation, at the end
             "-params", "learning_starts:100", "batch_size:32", "n_envs:2",
         ]
     )  # fmt: skip
@@ -163,10 +175,52 @@ def test_train_and_enjoy_a_pettingzoo_id(algo: str, tmp_path: Path, capsys: pyte
     model = ALGOS[algo].load(run / "PettingZoo-mpe2-simple_tag_v4-v0.zip", buffer_size=1)
     assert model.agent_names == ["adversary_0", "adversary_1", "adversary_2", "agent_0"]
     assert model.team_names == ["adversaries", "agents"] and model.observation_space.shape == (4, 16)
+    assert (run / "best_model.zip").is_file() and list(np.load(run / "evaluations.npz")["timesteps"]) == [400]
     capsys.readouterr()
     main(["enjoy", "--algo", algo, "--env", env_id, "-f", str(logs), "--exp-id", "1", "--no-render", "-n", "60",
-          "--num-threads", "1"])  # fmt: skip
-    assert "Atari Episode" not in capsys.readouterr().out
+          "--num-threads", "1", "--load-best"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert "Atari Episode" not in out
+
+    # Each team's return, per episode (2 of 25 steps in 60) and over them; the first episode is evaluate_teams' seed 0
+    number = r"(-?\d+\.\d\d)"
+    team = rf"{number} \({number} per member\)"
+    episodes = re.findall(rf"Team returns: adversaries {team}, agents {team}", out)
+    assert len(episodes) == 2
+    config = yaml.load((run / "PettingZoo-mpe2-simple_tag_v4-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    test_env = gym.make(env_id, **config["env_kwargs"]).unwrapped
+    expected = evaluate_teams(model, test_env, 1, seed=0)
+    adversaries, agents = (float(value) for value in episodes[0][::2])
+    assert (adversaries, agents) == (round(expected["adversaries"].mean, 2), round(expected["agents"].mean, 2))
+    assert float(episodes[0][1]) == round(expected["adversaries"].mean / 3, 2)
+    rl_zoo3_rewards = [float(value) for value in re.findall(rf"Episode Reward: {number}", out)]
+    assert rl_zoo3_rewards[0] == pytest.approx(adversaries + agents, abs=0.011)  # rl-zoo3's: the sum over the teams
+    assert re.search(rf"\n  adversaries \(3 members\): {number} \+/- {number}, per member {number} \+/- {number}\n", out)
+    assert re.search(rf"\n  agents \(1 member\): {number} \+/- {number}, per member {number} \+/- {number}\n", out)
+
+
+def test_vec_team_returns_counts_each_team_as_evaluate_teams_does() -> None:
+    env_id, kwargs = "PettingZoo/mpe2-simple_tag_v4-v0", {"max_cycles": 5, "opponents": {"agents": "random"}}
+
+    class Still:  # the adversaries (the joint view: agents play at random) take move 0
+        def predict(self, obs: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, None]:
+            return np.zeros(obs.shape[:-1], dtype=np.int64), None
+
+    finished: list[dict[str, float]] = []
+    env = VecTeamReturns(DummyVecEnv([lambda: gym.make(env_id, **kwargs)]), on_episode=finished.append)
+    env.seed(0)
+    obs = env.reset()
+    for _ in range(12):  # two episodes of 5 steps, and 2 steps of a third that is left out
+        obs, *_ = env.step(Still().predict(obs)[0])
+    results = env.results()
+    assert [(r.team, len(r.members), r.fixed, len(r.returns)) for r in results.values()] == [
+        ("adversaries", 3, False, 2),
+        ("agents", 1, True, 2),
+    ]
+    assert finished == env.episodes and len(finished) == 2
+    expected = evaluate_teams(Still(), gym.make(env_id, **kwargs).unwrapped, 1, seed=0)  # the same first episode
+    assert {team: r.returns[0] for team, r in results.items()} == {team: r.returns[0] for team, r in expected.items()}
+    assert results["adversaries"].per_member[0] == results["adversaries"].returns[0] / 3
 
 
 def test_the_two_algorithms_share_their_keys() -> None:
@@ -287,6 +341,91 @@ def test_cluster_eval_callback_direct_use(tmp_path: Path) -> None:
         ClusterEvalCallback(n_eval_episodes=0)
     with pytest.raises(TypeError, match="no_such_field"):
         ClusterEvalCallback(env_kwargs={"no_such_field": 1})
+
+
+def test_cluster_eval_callback_evaluates_at_the_end_only_if_it_never_did() -> None:
+    def timesteps(eval_freq: int, eval_at_end_if_none: bool) -> list[int]:
+        model = MADDPG("MlpPolicy", make_cluster_vec_env(4, seed=0, **EASY), learning_starts=100, seed=0)
+        callback = ClusterEvalCallback(eval_freq, n_eval_episodes=2, eval_at_end_if_none=eval_at_end_if_none, verbose=0)
+        model.learn(40, callback=callback)  # 10 calls
+        return callback.evaluations_timesteps
+
+    assert timesteps(25, eval_at_end_if_none=True) == [40]
+    assert timesteps(25, eval_at_end_if_none=False) == []  # EvalCallback's behaviour by default
+    assert timesteps(4, eval_at_end_if_none=True) == [16, 32]  # it evaluated: nothing added
+
+
+def test_a_run_shorter_than_eval_freq_keeps_a_best_model_and_enjoy_says_why_when_there_is_none(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    logs = tmp_path / "logs"
+    main(
+        [
+            "train", "--algo", "maddpg", "--env", "UAVCluster-v0", "--conf-file", str(CONFIGS / "maddpg.yml"),
+            "-n", "800", "--eval-freq", "20000", "--eval-episodes", "4", "--seed", "0", "--num-threads", "1",
+            "-f", str(logs), "--verbose", "0", *EASY_ARGS, "-params", "learning_starts:400", "batch_size:64",
+        ]
+    )  # fmt: skip
+    run = logs / "maddpg" / "UAVCluster-v0_1"
+    assert (run / "best_model.zip").is_file() and list(np.load(run / "evaluations.npz")["timesteps"]) == [800]
+    enjoy = ["enjoy", "--algo", "maddpg", "--env", "UAVCluster-v0", "-f", str(logs), "--load-best", "--no-render",
+             "-n", "60", "--num-threads", "1"]  # fmt: skip
+    capsys.readouterr()
+    main(enjoy)
+    assert f"Loading {run / 'best_model.zip'}" in capsys.readouterr().out
+
+    # A run without one (stopped early, or trained before): the reason and what to do, not rl-zoo3's "No model found"
+    (run / "best_model.zip").unlink()
+    with pytest.raises(SystemExit, match=r"has no best_model\.zip.*-n 800 steps with --eval-freq 20000.*Drop --load-best"):
+        main(enjoy)
+
+
+def test_no_best_model_message_names_the_cause(tmp_path: Path) -> None:
+    saved = tmp_path / "run" / "CartPole-v1"
+    saved.mkdir(parents=True)
+    (saved / "config.yml").write_text(yaml.dump({"n_timesteps": 5000}))
+    (saved / "args.yml").write_text(yaml.dump({"eval_freq": -1, "n_timesteps": -1}))
+    run = str(tmp_path / "run")
+    assert "trained with --eval-freq -1, which turns evaluation off" in no_best_model_message(run, "CartPole-v1")
+    (saved / "args.yml").write_text(yaml.dump({"eval_freq": 10000, "n_timesteps": -1}))
+    assert "-n 5000 steps with --eval-freq 10000" in no_best_model_message(run, "CartPole-v1")  # -n: the YAML's
+
+
+@pytest.mark.parametrize(("display", "renders"), [({}, False), ({"DISPLAY": ":0"}, True), ({"WAYLAND_DISPLAY": "w"}, True)])
+def test_enjoy_renders_only_where_a_window_can_open(
+    display: dict[str, str], renders: bool, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    for name in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in display.items():
+        monkeypatch.setenv(name, value)
+    monkeypatch.setattr(sys, "platform", "linux")
+    argv: list[str] = []
+    monkeypatch.setattr(rl_zoo3.enjoy, "enjoy", lambda: argv.extend(sys.argv))
+    main(["enjoy", "--algo", "maddpg", "--env", "CartPole-v1"])
+    assert ("--no-render" not in argv) == renders
+    assert ("no display here" in capsys.readouterr().out) == (not renders)
+    main(["enjoy", "--algo", "maddpg", "--env", "CartPole-v1", "--no-render"])  # asked for: no note
+    assert "no display" not in capsys.readouterr().out
+
+
+def test_dump_logs_writes_one_table_per_vectorised_step(capsys: pytest.CaptureFixture) -> None:
+    def learn(log_interval: int | None) -> MADDPG:
+        # 4 envs whose episodes all end together, every 5 steps: 8 episodes in 10 vectorised steps
+        env = make_vec_env("PettingZoo/mpe2-simple_spread_v4-v0", n_envs=4, seed=0, env_kwargs={"max_cycles": 5})
+        model = MADDPG("MlpPolicy", env, learning_starts=8, batch_size=8, seed=0, verbose=1)
+        return model.learn(40, log_interval=log_interval)
+
+    capsys.readouterr()
+    logged = learn(log_interval=1)  # SB3 dumps at every episode: 4 tables per step where 4 episodes end
+    out = capsys.readouterr().out
+    assert [int(n) for n in re.findall(r"\|\s+episodes\s+\|\s+(\d+)", out)] == [4, 8]  # counted after the step
+    assert [int(n) for n in re.findall(r"\|\s+total_timesteps\s+\|\s+(\d+)", out)] == [20, 40]
+    assert logged._episode_num == 8
+    silent = learn(log_interval=None)  # no tables: the same training
+    assert "total_timesteps" not in capsys.readouterr().out
+    for a, b in zip(logged.policy.state_dict().values(), silent.policy.state_dict().values()):
+        assert th.equal(a, b)
 
 
 def test_success_score_orders_by_success_then_steps() -> None:

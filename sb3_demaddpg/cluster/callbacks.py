@@ -100,6 +100,9 @@ class ClusterEvalCallback(EventCallback):
     :param log_path: Folder of ``evaluations.npz`` (None: not written)
     :param callback_on_new_best: Callback triggered on a new best model
     :param callback_after_eval: Callback triggered after every evaluation (it can read ``parent.last_evaluation``)
+    :param eval_at_end_if_none: Also evaluate when training ends if no evaluation has run (a run shorter than
+        ``eval_freq`` calls), so that ``best_model.zip`` and ``evaluations.npz`` exist after every run with
+        ``eval_freq > 0``; the evaluations that do run are unchanged
     :param verbose: 0 silent, 1 one line per evaluation
     """
 
@@ -116,6 +119,7 @@ class ClusterEvalCallback(EventCallback):
         log_path: str | None = None,
         callback_on_new_best: BaseCallback | None = None,
         callback_after_eval: BaseCallback | None = None,
+        eval_at_end_if_none: bool = False,
         verbose: int = 1,
     ) -> None:
         super().__init__(callback_after_eval, verbose=verbose)
@@ -137,6 +141,7 @@ class ClusterEvalCallback(EventCallback):
             make_config(None, **self.env_kwargs)
         self.deterministic = deterministic
         self.batch_size = batch_size
+        self.eval_at_end_if_none = eval_at_end_if_none
         self.best_model_save_path = best_model_save_path
         self.log_path = None if log_path is None else os.path.join(log_path, "evaluations")
         self.callback_on_new_best = callback_on_new_best
@@ -188,6 +193,15 @@ class ClusterEvalCallback(EventCallback):
     def _on_step(self) -> bool:
         if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
             return True
+        return self._evaluate_and_log()
+
+    def _on_training_end(self) -> None:
+        # A run shorter than eval_freq would leave no best_model.zip: evaluate the final policy once
+        if self.eval_at_end_if_none and self.eval_freq > 0 and self.n_calls > 0 and not self.evaluations:
+            self._evaluate_and_log()
+
+    def _evaluate_and_log(self) -> bool:
+        """Evaluate now, log, keep the best model and run the child callbacks; return whether training goes on."""
         assert self.eval_config is not None
         result = self.evaluate()
         self.last_evaluation = result
