@@ -118,8 +118,12 @@ def connect(address: str, num_cpus: int | None = None) -> None:
     :param address: ``"local"``, ``"auto"`` or ``"ray://host:port"`` (:func:`check_address`)
     :param num_cpus: CPUs of a ``"local"`` instance (None: Ray counts them)
     """
-    ray = _ray()
     check_address(address)
+    if address == "local":
+        # Ray turns 127.0.0.1 into this host's outward address, and its servers (GCS, raylet, workers) listen on every
+        # interface, unless it runs as a one-machine instance: then all of them listen on 127.0.0.1. Read at its import.
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    ray = _ray()
     if ray.is_initialized():
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
@@ -226,8 +230,8 @@ def run_on_ray(
     :param report: called with each finished run's index and result (its ``run_dir`` the driver's folder)
     :return: the failures' messages
     """
+    connect(address, num_cpus)  # before Ray's first import
     ray = _ray()
-    connect(address, num_cpus)
     out_dir = Path(out_dir)
     store = _store_class().remote()
     remote = ray.remote(_task).options(num_cpus=torch_threads or 1, num_gpus=gpus_per_run, max_retries=MAX_RETRIES)
@@ -282,7 +286,7 @@ def run_commands_on_ray(commands: Sequence[list[str]], address: str, cpus_per_co
     :param address: ``"local"``, ``"auto"`` or ``"ray://host:port"``
     :param cpus_per_command: CPUs each task asks for
     """
+    connect(address)  # before Ray's first import
     ray = _ray()
-    connect(address)
     remote = ray.remote(_command).options(num_cpus=cpus_per_command, max_retries=0)
     return [int(code) for code in ray.get([remote.remote(list(command)) for command in commands])]
