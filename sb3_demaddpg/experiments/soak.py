@@ -143,7 +143,7 @@ class SoakRecorder(BaseCallback):
     def _record(self) -> None:
         steps = self.last_record = self.num_timesteps
         rss = rss_bytes() / 2**20
-        filled, allocated = (value / 2**20 for value in buffer_bytes(self.model.replay_buffer))
+        filled, allocated = (value / 2**20 for value in buffer_bytes(self.model.replay_buffer))  # type: ignore[attr-defined]
         row = {
             "steps": steps,
             "session": self.session,
