@@ -254,6 +254,7 @@ def check(out: Path, seed: int = SEED, budget: int = BUDGET) -> dict[str, Any]:
     memory = [row for row in memory if int(row["session"]) == last_session]
     diffs = [float(row["rss_minus_buffer_mb"]) for row in memory]
     losses = read_rows(run_dir / "losses.csv")
+    losses = [row for row in losses if int(row["session"]) == max((int(r["session"]) for r in losses), default=-1)]
     evals = read_rows(run_dir / "evaluations.csv")
     steps = [int(row["steps"]) for row in evals]
     success = [float(row["success_rate"]) for row in evals]
@@ -269,6 +270,7 @@ def check(out: Path, seed: int = SEED, budget: int = BUDGET) -> dict[str, Any]:
         "memory_rows": memory,
         "memory_range_mb": (max(diffs) - min(diffs)) if diffs else float("nan"),
         "memory_ok": bool(diffs) and max(diffs) - min(diffs) <= MEMORY_BAND_MB,
+        "losses_from_step": min((int(row["steps"]) for row in losses), default=0),
         "train_rounds": sum(int(row["train_rounds"]) for row in losses),
         "nonfinite_rounds": sum(int(row["nonfinite_rounds"]) for row in losses),
         "evaluations": len(evals),
@@ -306,7 +308,8 @@ def report(out: Path, seed: int = SEED, budget: int = BUDGET) -> str:
         "",
         f"- RSS - buffer range: {facts['memory_range_mb']:.1f} MB (target at most {MEMORY_BAND_MB:.0f}): "
         f"{'met' if facts['memory_ok'] else 'missed'}.",
-        f"- Training rounds with a NaN or infinite loss: {facts['nonfinite_rounds']} of {facts['train_rounds']}.",
+        f"- Training rounds with a NaN or infinite loss: {facts['nonfinite_rounds']} of {facts['train_rounds']}, the last "
+        f"session's, from {facts['losses_from_step']:,} env steps on.",
         f"- Evaluations: {facts['evaluations']}; each point once: {facts['rows_once']}; every point present: "
         f"{facts['rows_all']}.",
         f"- Test success: final {facts['final_success']:.2f}, best {facts['max_success']:.2f}; first at or above "
