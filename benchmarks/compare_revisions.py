@@ -1,20 +1,25 @@
-"""The simulator of two revisions side by side: trajectories equal exactly, and the speed of a step.
+"""The simulator of two or more revisions side by side: trajectories equal exactly, and the speed of a step.
 
 Each revision runs in its own process with its own ``uav_cluster`` (``<tree>/envs`` first on ``PYTHONPATH``), on the
 same machine, in one job, so that no golden file made on another CPU (whose ``exp`` may round differently) is needed.
-Every action mode, boundary, connectivity target and link dropout is stepped with B = 1 (through
-``UAVClusterEnv``, the Gymnasium face) and B = 5 (``ClusterSim.step``, done clusters reset), under the same seeded
-actions. Positions, world positions and velocity commands, observations, graphs (components, connectivity,
-biconnectivity, algebraic connectivity), flags and step counts must be equal, and rewards equal bit for bit; info keys
-that the new revision adds are not compared.
-Then ``UAVClusterEnv.step`` and ``ClusterSim.step`` (n = 8, and swarms of 32 and 128 UAVs in cubes scaled to n = 8's
-density and in the 100 m cube, with resets timed apart) are timed in each revision, alternately, and the ratios
-printed.
+Every action mode, boundary, connectivity target and link dropout of ``UAVCluster-v0``'s fields, and every registered
+task (each id of the new revision's ``uav_cluster.TASKS`` with its frozen fields, in each action mode it accepts), is
+stepped with B = 1 (through ``UAVClusterEnv``, the Gymnasium face) and B = 5 (``ClusterSim.step``, done clusters
+reset), under the same seeded actions. Positions, world positions and velocity commands, links, observations, every
+field of the step's result (graphs, flags, step counts, metrics), the reset and step infos must be equal, and rewards
+equal bit for bit; fields and info keys that the new revision adds are not compared. An old revision that does not
+have a case (a task registered later) is shown as ``-`` for it.
+Then ``UAVClusterEnv.step`` and ``ClusterSim.step`` (n = 8 at B = 1, 64 and 1024, swarms of 32 and 128 UAVs in cubes
+scaled to n = 8's density and in the 100 m cube, with resets timed apart, and the tasks) are timed in each revision,
+in alternating rounds (every old revision, then the new one), and the medians and their ratios printed. The load
+average of the machine is printed before and after: the timings are shared with whatever else runs (``--clock cpu``
+times by the CPU time of the timing thread, which leaves out the time other jobs hold the core).
 
-Usage, with the revision before a change checked out beside the working tree::
+Usage, with the revisions before a change checked out beside the working tree::
 
     git worktree add /tmp/old_rev <commit>
-    python benchmarks/compare_revisions.py --old /tmp/old_rev [--new .] [--steps 2000]
+    python benchmarks/compare_revisions.py --old /tmp/old_rev [--old /tmp/other_rev ...] [--new .] [--steps 2000]
+        [--rounds 5] [--clock cpu]
 
 It exits non-zero if any trajectory differs.
 """
@@ -32,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-CASES = [
+CASES: list[dict] = [
     {"n_uavs": 6, "action_mode": mode, "boundary": boundary, "connectivity": target, "link_dropout": dropout}
     for mode, boundary, target, dropout in itertools.product(
         ("discrete", "polar", "cartesian"), ("rebound", "fail"), ("connected", "biconnected"), (0.0, 0.2)
@@ -43,6 +48,9 @@ CASES = [
     for mode, target, dropout in itertools.product(("discrete", "cartesian"), ("connected", "biconnected"), (0.0, 0.2))
 ]
 
+#: Action modes each registered task is stepped in (where its config accepts the mode).
+TASK_MODES = ("discrete", "polar", "cartesian")
+
 _WORKER = r"""
 import pickle, sys, time
 import numpy as np
@@ -50,10 +58,21 @@ import uav_cluster
 from uav_cluster import ClusterConfig, ClusterSim, UAVClusterEnv
 
 cases, steps, out, what = pickle.loads(bytes.fromhex(sys.argv[1])), int(sys.argv[2]), sys.argv[3], sys.argv[4]
-FIELDS = ("observations", "local_rewards", "global_reward", "terminated", "truncated", "success", "connected",
-          "n_components", "exceeded", "boundary_failure", "steps", "metrics_computed", "algebraic_connectivity",
-          "biconnected")
+clock = time.thread_time if sys.argv[5] == "cpu" else time.perf_counter
 BASE = {"n_uavs": 6, "cube_size": 60.0, "max_steps": 40}
+
+def config_of(case):
+    # A registered task with its frozen fields (None where this revision does not have it), or fields over BASE.
+    case = dict(case)
+    env_id = case.pop("env_id", None)
+    if env_id is None:
+        return ClusterConfig(**{**BASE, **case})
+    if env_id not in getattr(uav_cluster, "TASKS", {}):
+        return None
+    try:
+        return uav_cluster.task_config(env_id, **case)
+    except ValueError:  # a mode the task refuses (e.g. a separation its rally formation cannot certify)
+        return "refused"
 
 def actions(rng, mode, shape):
     if mode == "discrete":
@@ -63,39 +82,54 @@ def actions(rng, mode, shape):
     a[rng.random(a.shape) < 0.1] = 1.0
     return a
 
-def gym_face(case, steps):
-    env = UAVClusterEnv(**{**BASE, **case})
+def views(sim):
+    # What a revision shows of the state besides the step's result (links only where it keeps them)
+    shown = {"positions": sim.positions, "world_positions": sim.world_positions(),
+             "world_velocity_commands": sim.world_velocity_commands()}
+    if getattr(sim, "links", None) is not None:
+        shown["links"] = sim.links
+    return shown
+
+def gym_face(config, steps):
+    env = UAVClusterEnv(config=config)
     rng = np.random.default_rng(1)
     obs, info = env.reset(seed=0)
-    rows = [("reset", obs, info["world_positions"])]
+    rows = [("reset", obs, info)]
     for t in range(steps):
-        obs, reward, term, trunc, info = env.step(actions(rng, case["action_mode"], (env.sim.n_uavs,)))
-        rows.append((obs, reward, term, trunc, env.sim.positions, {k: np.asarray(v) for k, v in info.items()}))
+        obs, reward, term, trunc, info = env.step(actions(rng, config.action_mode, (env.sim.n_uavs,)))
+        rows.append((obs, reward, term, trunc, views(env.sim), {k: np.asarray(v) for k, v in info.items()}))
         if term or trunc:
             obs, info = env.reset(seed=t + 1)
-            rows.append(("reset", obs, info["world_positions"]))
+            rows.append(("reset", obs, info))
     return rows
 
-def batched(case, steps, b=5):
-    sim = ClusterSim(ClusterConfig(**{**BASE, **case}), b)
+def batched(config, steps, b=5):
+    sim = ClusterSim(config, b)
     rng = np.random.default_rng(2)
     rows = [("reset", sim.reset(seed=10))]
     for t in range(steps):
-        r = sim.step(actions(rng, case["action_mode"], (b, sim.n_uavs)), compute_metrics=bool(rng.random() < 0.1))
-        views = (sim.positions, sim.world_positions(), sim.world_velocity_commands())
-        rows.append(tuple(getattr(r, f) for f in FIELDS) + views)
+        r = sim.step(actions(rng, config.action_mode, (b, sim.n_uavs)), compute_metrics=bool(rng.random() < 0.1))
+        rows.append({**r._asdict(), **views(sim)})
         done = np.flatnonzero(r.terminated | r.truncated)
         if done.size:
             rows.append(("reset", sim.reset(seed=1000 + t, indices=done)))
     return rows
 
+def trajectories(case, steps):
+    config = config_of(case)
+    if config is None or config == "refused":
+        return config
+    return gym_face(config, steps), batched(config, steps)
+
 def rate(fn, seconds=1.0):
     fn()
     best = []
     for _ in range(5):
-        calls, start = 0, time.perf_counter()
-        while (elapsed := time.perf_counter() - start) < seconds / 5:
-            fn(); calls += 1
+        calls, start = 0, clock()
+        while (elapsed := clock() - start) < seconds / 5:
+            for _ in range(10):
+                fn()
+            calls += 10
         best.append(elapsed / calls)
     return float(np.median(best))
 
@@ -126,7 +160,7 @@ def speed():
         step_s, reset_s = swarm(n, b, cube)
         out[f"ClusterSim.step, n = {n}, B = {b}, {cube:.0f} m cube"] = step_s / (b * n)  # per UAV-step
         out[f"ClusterSim.reset, n = {n}, {cube:.0f} m cube, per cluster"] = reset_s
-    for env_id in ("UAVClusterJam-v0", "UAVClusterHold-v0"):  # where both revisions have the task
+    for env_id in ("UAVClusterJam-v0", "UAVClusterHold-v0"):  # where the revision has the task
         if env_id in getattr(uav_cluster, "TASKS", {}):
             step_s, _ = swarm(8, 1024, None, config=uav_cluster.task_config(env_id))
             out[f"ClusterSim.step, {env_id}, n = 8, B = 1024"] = step_s / (1024 * 8)
@@ -138,33 +172,33 @@ def swarm(n, b, cube, seconds=1.5, config=None):
     acts = np.random.default_rng(0).integers(0, 6, (16, b, n))
     step_t = reset_t = 0.0
     steps = resets = 0
-    start = time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        t = time.perf_counter()
+    start = clock()
+    while clock() - start < seconds:
+        t = clock()
         r = sim.step(acts[steps % 16])
-        step_t += time.perf_counter() - t
+        step_t += clock() - t
         steps += 1
         done = np.flatnonzero(r.terminated | r.truncated)
         if done.size:
-            t = time.perf_counter()
+            t = clock()
             sim.reset(indices=done)
-            reset_t += time.perf_counter() - t
+            reset_t += clock() - t
             resets += done.size
     return step_t / steps, reset_t / max(resets, 1)
 
-result = {"file": uav_cluster.__file__}
+result = {"file": uav_cluster.__file__, "tasks": sorted(getattr(uav_cluster, "TASKS", {}))}
 if what == "trajectories":
-    result["runs"] = [(gym_face(c, steps), batched(c, steps)) for c in cases]
-else:
+    result["runs"] = [trajectories(c, steps) for c in cases]
+elif what == "speed":
     result["speed"] = speed()
 with open(out, "wb") as f:
     pickle.dump(result, f)
 """
 
 
-def _run(tree: Path, what: str, steps: int, out: Path) -> dict:
+def _run(tree: Path, what: str, steps: int, out: Path, cases: list[dict] | None = None, clock: str = "wall") -> dict:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tree / "envs"), os.environ.get("PYTHONPATH", "")]))
-    args = [sys.executable, "-c", _WORKER, pickle.dumps(CASES).hex(), str(steps), str(out), what]
+    args = [sys.executable, "-c", _WORKER, pickle.dumps(cases or []).hex(), str(steps), str(out), what, clock]
     subprocess.run(args, check=True, env=env, cwd=tempfile.gettempdir())
     with open(out, "rb") as f:
         result = pickle.load(f)
@@ -173,10 +207,22 @@ def _run(tree: Path, what: str, steps: int, out: Path) -> dict:
     return result
 
 
+def _revision(tree: Path) -> str:
+    """The commit of a work tree, ``+`` where its files differ from it."""
+    git = ["git", "-C", str(tree)]
+    try:
+        commit = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run([*git, "status", "--porcelain", "--", "envs"], capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return str(tree)
+    return commit.stdout.strip() + (" + working tree" if dirty.stdout.strip() else "")
+
+
 def _same(a: object, b: object) -> bool:
     """
     Exact equality of an old revision's output ``a`` and a new one's ``b``; floats compared bit for bit (NaN equals NaN
-    of the same bits). An info dict of the new revision may add keys; every key of the old one must be equal.
+    of the same bits). A dict of the new revision (an info, a step's fields) may add keys; every key of the old one
+    must be equal.
     """
     if isinstance(a, dict) and isinstance(b, dict):
         return a.keys() <= b.keys() and all(_same(a[k], b[k]) for k in a)
@@ -190,45 +236,85 @@ def _same(a: object, b: object) -> bool:
     return bool(np.array_equal(x, y))
 
 
+def _label(case: dict) -> str:
+    if "env_id" in case:
+        return f"{case['env_id']}, {case['action_mode']}"
+    return (
+        f"n = {case['n_uavs']}, {case['action_mode']}, {case['boundary']}, {case['connectivity']}, "
+        f"dropout {case['link_dropout']}"
+    )
+
+
+def _differing(old: object, new: object) -> str:
+    """The number of steps that differ, ``-`` where the old revision has no such case."""
+    if old is None or old == "refused" or new is None or new == "refused":
+        return "-"
+    (old_gym, old_batch), (new_gym, new_batch) = old, new
+    differing = sum(not _same(x, y) for x, y in zip(old_gym + old_batch, new_gym + new_batch))
+    return str(differing + abs(len(old_gym) - len(new_gym)) + abs(len(old_batch) - len(new_batch)))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--old", type=Path, required=True, help="work tree of the old revision")
+    parser.add_argument("--old", type=Path, action="append", required=True, help="work tree of an old revision (repeatable)")
     parser.add_argument("--new", type=Path, default=Path(__file__).resolve().parents[1], help="work tree of the new one")
     parser.add_argument("--steps", type=int, default=2000, help="steps per face and case")
     parser.add_argument("--rounds", type=int, default=3, help="timed rounds per revision, alternating")
-    args = parser.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        old = _run(args.old, "trajectories", args.steps, Path(tmp) / "old.pkl")
-        new = _run(args.new, "trajectories", args.steps, Path(tmp) / "new.pkl")
-        print(f"old: {old['file']}\nnew: {new['file']}\n")
-        print("| n | action mode | boundary | target | dropout | B = 1 steps (gym face) | B = 5 steps | differing steps |")
-        print("|---|---|---|---|---|---|---|---|")
-        failures = 0
-        for case, (old_gym, old_batch), (new_gym, new_batch) in zip(CASES, old["runs"], new["runs"]):
-            differing = sum(not _same(x, y) for x, y in zip(old_gym + old_batch, new_gym + new_batch))
-            differing += abs(len(old_gym) - len(new_gym)) + abs(len(old_batch) - len(new_batch))
-            failures += differing
-            print(f"| {' | '.join(str(v) for v in case.values())} | {args.steps} | {args.steps} | {differing} |")
-        timings: dict[str, list[tuple[float, float]]] = {}
-        for k in range(args.rounds):
-            o = _run(args.old, "speed", 0, Path(tmp) / f"old_speed{k}.pkl")["speed"]
-            n = _run(args.new, "speed", 0, Path(tmp) / f"new_speed{k}.pkl")["speed"]
-            for name in o:
-                timings.setdefault(name, []).append((o[name], n[name]))
-    print(
-        f"\nSpeed, median of {args.rounds} alternating rounds: microseconds per env step, per cluster-step (n = 8), "
-        "per UAV-step (swarms, with M UAV-steps/s) or per cluster reset"
+    parser.add_argument(
+        "--clock",
+        choices=("wall", "cpu"),
+        default="wall",
+        help="time by the wall clock, or by the CPU time of the timing thread (steadier where other jobs share the cores)",
     )
-    print("| what | old | new | new / old |\n|---|---|---|---|")
-    for name, pairs in timings.items():
-        o_med, n_med = np.median([p[0] for p in pairs]) * 1e6, np.median([p[1] for p in pairs]) * 1e6
-        if not (o_med > 0 and n_med > 0):  # no reset happened in the timed window
-            print(f"| {name} | {o_med:.3f} | {n_med:.3f} | - |")
-            continue
+    args = parser.parse_args()
+    names = [_revision(tree) for tree in args.old]
+    print(f"load average (1, 5, 15 min) at the start: {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    with tempfile.TemporaryDirectory() as tmp:
+        tasks = _run(args.new, "tasks", 0, Path(tmp) / "tasks.pkl")["tasks"]
+        cases = CASES + [{"env_id": env_id, "action_mode": mode} for env_id in tasks for mode in TASK_MODES]
+        new = _run(args.new, "trajectories", args.steps, Path(tmp) / "new.pkl", cases)
+        olds = [_run(tree, "trajectories", args.steps, Path(tmp) / f"old{k}.pkl", cases) for k, tree in enumerate(args.old)]
+        for name, old in zip(names, olds):
+            print(f"old: {old['file']} ({name})")
+        print(f"new: {new['file']} ({_revision(args.new)})\n")
+        print(f"| case | B = 1 steps (gym face) | B = 5 steps | {' | '.join(f'differing steps vs {n}' for n in names)} |")
+        print(f"|---|---|---|{'---|' * len(names)}")
+        failures = 0
+        for k, case in enumerate(cases):
+            if new["runs"][k] == "refused":
+                print(f"| {_label(case)} | (refused by the task's config) | | {' | '.join('-' for _ in names)} |")
+                continue
+            differing = [_differing(old["runs"][k], new["runs"][k]) for old in olds]
+            failures += sum(int(d) for d in differing if d != "-")
+            print(f"| {_label(case)} | {args.steps} | {args.steps} | {' | '.join(differing)} |")
+        timings: dict[str, list[list[float]]] = {}  # name -> one list per revision (olds, then new) of round timings
+        for k in range(args.rounds):
+            rounds = [
+                _run(tree, "speed", 0, Path(tmp) / f"speed{k}_{i}.pkl", clock=args.clock)["speed"]
+                for i, tree in enumerate(args.old)
+            ]
+            rounds.append(_run(args.new, "speed", 0, Path(tmp) / f"speed{k}_new.pkl", clock=args.clock)["speed"])
+            for name in rounds[-1]:
+                per_revision = timings.setdefault(name, [[] for _ in rounds])
+                for i, speeds in enumerate(rounds):
+                    per_revision[i].append(speeds.get(name, np.nan))
+    print(
+        f"\nSpeed, median of {args.rounds} alternating rounds ({args.clock} clock): microseconds per env step, per "
+        "cluster-step (n = 8), per UAV-step (swarms, with M UAV-steps/s) or per cluster reset"
+    )
+    print(f"| what | {' | '.join(names)} | new | {' | '.join(f'new / {n}' for n in names)} |")
+    print(f"|---|{'---|' * (2 * len(names) + 1)}")
+    for name, per_revision in timings.items():
+        medians = [float(np.median(t)) * 1e6 for t in per_revision]
+        new_med = medians[-1]
+        ratios = [f"{new_med / m:.2f}" if m > 0 and new_med > 0 else "-" for m in medians[:-1]]  # NaN: not timed
         per_uav = "B = 1024," in name or "B = 64," in name or (name.endswith("n = 8, B = 1024") and "UAVCluster" in name)
-        throughput = f" ({1 / o_med:.2f} M/s -> {1 / n_med:.2f} M/s)" if per_uav else ""
-        print(f"| {name}{throughput} | {o_med:.3f} | {n_med:.3f} | {n_med / o_med:.2f} |")
-    print(f"\n{failures} differing steps")
+        throughput = ""
+        if per_uav and all(m > 0 for m in medians):
+            throughput = f" ({' -> '.join(f'{1 / m:.2f}' for m in medians)} M/s)"
+        print(f"| {name}{throughput} | {' | '.join(f'{m:.3f}' for m in medians)} | {' | '.join(ratios)} |")
+    print(f"\nload average (1, 5, 15 min) at the end: {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"{failures} differing steps")
     sys.exit(1 if failures else 0)
 
 

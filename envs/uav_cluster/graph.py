@@ -8,7 +8,9 @@ runs its inner loop over the M graphs; the simulator keeps that layout and calls
 
 For a single graph, where the per-call overhead of numpy dominates, the ``*_bits`` functions work
 on its rows as Python ints (:func:`bit_rows`): a breadth-first search over bit sets. The batch-last
-functions take that route themselves for batches of at most ``_BITS_MAX_M`` graphs.
+functions take that route themselves for batches of at most ``_BITS_MAX_M`` graphs, and keep the
+answers for the graphs they saw last (by the bytes of the adjacency, up to ``_MEMO_MAX_N`` nodes):
+a cluster's links change one by one, so most steps search a graph they searched before.
 
 An optional ``alive_bl`` mask ``(n, M)`` restricts a graph to its alive nodes: a node that is not
 alive has no link and need not be reached.
@@ -29,6 +31,9 @@ _BROADCAST_MAX_N = 16
 _BROADCAST_MIN_M = 8
 # Up to this many graphs, the bit-set searches of each graph beat the batched numpy operations.
 _BITS_MAX_M = 2
+# The bit-set searches keep their answers for graphs of at most this many nodes, for this many graphs at most.
+_MEMO_MAX_N = 16
+_MEMO_SIZE = 4096
 #: From this many nodes on, components are found by scipy's sparse search and biconnectivity by Tarjan's depth-first
 #: search, both linear in the links, instead of the cubic squarings and node removals.
 SPARSE_MIN_N = 17
@@ -203,7 +208,7 @@ def n_components_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> n
     n, _, m = adj_bl.shape
     adj_bl = _restrict(adj_bl, alive_bl)
     if m <= _BITS_MAX_M:
-        counts = np.array([n_components_bits(bit_rows(adj_bl[:, :, k])) for k in range(m)], dtype=np.int64)
+        counts = np.array([_n_components_one(adj_bl[:, :, k]) for k in range(m)], dtype=np.int64)
     elif n >= SPARSE_MIN_N:
         i, j, k = np.nonzero(adj_bl & _earlier(n))
         counts = _sparse_components(i, j, k, n, m)
@@ -279,10 +284,9 @@ def biconnected_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = None) -> np
     n, _, m = adj_bl.shape
     adj_bl = _restrict(adj_bl, alive_bl)
     if m <= _BITS_MAX_M:
-        alive_bits: list[int | None] = (
-            [None] * m if alive_bl is None else [bit_rows(alive_bl[:, k][None, :])[0] for k in range(m)]
+        return np.array(
+            [_biconnected_one(adj_bl[:, :, k], None if alive_bl is None else alive_bl[:, k]) for k in range(m)], dtype=bool
         )
-        return np.array([biconnected_bits(bit_rows(adj_bl[:, :, k]), alive_bits[k]) for k in range(m)], dtype=bool)
     if n < 2:
         return np.zeros(m, dtype=bool)
     if n >= SPARSE_MIN_N:
@@ -368,6 +372,40 @@ def algebraic_connectivity_bl(adj_bl: np.ndarray, alive_bl: np.ndarray | None = 
     dead = n - alive_bl.sum(axis=0)
     value = np.take_along_axis(eigenvalues, np.minimum(dead + 1, n - 1)[:, None], axis=1)[:, 0]
     return np.where(n - dead >= 2, value, 0.0)
+
+
+_components_memo: dict[bytes, int] = {}
+_biconnected_memo: dict[tuple[bytes, bytes | None], bool] = {}
+
+
+def _remember(memo: dict, key: object, value: object) -> None:
+    if len(memo) >= _MEMO_SIZE:
+        memo.clear()
+    memo[key] = value
+
+
+def _n_components_one(adj: np.ndarray) -> int:
+    """:func:`n_components_bits` of one graph (n, n), kept for the graphs seen last."""
+    if adj.shape[0] > _MEMO_MAX_N or adj.dtype != np.bool_:
+        return n_components_bits(bit_rows(adj))
+    key = adj.tobytes()
+    count = _components_memo.get(key)
+    if count is None:
+        count = n_components_bits(bit_rows(adj))
+        _remember(_components_memo, key, count)
+    return count
+
+
+def _biconnected_one(adj: np.ndarray, alive: np.ndarray | None) -> bool:
+    """:func:`biconnected_bits` of one graph (n, n) on its alive nodes (n,), kept for the graphs seen last."""
+    if adj.shape[0] > _MEMO_MAX_N or adj.dtype != np.bool_ or (alive is not None and alive.dtype != np.bool_):
+        return biconnected_bits(bit_rows(adj), None if alive is None else bit_rows(alive[None, :])[0])
+    key = (adj.tobytes(), None if alive is None else alive.tobytes())
+    answer = _biconnected_memo.get(key)
+    if answer is None:
+        answer = biconnected_bits(bit_rows(adj), None if alive is None else bit_rows(alive[None, :])[0])
+        _remember(_biconnected_memo, key, answer)
+    return answer
 
 
 def bit_rows(matrix: np.ndarray) -> list[int]:

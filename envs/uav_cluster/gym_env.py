@@ -66,10 +66,9 @@ class StepExtras(NamedTuple):
 def step_extras(sim: ClusterSim) -> list[StepExtras]:
     """Every cluster's :class:`StepExtras` after a step."""
     world_velocities = sim.world_velocity_commands()
-    return [
-        StepExtras(*row)
-        for row in zip(sim.world_positions(), world_velocities, sim.distance_flown(world_velocities), sim.interference_db)
-    ]
+    positions, flown, interference = sim.world_positions(), sim.distance_flown(world_velocities), sim.interference_db
+    # by index: iterating over an array ends in an IndexError, which numpy formats
+    return [StepExtras(positions[i], world_velocities[i], flown[i], interference[i]) for i in range(sim.num_clusters)]
 
 
 def cluster_step_info(step: ClusterStep, extras: StepExtras) -> dict[str, Any]:

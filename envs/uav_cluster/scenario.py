@@ -433,6 +433,7 @@ class OwnPosition(Observation):
     def __init__(self, half_extent: float, normalized: bool) -> None:
         self.half_extent = half_extent
         self.normalized = normalized
+        self._divisor = np.array(half_extent, dtype=np.float64)  # a ufunc's operand as it is
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         bound = 1.0 if self.normalized else self.half_extent
@@ -440,7 +441,7 @@ class OwnPosition(Observation):
 
     def observe(self, inputs: ObservationInputs) -> np.ndarray:
         positions, alive = inputs.positions, inputs.alive
-        obs = positions / self.half_extent if self.normalized else positions
+        obs = positions / self._divisor if self.normalized else positions
         obs = obs.astype(np.float32)
         if alive is not None:
             obs *= alive[:, :, None]
@@ -524,7 +525,7 @@ class TaskInputs(NamedTuple):
     steps: np.ndarray  # (B,) int64: steps taken in the episode, this one included
     alive: np.ndarray | None  # (B, n) bool, or None when every UAV is alive
     collided: np.ndarray | None  # (B, n) bool: closer than the separation to another UAV; None without separation
-    collision_failure: np.ndarray  # (B,) bool: a collision in the test env (boundary="fail")
+    collision_failure: np.ndarray  # (B,) bool: a collision in the test env (boundary="fail"); False without separation
 
 
 class TaskOutcome(NamedTuple):
@@ -534,6 +535,11 @@ class TaskOutcome(NamedTuple):
     global_reward: np.ndarray  # (B,) float64
     terminated: np.ndarray  # (B,) bool
     success: np.ndarray  # (B,) bool
+
+
+def _failure(step: TaskInputs) -> np.ndarray:
+    """A wall or a collision in the test env, (B,) bool; without a separation (``collided`` None) no collision."""
+    return step.boundary_failure if step.collided is None else step.boundary_failure | step.collision_failure
 
 
 class Task:
@@ -555,11 +561,14 @@ class ConnectOnce(Task):
         self.l_max, self.sigma1, self.sigma2 = config.l_max, config.sigma1, config.sigma2
         self.max_step = config.v_max * config.dt if config.shaping == "progress" else None
         self.r_c, self.r2, self.r_sep = config.r_c, config.r2, config.r_sep
+        # The formulas with their coefficients, made once for every step.
+        self._shaping = rewards.ShapingReward(self.l_max, self.sigma1, self.sigma2, self.max_step)
+        self._local = rewards.LocalReward(self.r_c)
+        self._global = rewards.GlobalReward(self.r2)
 
     def local_rewards(self, step: TaskInputs) -> np.ndarray:
         """Eq. (18) shaping, r_c for trying to leave S (eq. 20), r_sep for a collision; 0 for a dead UAV."""
-        shaping = rewards.shaping_reward(step.distance, step.delta, self.l_max, self.sigma1, self.sigma2, self.max_step)
-        local = rewards.local_reward(shaping, step.exceeded, self.r_c)
+        local = self._local(self._shaping(step.distance, step.delta), step.exceeded)
         if step.collided is not None:
             local = np.where(step.collided, local + self.r_sep, local)
         if step.alive is not None:
@@ -567,9 +576,9 @@ class ConnectOnce(Task):
         return local
 
     def outcome(self, step: TaskInputs) -> TaskOutcome:
-        failure = step.boundary_failure | step.collision_failure
-        success = step.target_met & ~failure
-        return TaskOutcome(self.local_rewards(step), rewards.global_reward(success, self.r2), success | failure, success)
+        failure = _failure(step)
+        success = step.target_met > failure  # met and not failed (bools)
+        return TaskOutcome(self.local_rewards(step), self._global(success), success | failure, success)
 
 
 class HoldNetwork(ConnectOnce):
@@ -587,7 +596,7 @@ class HoldNetwork(ConnectOnce):
         self.r_hold, self.horizon = config.r_hold, config.max_steps
 
     def outcome(self, step: TaskInputs) -> TaskOutcome:
-        failure = step.boundary_failure | step.collision_failure
+        failure = _failure(step)
         held = step.target_met & ~failure
         success = held & (step.steps >= self.horizon)
         return TaskOutcome(self.local_rewards(step), np.where(held, self.r_hold, 0.0), failure, success)

@@ -64,7 +64,7 @@ def relative_velocities(actions: np.ndarray, config: ClusterConfig) -> np.ndarra
         raise ValueError(f"{mode} actions must have a last axis of size 3, got shape {a.shape}")
     if a.dtype.kind != "f":
         raise ValueError(f"{mode} actions must be floats, got dtype {a.dtype}")
-    low, high = a.min(), a.max()
+    low, high = np.minimum.reduce(a, axis=None), np.maximum.reduce(a, axis=None)
     if not (low >= -1.0 and high <= 1.0):  # also catches NaN
         raise ValueError(f"{mode} actions must be finite and in [-1, 1], got values in [{low}, {high}]")
     a = a.astype(np.float64)
@@ -76,11 +76,27 @@ def relative_velocities(actions: np.ndarray, config: ClusterConfig) -> np.ndarra
     return a * (config.v_max / np.maximum(norm, 1.0))
 
 
+#: Up to this many values, Python's min, max and any on a list cost less than numpy's reductions (a single cluster).
+_FEW = 64
+#: The unsigned integer type of each width in bytes.
+_UNSIGNED = {np.dtype(f"u{width}").itemsize: np.dtype(f"u{width}") for width in (1, 2, 4, 8)}
+
+
 def _check_discrete(actions: np.ndarray) -> None:
     """Raise unless ``actions`` are integers in [0, 6)."""
-    if actions.dtype.kind not in "iu":
-        raise ValueError(f"discrete actions must be integers, got dtype {actions.dtype}")
-    if actions.size and (actions.min() < 0 or actions.max() >= N_DISCRETE_ACTIONS):
+    dtype = actions.dtype
+    if dtype.kind not in "iu":
+        raise ValueError(f"discrete actions must be integers, got dtype {dtype}")
+    if not actions.size:
+        return
+    if actions.size <= _FEW:
+        codes = actions.ravel().tolist()
+        outside = min(codes) < 0 or max(codes) >= N_DISCRETE_ACTIONS
+    elif dtype.isnative:  # one reduction: seen as unsigned integers of the same width, negative values are the largest
+        outside = np.maximum.reduce(actions.view(_UNSIGNED[dtype.itemsize]), axis=None) >= N_DISCRETE_ACTIONS
+    else:
+        outside = actions.min() < 0 or actions.max() >= N_DISCRETE_ACTIONS
+    if outside:
         raise ValueError(
             f"discrete actions must be in [0, {N_DISCRETE_ACTIONS}), got values in [{actions.min()}, {actions.max()}]"
         )
@@ -187,6 +203,13 @@ class ClusterSim:
         self._steps = np.zeros(b, dtype=np.int64)
         self._no_metric = np.full(b, np.nan)  # algebraic connectivity where not computed
         self._needs_reset = np.ones(b, dtype=bool)
+        self._any_needs_reset = True  # whether some cluster of _needs_reset has no running episode
+        # Constants of the step as 0-d arrays, which a ufunc takes without converting a Python number on every call.
+        self._c_dt = np.array(config.dt, dtype=np.float64)
+        self._c_h = np.array(self._h, dtype=np.float64)
+        self._c_two_h = np.array(2.0 * self._h, dtype=np.float64)
+        self._c_one = np.array(1, dtype=np.int64)
+        self._c_max_steps = np.array(config.max_steps, dtype=np.int64)
         self._velocities = np.zeros((3, n, b))  # last commanded relative velocities, cluster frame
         self._last_moves: np.ndarray | None = None  # the last discrete actions, (B, n), for world_velocity_commands
         # Jamming (SINR links), separation and the links an observation reads.
@@ -197,6 +220,8 @@ class ClusterSim:
         self._separation_sq = config.separation**2 if config.separation > 0.0 else None
         self._exempt = np.zeros((n, n, b), dtype=bool)  # pairs that started closer than the separation
         self._keep_links = self.scenario.observation.needs_links
+        # The squared distances are kept for the SINR links, the separation and the observation.
+        self._needs_squared = bool(self._interferers) or self._separation_sq is not None or self._keep_links
         self._links = np.zeros((n, n, b), dtype=bool)  # (n, n, B) links up now, kept where the observation reads them
         self._squared = np.zeros((n, n, b))  # (n, n, B) squared distances now, kept where needed
         # Large swarms of the plain tasks keep their graph per pair (i < j): half the distances, a sparse search.
@@ -219,12 +244,16 @@ class ClusterSim:
         # sign of a zero, which survives only where a component of v_o is -0.0.
         self._move_table: np.ndarray | None = None  # (3, 6): v' of each discrete move
         self._move_world_velocities: np.ndarray | None = None
+        self._move_flown: np.ndarray | None = None  # (6,): distance_flown of each move's command
+        self._action_shape = (b, n) if config.action_mode == "discrete" else (b, n, 3)
         self._check_start_density()
         if config.action_mode == "discrete":
             moves = relative_velocities(np.arange(N_DISCRETE_ACTIONS), config)  # (6, 3)
             self._move_table = np.ascontiguousarray(moves.T)
             if not any(v == 0.0 and math.copysign(1.0, v) < 0.0 for v in self._nav_velocity):
                 self._move_world_velocities = cluster_velocity_to_world(moves, self._nav_velocity, self._matrix)
+                # As distance_flown computes it from looked-up commands (rows of the same values, the same layout).
+                self._move_flown = self._flown(self._move_world_velocities[None])[0]
 
     # ------------------------------------------------------------------ reset
 
@@ -344,6 +373,7 @@ class ClusterSim:
         self._dist[:, idx] = np.sqrt((self._pos[:, :, idx] ** 2).sum(axis=0))
         self._steps[idx] = 0
         self._needs_reset[idx] = False
+        self._any_needs_reset = bool(np.logical_or.reduce(self._needs_reset))
         self._velocities[:, :, idx] = 0.0
         if copy_from is not None:  # the origin's episodes, with their UAVs
             self._present = self._present.copy()
@@ -409,7 +439,7 @@ class ClusterSim:
     def _decode_bl(self, actions: np.ndarray) -> np.ndarray:
         """:meth:`decode_actions` in the batch-last layout, (3, n, B)."""
         a = np.asarray(actions)
-        if a.shape != self.action_shape:
+        if a.shape != self._action_shape:
             names = "(num_clusters, n_uavs)" if self.config.action_mode == "discrete" else "(num_clusters, n_uavs, 3)"
             raise ValueError(f"{self.config.action_mode} actions must have shape {names} = {self.action_shape}, got {a.shape}")
         if self._move_table is not None:
@@ -426,7 +456,7 @@ class ClusterSim:
         :param compute_metrics: compute algebraic connectivity (and biconnectivity, unless it is
             the target) for every cluster; otherwise only for clusters whose episode ends
         """
-        if self._needs_reset.any():
+        if self._any_needs_reset:
             raise RuntimeError(
                 f"clusters {np.flatnonzero(self._needs_reset).tolist()} have no running episode: call reset(indices=...) first"
             )
@@ -441,23 +471,23 @@ class ClusterSim:
         if alive is not None:
             velocities = velocities * alive.T[None]  # a lost UAV no longer moves
 
-        pos = self._pos + velocities * cfg.dt  # (3, n, B)
+        pos = self._pos + velocities * self._c_dt  # (3, n, B)
         boundary_failure: np.ndarray = np.zeros(b, dtype=bool)
         exceeded: np.ndarray
-        if np.abs(pos).max() <= h:
+        if _within(pos, h):
             exceeded = np.zeros((self.n_uavs, b), dtype=bool)
         else:
-            exceeded = np.asarray((np.abs(pos) > h).any(axis=0))  # (n, B), eq. (20): s'_i not in S
+            outside = np.abs(pos) > self._c_h
+            exceeded = np.logical_or.reduce(outside, axis=0)  # (n, B), eq. (20): s'_i not in S
             if cfg.boundary == "rebound":
-                # Reflect off the walls; v_max * dt <= h keeps a reflected UAV inside.
-                pos = np.where(pos > h, 2.0 * h - pos, pos)
-                pos = np.where(pos < -h, -2.0 * h - pos, pos)
+                # Reflect off the walls: 2 h - p above, -2 h - p below; v_max * dt <= h keeps a reflected UAV inside.
+                np.subtract(np.copysign(self._c_two_h, pos), pos, out=pos, where=outside)
             else:
                 np.clip(pos, -h, h, out=pos)
-                boundary_failure = np.asarray(exceeded.any(axis=0))
+                boundary_failure = np.logical_or.reduce(exceeded, axis=0)
 
         # Communication graph (eq. 11) of the alive UAVs, the links the disturbances take down, the target.
-        steps = self._steps + 1
+        steps = self._steps + self._c_one
         alive_bl = None if alive is None else alive.T  # (n, B)
         pair_links: np.ndarray | None = None  # (pairs, B) where the graph is kept per pair (large n)
         adj: np.ndarray | None = None  # (n, n, B) otherwise
@@ -481,7 +511,7 @@ class ClusterSim:
             if self._separation_sq is not None:
                 collided_bl, collision_failure = self._collisions(self._squared, alive_bl)
             n_components = graph.n_components_bl(adj, alive_bl)
-        connected = n_components == 1
+        connected = n_components == self._c_one
         biconnected_target = cfg.connectivity == "biconnected"
         if biconnected_target:
             assert adj is not None  # the pair graph is for the connected target only
@@ -513,14 +543,16 @@ class ClusterSim:
         self._steps = steps
         self._velocities = velocities
         terminated = outcome.terminated
-        truncated = (steps >= cfg.max_steps) & ~terminated
-        done = terminated | truncated
+        done = terminated | (steps >= self._c_max_steps)
+        truncated = done ^ terminated  # the horizon without termination
+        any_done = _any(done)
         self._needs_reset = done
+        self._any_needs_reset = any_done
 
         metrics_mask = np.ones(b, dtype=bool) if compute_metrics else done
         algebraic = self._no_metric.copy()
         biconnected = np.zeros(b, dtype=bool)
-        if compute_metrics or done.any():
+        if compute_metrics or any_done:
             if adj is not None:
                 sub = adj[:, :, metrics_mask]
             else:
@@ -560,8 +592,7 @@ class ClusterSim:
         interference and the lost UAVs. Keeps the squared distances (for the separation) and the links (for the
         observation) where they are needed.
         """
-        needs_squared = self._interferers or self._separation_sq is not None or self._keep_links
-        squared = graph.squared_distances_bl(pos) if needs_squared else None
+        squared = graph.squared_distances_bl(pos) if self._needs_squared else None
         if squared is None:
             adj = graph.adjacency_bl(pos, self._range)
         else:
@@ -635,11 +666,18 @@ class ClusterSim:
         """
         Distance each UAV flew in the last step in the world frame, ``|v_o + M^T v'| dt``, (B, n) metres; 0 for a lost UAV.
 
-        :param world_velocities: :meth:`world_velocity_commands`, where the caller has them already
+        :param world_velocities: :meth:`world_velocity_commands`, where the caller has them already (the distances of
+            discrete moves are looked up instead, the same values)
         """
+        if self._move_flown is not None and self._last_moves is not None and self._all_alive:
+            return self._move_flown.take(self._last_moves)  # the distances of the moves' commands, looked up
         wv = self.world_velocity_commands() if world_velocities is None else world_velocities
-        flown = np.sqrt(np.einsum("bnc,bnc->bn", wv, wv)) * self.config.dt
+        flown = self._flown(wv)
         return flown if self._all_alive else flown * self._alive
+
+    def _flown(self, world_velocities: np.ndarray) -> np.ndarray:
+        """``|v| dt`` of world velocities (B, n, 3), (B, n)."""
+        return np.sqrt(np.einsum("bnc,bnc->bn", world_velocities, world_velocities)) * self.config.dt
 
     @property
     def interference_db(self) -> np.ndarray:
@@ -671,13 +709,13 @@ class ClusterSim:
         if self.num_clusters != 1:
             raise ValueError(f"step_single steps a simulator of one cluster, this one has num_clusters={self.num_clusters}")
         a = np.asarray(action)
-        if a.shape != self.action_shape[1:]:
+        if a.shape != self._action_shape[1:]:
             names = "(n_uavs,)" if self.config.action_mode == "discrete" else "(n_uavs, 3)"
             mode = self.config.action_mode
-            raise ValueError(f"{mode} action must have shape {names} = {self.action_shape[1:]}, got {a.shape}")
+            raise ValueError(f"{mode} action must have shape {names} = {self._action_shape[1:]}, got {a.shape}")
         r = self.step(a[None], compute_metrics)
-        # per-cluster fields as Python scalars (.item()), per-UAV ones as arrays
-        return ClusterStep._make(field[0].item() if field.ndim == 1 else field[0] for field in r)
+        # per-cluster fields (of size 1) as Python scalars (.item()), per-UAV ones as arrays
+        return ClusterStep._make([field.item() if field.ndim == 1 else field[0] for field in r])
 
     def _start_met(self, pos_bl: np.ndarray, present_bl: np.ndarray | None = None) -> np.ndarray:
         """
@@ -702,8 +740,7 @@ class ClusterSim:
     @property
     def action_shape(self) -> tuple[int, ...]:
         """Shape of the actions :meth:`step` takes: (B, n) discrete, (B, n, 3) otherwise."""
-        b, n = self.num_clusters, self.n_uavs
-        return (b, n) if self.config.action_mode == "discrete" else (b, n, 3)
+        return self._action_shape
 
     @property
     def observation_layout(self) -> ObservationLayout:
@@ -757,7 +794,7 @@ class ClusterSim:
     def navigator_positions(self) -> np.ndarray:
         """World (NED) position of each cluster's virtual navigator now, (B, 3)."""
         if self._navigator_track is not None:
-            return self._navigator_track[self._steps]
+            return self._navigator_track.take(self._steps, axis=0)
         t = self._steps * self.config.dt
         return self._nav_position + t[:, None] * self._nav_velocity
 
@@ -770,6 +807,19 @@ class ClusterSim:
         if self._last_moves is not None and self._move_world_velocities is not None and self._all_alive:
             return self._move_world_velocities.take(self._last_moves, axis=0)  # the commands of the moves, looked up
         return cluster_velocity_to_world(self._velocities.transpose(2, 1, 0), self._nav_velocity, self._matrix)
+
+
+def _within(values: np.ndarray, bound: float) -> bool:
+    """Whether all values (any shape) are in [-bound, bound]."""
+    if values.size <= _FEW:
+        listed = values.ravel().tolist()
+        return max(listed) <= bound and min(listed) >= -bound
+    return bool(np.maximum.reduce(np.abs(values), axis=None) <= bound)
+
+
+def _any(flags: np.ndarray) -> bool:
+    """Whether any of the flags (B,) is set."""
+    return any(flags.tolist()) if flags.size <= _FEW else bool(np.logical_or.reduce(flags))
 
 
 def disturbance_stream(seed: int | None) -> np.random.Generator:
