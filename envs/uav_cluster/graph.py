@@ -19,8 +19,9 @@ alive has no link and need not be reached.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import cache
+from typing import Any
 
 import numpy as np
 
@@ -378,34 +379,33 @@ _components_memo: dict[bytes, int] = {}
 _biconnected_memo: dict[tuple[bytes, bytes | None], bool] = {}
 
 
-def _remember(memo: dict, key: object, value: object) -> None:
-    if len(memo) >= _MEMO_SIZE:
-        memo.clear()
-    memo[key] = value
+def _remembered(memo: dict, key: object, compute: Callable[[], object]) -> Any:
+    """``memo[key]``, computed and kept where it is missing (the memo starts afresh once it holds ``_MEMO_SIZE``)."""
+    value = memo.get(key)
+    if value is None:
+        value = compute()
+        if len(memo) >= _MEMO_SIZE:
+            memo.clear()
+        memo[key] = value
+    return value
 
 
 def _n_components_one(adj: np.ndarray) -> int:
     """:func:`n_components_bits` of one graph (n, n), kept for the graphs seen last."""
     if adj.shape[0] > _MEMO_MAX_N or adj.dtype != np.bool_:
         return n_components_bits(bit_rows(adj))
-    key = adj.tobytes()
-    count = _components_memo.get(key)
-    if count is None:
-        count = n_components_bits(bit_rows(adj))
-        _remember(_components_memo, key, count)
-    return count
+    return _remembered(_components_memo, adj.tobytes(), lambda: n_components_bits(bit_rows(adj)))
 
 
 def _biconnected_one(adj: np.ndarray, alive: np.ndarray | None) -> bool:
     """:func:`biconnected_bits` of one graph (n, n) on its alive nodes (n,), kept for the graphs seen last."""
-    if adj.shape[0] > _MEMO_MAX_N or adj.dtype != np.bool_ or (alive is not None and alive.dtype != np.bool_):
+
+    def compute() -> bool:
         return biconnected_bits(bit_rows(adj), None if alive is None else bit_rows(alive[None, :])[0])
-    key = (adj.tobytes(), None if alive is None else alive.tobytes())
-    answer = _biconnected_memo.get(key)
-    if answer is None:
-        answer = biconnected_bits(bit_rows(adj), None if alive is None else bit_rows(alive[None, :])[0])
-        _remember(_biconnected_memo, key, answer)
-    return answer
+
+    if adj.shape[0] > _MEMO_MAX_N or adj.dtype != np.bool_ or (alive is not None and alive.dtype != np.bool_):
+        return compute()
+    return _remembered(_biconnected_memo, (adj.tobytes(), None if alive is None else alive.tobytes()), compute)
 
 
 def bit_rows(matrix: np.ndarray) -> list[int]:
