@@ -189,14 +189,22 @@ def head(tmp_path_factory):
 
 
 def drive(head, address, **token):
-    """A driver, in a process of its own, that connects to ``address`` with the token settings ``token``."""
-    return subprocess.run(
-        [sys.executable, "-c", DRIVER.format(address)],
-        env=ray_env(head.folder, **token),
-        capture_output=True,
-        text=True,
-        timeout=TIMEOUT_S,
-    )
+    """
+    A driver, in a process of its own, that connects to ``address`` with the token settings ``token``. Started again
+    (up to 3 times) where the head's Ray Client proxy failed to start the driver's server, which a loaded machine
+    sometimes makes it do before it has judged the token.
+    """
+    for _ in range(3):
+        result = subprocess.run(
+            [sys.executable, "-c", DRIVER.format(address)],
+            env=ray_env(head.folder, **token),
+            capture_output=True,
+            text=True,
+            timeout=TIMEOUT_S,
+        )
+        if "Starting Ray client server failed" not in result.stderr:
+            break
+    return result
 
 
 @pytest.mark.parametrize("via", ["gcs", "client"])
