@@ -30,8 +30,8 @@ import torch as th
 from sb3_demaddpg import PettingZooJointEnv
 from sb3_demaddpg.common.layers import BatchedMLP
 from sb3_demaddpg.common.policies import padding_masks
-from sb3_demaddpg.pettingzoo_ids import mpe2_team_table
-from sb3_demaddpg.teams import resolve_teams
+from sb3_demaddpg.pettingzoo.ids import mpe2_team_table
+from sb3_demaddpg.pettingzoo.teams import resolve_teams
 
 # (scenario, parallel_env keywords); simple_spread N=3 is the homogeneous reference
 SCENARIOS: list[tuple[str, dict[str, Any]]] = [

@@ -4,7 +4,7 @@ Learning on MPE2 scenarios whose agents differ, through their PettingZoo ids: MA
 Each run trains one algorithm on ``PettingZoo/mpe2-<scenario>-v0`` (the zoo entry's hyperparameters: the algorithms'
 shared defaults, 8 envs; ``--opponents agents`` has that team move at random, so that the others learn against a
 fixed team) and evaluates it on 50 episodes from seed 1,000,000 with
-:func:`sb3_demaddpg.team_evaluation.evaluate_teams`, which gives each team's return summed over its members and per
+:func:`sb3_demaddpg.pettingzoo.evaluation.evaluate_teams`, which gives each team's return summed over its members and per
 member. Runs go two at a time; each writes ``<out>/<scenario>[_random_<team>]/<algo>/seed<seed>.json``, and a run
 finished with the same number of steps is not run again.
 
@@ -28,7 +28,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_demaddpg import DEMADDPG, MADDPG, pettingzoo_id
 from sb3_demaddpg.experiments.stats import t_interval
-from sb3_demaddpg.team_evaluation import evaluate_teams
+from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
 
 ALGOS = {"maddpg": (MADDPG, {"reward": "individual"}), "demaddpg": (DEMADDPG, {})}
 EVAL_SEED = 1_000_000

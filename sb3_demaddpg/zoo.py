@@ -23,7 +23,7 @@ many hosts, with heartbeats and Optuna's retry of a dead worker's trial; a study
 metric is refused.
 
 PettingZoo envs run in the joint view by id: ``--env PettingZoo/<module, "-" for ".">-v0``
-(:mod:`sb3_demaddpg.pettingzoo_ids`), e.g. ``PettingZoo/mpe2-simple_tag_v4-v0``, with ``teams`` / ``opponents`` / the
+(:mod:`sb3_demaddpg.pettingzoo.ids`), e.g. ``PettingZoo/mpe2-simple_tag_v4-v0``, with ``teams`` / ``opponents`` / the
 ``parallel_env`` keywords in ``env_kwargs``; ``zoo_configs/mpe2/`` has an entry per MPE2 scenario.
 
 For every env:
@@ -35,7 +35,7 @@ For every env:
 - ``enjoy`` renders (rl-zoo3's default) only where a window can open: without a display (Linux without ``DISPLAY`` /
   ``WAYLAND_DISPLAY``) it runs as with ``--no-render`` and says so.
 - ``enjoy`` on a PettingZoo id of several teams (learning or fixed) prints each team's return per episode and at the
-  end, summed over its members and per member (:class:`~sb3_demaddpg.team_evaluation.VecTeamReturns`); rl-zoo3's
+  end, summed over its members and per member (:class:`~sb3_demaddpg.pettingzoo.evaluation.VecTeamReturns`); rl-zoo3's
   ``Episode Reward`` is the sum over the learning teams.
 - ``noise_type`` / ``noise_std`` are refused for the multi-agent algorithms and joint-view envs: rl-zoo3 builds that
   noise with shape (n_actions,) = (n_agents,), not the joint action's (n_agents, act_dim). Use ``exploration_noise``
@@ -78,9 +78,9 @@ from sb3_demaddpg.common.policies import check_joint_spaces
 from sb3_demaddpg.experiments.algorithms import joint_algorithms
 from sb3_demaddpg.experiments.configs import eval_config_string, parse_schedule
 from sb3_demaddpg.experiments.studies import open_study, optuna_storage, skip_unqueued
-from sb3_demaddpg.pettingzoo_ids import ENTRY_POINT as PETTINGZOO_ENTRY_POINT
-from sb3_demaddpg.pettingzoo_ids import register_pettingzoo_id
-from sb3_demaddpg.team_evaluation import VecTeamReturns
+from sb3_demaddpg.pettingzoo.evaluation import VecTeamReturns
+from sb3_demaddpg.pettingzoo.ids import ENTRY_POINT as PETTINGZOO_ENTRY_POINT
+from sb3_demaddpg.pettingzoo.ids import register_pettingzoo_id
 from uav_cluster.gym_env import UAVClusterEnv
 
 ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = joint_algorithms()  # the experiments' registry: demaddpg, maddpg
@@ -660,7 +660,7 @@ def _get_model_path(
 
 
 def _is_team_id(env_id: str) -> bool:
-    """Whether an id makes the joint view of a PettingZoo env (:mod:`sb3_demaddpg.pettingzoo_ids`)."""
+    """Whether an id makes the joint view of a PettingZoo env (:mod:`sb3_demaddpg.pettingzoo.ids`)."""
     try:
         return gym.spec(env_id).entry_point == PETTINGZOO_ENTRY_POINT
     except gym.error.Error:

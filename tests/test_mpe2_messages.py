@@ -14,7 +14,7 @@ from sb3_demaddpg.experiments.files import write_rows
 from sb3_demaddpg.experiments.mpe2_head_to_head import trained_policy
 from sb3_demaddpg.experiments.mpe2_messages import COLUMNS, Hearer, heard_widths, listen
 from sb3_demaddpg.experiments.team_runs import make_team_test_env
-from sb3_demaddpg.team_evaluation import evaluate_teams
+from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
 
 th.set_num_threads(1)
 

@@ -11,7 +11,7 @@ from joint_envs import fresh_process_json
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_demaddpg import DEMADDPG, MADDPG, pettingzoo_id
-from sb3_demaddpg.teams import TEAMS_FILE
+from sb3_demaddpg.pettingzoo.teams import TEAMS_FILE
 
 th.set_num_threads(1)
 

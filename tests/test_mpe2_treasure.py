@@ -13,7 +13,7 @@ from sb3_demaddpg.experiments import run
 from sb3_demaddpg.experiments.files import write_rows
 from sb3_demaddpg.experiments.mpe2_treasure import COLUMNS, EventCounter, count, step_events, treasure_world
 from sb3_demaddpg.experiments.team_runs import make_team_test_env
-from sb3_demaddpg.team_evaluation import evaluate_teams
+from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
 
 th.set_num_threads(1)
 

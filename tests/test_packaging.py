@@ -56,7 +56,7 @@ def test_wheel_holds_every_subpackage(wheel: Path) -> None:
     assert expected <= in_wheel, f"missing from the wheel: {sorted(expected - in_wheel)}"
     assert not any(name.startswith("envs/") for name in names)  # the env package installs as uav_cluster
     assert "uav_cluster/py.typed" in names and "sb3_demaddpg/py.typed" in names
-    assert "sb3_demaddpg/teams.yml" in names  # the MPE2 team tables, which the PettingZoo ids read
+    assert "sb3_demaddpg/pettingzoo/teams.yml" in names  # the MPE2 team tables, which the PettingZoo ids read
 
 
 def test_bare_install_imports_and_steps(wheel: Path, tmp_path: Path) -> None:

@@ -277,7 +277,7 @@ def test_copies_and_supersuit_step_as_the_original() -> None:
     import copy
     import pickle
 
-    from sb3_demaddpg.experiments.algorithms import make_shared_ppo_env
+    from sb3_demaddpg.cluster.shared import make_shared_ppo_env
 
     rng = np.random.default_rng(0)
     original = parallel_env(n_uavs=5, max_steps=25)

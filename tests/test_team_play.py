@@ -10,8 +10,8 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_demaddpg import DEMADDPG, MADDPG, PettingZooJointEnv
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
-from sb3_demaddpg.pettingzoo_env import ModelOpponent
-from sb3_demaddpg.teams import scenario_teams
+from sb3_demaddpg.pettingzoo.joint_env import ModelOpponent
+from sb3_demaddpg.pettingzoo.teams import scenario_teams
 
 th.set_num_threads(1)
 
@@ -222,7 +222,7 @@ def test_a_model_refuses_an_env_of_other_agents_or_teams(tmp_path):
 
 
 def test_evaluate_teams_sums_and_averages_each_team_returns():
-    from sb3_demaddpg.team_evaluation import evaluate_teams
+    from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
 
     env = tag(opponents={"agents": "random"})
     teams = evaluate_teams("random", env, n_episodes=3, seed=5)
@@ -250,7 +250,7 @@ def test_evaluate_teams_sums_and_averages_each_team_returns():
 
 
 def test_evaluate_teams_head_to_head_takes_each_team_moves_from_its_own_policy():
-    from sb3_demaddpg.team_evaluation import evaluate_teams
+    from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
 
     env = tag()
     one, other = (MADDPG("MlpPolicy", make_vec_env(tag, n_envs=1), **{**FAST, "seed": seed}) for seed in (1, 2))

@@ -16,13 +16,9 @@ from sb3_demaddpg.experiments import mpe2_grid as grid
 from sb3_demaddpg.experiments.algorithms import TeamEpisodeTracker
 from sb3_demaddpg.experiments.runner import final_row
 from sb3_demaddpg.experiments.sweeps import journal_storage, record_candidates
-from sb3_demaddpg.experiments.team_runs import (
-    SharedTeamPolicy,
-    make_team_test_env,
-    shared_team_vec_env,
-    team_env_facts,
-)
-from sb3_demaddpg.team_evaluation import evaluate_teams
+from sb3_demaddpg.experiments.team_runs import make_team_test_env, team_env_facts
+from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
+from sb3_demaddpg.pettingzoo.shared import SharedTeamPolicy, shared_team_vec_env
 
 th.set_num_threads(1)
 

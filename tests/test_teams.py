@@ -6,7 +6,7 @@ import pkgutil
 import mpe2
 import pytest
 
-from sb3_demaddpg.teams import TEAMS_FILE, resolve_teams, scenario_teams
+from sb3_demaddpg.pettingzoo.teams import TEAMS_FILE, resolve_teams, scenario_teams
 
 SCENARIOS = sorted(m.name for m in pkgutil.iter_modules(mpe2.__path__) if m.name[-3:-1] == "_v")
 

@@ -28,8 +28,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, PettingZooJointEnv, make_cluster_vec_env
 from sb3_demaddpg.cluster.callbacks import ClusterEvalCallback, success_score
 from sb3_demaddpg.experiments.studies import QUEUE_ONLY_ATTR
-from sb3_demaddpg.team_evaluation import VecTeamReturns, evaluate_teams
-from sb3_demaddpg.teams import TEAMS_FILE
+from sb3_demaddpg.pettingzoo.evaluation import VecTeamReturns, evaluate_teams
+from sb3_demaddpg.pettingzoo.teams import TEAMS_FILE
 from sb3_demaddpg.zoo import (
     HYPERPARAMS_CONVERTER,
     HYPERPARAMS_SAMPLER,

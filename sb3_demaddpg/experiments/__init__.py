@@ -11,20 +11,14 @@ print(read_evaluations("runs/learn").groupby("steps").success_rate.mean())
 ```
 """
 
-from sb3_demaddpg.experiments.algorithms import (
-    ALGORITHMS,
-    AlgorithmAdapter,
-    SharedPolicyAdapter,
-    get_algorithm,
-    make_shared_ppo_env,
-    register_algorithm,
-    shared_policy_vec_env,
-)
+from sb3_demaddpg.cluster.shared import SharedPolicyAdapter, make_shared_ppo_env
+from sb3_demaddpg.experiments.algorithms import ALGORITHMS, AlgorithmAdapter, get_algorithm, register_algorithm
 from sb3_demaddpg.experiments.configs import PAPER_TABLE2, Settings, paper_settings, parse_overrides, read_zoo_settings
 from sb3_demaddpg.experiments.grid import run_grid
 from sb3_demaddpg.experiments.readers import find_runs, read_episodes, read_evaluations
 from sb3_demaddpg.experiments.runner import EVAL_SEED, run
 from sb3_demaddpg.experiments.spec import EPISODE_COLUMNS, EVAL_COLUMNS, RunResult, RunSpec
+from sb3_demaddpg.pettingzoo.shared import shared_policy_vec_env
 
 __all__ = [
     "ALGORITHMS",

@@ -27,19 +27,18 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
-import uav_cluster
+from sb3_demaddpg.cluster.shared import SharedPolicyAdapter, make_shared_ppo_env
 from sb3_demaddpg.cluster.vec_env import make_cluster_vec_env
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs
 from sb3_demaddpg.demaddpg import DEMADDPG
 from sb3_demaddpg.experiments.configs import build_hyperparams
-from sb3_demaddpg.experiments.team_runs import SharedTeamPolicy, TeamEnvFacts, shared_team_vec_env
 from sb3_demaddpg.maddpg import MADDPG
+from sb3_demaddpg.pettingzoo.shared import SharedTeamPolicy, TeamEnvFacts, shared_team_vec_env
 from uav_cluster import FlyToNavigator, RandomController
 from uav_cluster.config import make_config
 from uav_cluster.evaluation import Predictor
@@ -147,40 +146,6 @@ class TeamEpisodeTracker(EpisodeTracker):
             records.append(EpisodeRecord(int(c), int(self._lengths[c]), float(self._returns[c]), False))
             self._returns[c], self._lengths[c] = 0.0, 0
         return records
-
-
-class SharedPolicyAdapter:
-    """
-    A per-agent (parameter-shared) SB3 model as a joint-view policy for :func:`uav_cluster.evaluate_cluster`:
-    ``predict`` maps joint observations (B, n, obs_dim) or (n, obs_dim) to the model's action of every row.
-
-    :param model: an SB3 model trained on one agent's observation and action spaces
-    :param n_uavs: agents per cluster
-    """
-
-    def __init__(self, model: BaseAlgorithm, n_uavs: int) -> None:
-        self.model = model
-        self.n_uavs = n_uavs
-        self.obs_dim = int(model.observation_space.shape[0])  # type: ignore[index]
-
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, Any]:
-        """
-        Every agent's action from its own row, as SB3's ``predict``.
-
-        :return: actions (B, n) discrete or (B, n, act_dim) continuous (no batch axis for one joint observation)
-        """
-        obs = np.asarray(observation)
-        if obs.shape[-2:] != (self.n_uavs, self.obs_dim) or obs.ndim not in (2, 3):
-            raise ValueError(f"observation must have shape ({self.n_uavs}, {self.obs_dim}) or (batch, ...), got {obs.shape}")
-        actions, _ = self.model.predict(obs.reshape(-1, self.obs_dim), deterministic=deterministic)
-        per_agent = tuple(self.model.action_space.shape or ())
-        return np.asarray(actions).reshape(*obs.shape[:-1], *per_agent), state
 
 
 class AlgorithmAdapter(ABC):
@@ -364,118 +329,6 @@ class MADDPGAdapter(JointAdapter):
     name = "maddpg"
     display_name = "MADDPG"
     algorithm_class = MADDPG
-
-
-class _SuperSuitVecEnv(VecEnv):
-    """
-    SuperSuit's vectorised PettingZoo env (a gymnasium ``VectorEnv`` with one entry per agent) as an SB3 VecEnv
-    that SB3 can seed (``seed()`` applies at the next reset, as SB3's VecEnvs do) and that marks time-limit
-    truncation in ``info["TimeLimit.truncated"]``, so that PPO bootstraps truncated episodes.
-    """
-
-    def __init__(self, venv: Any) -> None:
-        self.venv = venv
-        super().__init__(venv.num_envs, venv.observation_space, venv.action_space)
-        self._actions: np.ndarray | None = None
-
-    def reset(self) -> np.ndarray:
-        seed = self._seeds[0]
-        obs, infos = self.venv.reset(seed=seed)
-        self.reset_infos = list(infos)
-        self._reset_seeds()
-        return obs
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = actions
-
-    def step_wait(self) -> Any:
-        obs, rewards, terminations, truncations, infos = self.venv.step(self._actions)
-        terminations, truncations = np.asarray(terminations, dtype=bool), np.asarray(truncations, dtype=bool)
-        dones = terminations | truncations
-        for i in np.flatnonzero(dones):
-            infos[i]["TimeLimit.truncated"] = bool(truncations[i] and not terminations[i])
-        return obs, np.asarray(rewards, dtype=np.float32), dones, infos
-
-    def close(self) -> None:
-        self.venv.close()
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self.venv, attr_name) for _ in range(self.num_envs)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        raise AttributeError(f"cannot set {attr_name!r} on a SuperSuit vector env")
-
-    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
-        raise AttributeError(f"a SuperSuit vector env has no per-env method {method_name!r}")
-
-    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-        return [False] * self.num_envs
-
-
-def _black_death(parallel_env: ParallelEnv) -> ParallelEnv:
-    """
-    SuperSuit's ``black_death_v3`` with the episode's end fixed: it ends when the wrapped env's ``agents`` is empty.
-
-    ``black_death_v3`` (SuperSuit 3.11) ends an episode only in a step in which every agent still in it is both
-    terminated and truncated, so an episode that ends by truncation, or by termination alone, never ends for it, and
-    the next step goes to a finished env.
-    """
-    from supersuit.multiagent_wrappers.black_death import black_death_par
-
-    class BlackDeath(black_death_par):
-        def step(self, actions: dict[str, Any]) -> tuple[dict[str, Any], ...]:
-            obs, rewards, _, _, infos = super().step(actions)
-            done = not self.env.agents  # PettingZoo's end of an episode: nobody left
-            dones = dict.fromkeys(self.agents, done)
-            if done:
-                self.agents.clear()
-            return obs, rewards, dones, dict(dones), infos
-
-    return BlackDeath(parallel_env)
-
-
-def shared_policy_vec_env(parallel_env: ParallelEnv, n_envs: int, seed: int, black_death: bool = False) -> VecEnv:
-    """
-    ``n_envs`` copies of a PettingZoo ``ParallelEnv`` as one SB3 VecEnv with one entry per agent, through SuperSuit,
-    for one policy shared by all agents (copy c holds entries ``c * n .. c * n + n - 1``).
-
-    :param parallel_env: The env; its agents must share their spaces
-    :param n_envs: Copies
-    :param seed: Copy c starts from seed ``seed + c``
-    :param black_death: Agents leave before the episode ends: SuperSuit's ``black_death_v3`` keeps a departed agent's
-        entry, with zero observations and rewards, until the others finish (with the end of an episode fixed:
-        :func:`_black_death`)
-    """
-    import supersuit as ss
-
-    if black_death:
-        parallel_env = _black_death(parallel_env)
-    markov = ss.pettingzoo_env_to_vec_env_v1(parallel_env)
-    env = _SuperSuitVecEnv(ss.concat_vec_envs_v1(markov, n_envs, num_cpus=0, base_class="gymnasium"))
-    # SuperSuit copies one env n_envs times; each copy must get its own seed (seed + c) before the first reset
-    env.seed(seed)
-    return env
-
-
-def make_shared_ppo_env(n_envs: int, seed: int, **env_kwargs: Any) -> VecEnv:
-    """
-    ``n_envs`` clusters of ``uav_cluster.parallel_env(**env_kwargs)`` as one SB3 VecEnv with one entry per UAV
-    (``n_envs * n_uavs`` entries; cluster c holds entries ``c * n .. c * n + n - 1``), through SuperSuit; with
-    ``black_death_v3`` where UAVs are lost (``losses > 0``). A number of UAVs drawn per episode (``min_uavs``) is
-    refused: SuperSuit needs every agent at each reset.
-
-    :param n_envs: clusters
-    :param seed: cluster c starts from seed ``seed + c``
-    :param env_kwargs: ClusterConfig fields
-    """
-    parallel_env = uav_cluster.parallel_env(**env_kwargs)
-    config = parallel_env.config
-    if config.min_uavs:
-        raise ValueError(
-            f"min_uavs={config.min_uavs}: SuperSuit's per-agent VecEnv needs every agent at each reset, and black_death_v3 "
-            "keeps agents that leave, not agents absent from the start; train shared PPO at one n_uavs"
-        )
-    return shared_policy_vec_env(parallel_env, n_envs, seed, black_death=config.losses > 0)
 
 
 class SharedPPOAdapter(SB3Adapter):

@@ -1,6 +1,6 @@
 """The MPE2 suite benchmark: MADDPG, DE-MADDPG and shared PPO on every MPE2 scenario, against random moves.
 
-Every scenario of the team table (``sb3_demaddpg/teams.yml``, the ids ``PettingZoo/mpe2-<scenario>-v0``) with
+Every scenario of the team table (``sb3_demaddpg/pettingzoo/teams.yml``, the ids ``PettingZoo/mpe2-<scenario>-v0``) with
 25-step episodes and the scenario's default arguments; every team learns (competitive scenarios are self-play).
 Learners (:data:`LEARNERS`):
 
@@ -53,8 +53,8 @@ from sb3_demaddpg.experiments.files import read_rows
 from sb3_demaddpg.experiments.grid import add_dispatch_arguments, dispatch_of, run_grid
 from sb3_demaddpg.experiments.spec import RunSpec
 from sb3_demaddpg.experiments.sweeps import journal_storage, record_candidates, recorded_best
-from sb3_demaddpg.pettingzoo_ids import pettingzoo_id
-from sb3_demaddpg.teams import TEAMS_FILE
+from sb3_demaddpg.pettingzoo.ids import pettingzoo_id
+from sb3_demaddpg.pettingzoo.teams import TEAMS_FILE
 
 SCENARIOS: tuple[str, ...] = tuple(yaml.safe_load(TEAMS_FILE.read_text()))
 """Every MPE2 scenario of the team table, in its order."""

@@ -27,7 +27,7 @@ from sb3_demaddpg.experiments import mpe2_grid as grid
 from sb3_demaddpg.experiments.files import read_rows, write_rows
 from sb3_demaddpg.experiments.spec import RunSpec
 from sb3_demaddpg.experiments.team_runs import make_team_test_env, team_env_facts
-from sb3_demaddpg.team_evaluation import evaluate_teams
+from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
 
 METHODS = (*grid.REFERENCES, *grid.LEARNERS)
 COLUMNS = (

@@ -32,8 +32,8 @@ from sb3_demaddpg.experiments.files import read_rows, write_rows
 from sb3_demaddpg.experiments.mpe2_head_to_head import trained_policy
 from sb3_demaddpg.experiments.spec import RunSpec
 from sb3_demaddpg.experiments.team_runs import make_team_test_env
-from sb3_demaddpg.pettingzoo_env import PettingZooJointEnv
-from sb3_demaddpg.team_evaluation import evaluate_teams
+from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
+from sb3_demaddpg.pettingzoo.joint_env import PettingZooJointEnv
 
 TALKING_SCENARIOS = ("simple_reference_v3", "simple_speaker_listener_v4")
 """The scenarios whose agents' observations end with the messages they hear from the other agents."""

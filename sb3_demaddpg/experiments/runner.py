@@ -22,7 +22,7 @@ A folder that holds a run with other settings raises a ``ValueError`` rather tha
 
 A run on a PettingZoo env (``spec.env_id``, :mod:`~sb3_demaddpg.experiments.team_runs`) lives in
 ``<out>/<algo>/<label>/<env_id, "+" for "/">/seed<seed>/``; each evaluation runs
-:func:`~sb3_demaddpg.team_evaluation.evaluate_teams` on the joint view of the same id and writes one row of
+:func:`~sb3_demaddpg.pettingzoo.evaluation.evaluate_teams` on the joint view of the same id and writes one row of
 :data:`~sb3_demaddpg.experiments.team_runs.TEAM_EVAL_COLUMNS` per team.
 
 Checkpoints are taken after the evaluations (every ``checkpoint_interval`` env steps, default: every evaluation,

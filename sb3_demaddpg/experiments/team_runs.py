@@ -1,12 +1,12 @@
 """
 Runs of the experiment runner on a PettingZoo env in the joint view: a :class:`~sb3_demaddpg.experiments.RunSpec`
-with an ``env_id`` of the form ``PettingZoo/<module>-v0`` (:mod:`sb3_demaddpg.pettingzoo_ids`), e.g. every MPE2
+with an ``env_id`` of the form ``PettingZoo/<module>-v0`` (:mod:`sb3_demaddpg.pettingzoo.ids`), e.g. every MPE2
 scenario.
 
 - The training env: ``make_vec_env(env_id)`` for the joint algorithms; for shared PPO, the same ``parallel_env``
   through SuperSuit (:func:`shared_team_vec_env`), one entry per agent.
 - The test env: ``gym.make(env_id, **env_kwargs)``, the joint view with its teams.
-- An evaluation: :func:`~sb3_demaddpg.team_evaluation.evaluate_teams` on ``eval_episodes`` episodes from the test
+- An evaluation: :func:`~sb3_demaddpg.pettingzoo.evaluation.evaluate_teams` on ``eval_episodes`` episodes from the test
   seed on, one row of :data:`TEAM_EVAL_COLUMNS` per team in ``evaluations.csv``: each team's return summed over its
   members and per member.
 """
@@ -17,17 +17,14 @@ import functools
 import json
 import re
 from collections.abc import Mapping
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import gymnasium as gym
-import numpy as np
-from gymnasium import spaces
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_demaddpg.pettingzoo_env import PettingZooJointEnv
-from sb3_demaddpg.pettingzoo_ids import make_parallel_env, register_pettingzoo_id
-from sb3_demaddpg.team_evaluation import evaluate_teams
+from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
+from sb3_demaddpg.pettingzoo.ids import register_pettingzoo_id
+from sb3_demaddpg.pettingzoo.joint_env import PettingZooJointEnv
+from sb3_demaddpg.pettingzoo.shared import TeamEnvFacts
 
 TEAM_EVAL_COLUMNS = (
     "steps",  # env steps trained (one step moves every agent once)
@@ -42,20 +39,6 @@ TEAM_EVAL_COLUMNS = (
     "mean_return_per_member",  # the same divided by the number of members
 )
 """Columns of ``evaluations.csv`` of a run on a PettingZoo env: one row per team per evaluation."""
-
-JOINT_VIEW_KWARGS = frozenset({"teams", "opponents", "agents_can_leave"})
-"""The ``env_kwargs`` of a PettingZoo id that the joint view takes; the others go to ``parallel_env``."""
-
-
-class TeamEnvFacts(NamedTuple):
-    """What a run needs to know of a PettingZoo env in the joint view."""
-
-    n_agents: int  # agents in the joint view (the learning teams')
-    team_names: tuple[str, ...]  # the learning teams
-    agent_teams: tuple[int, ...]  # each agent's team index
-    observation_dims: tuple[int, ...]
-    action_dims: tuple[int, ...]  # each agent's moves (discrete) or action size (Box)
-    discrete: bool
 
 
 def check_env_id(env_id: Any) -> str:
@@ -75,14 +58,7 @@ def check_env_id(env_id: Any) -> str:
 @functools.lru_cache(maxsize=64)
 def _facts(env_id: str, kwargs_json: str) -> TeamEnvFacts:
     env = make_team_test_env(env_id, json.loads(kwargs_json))
-    facts = TeamEnvFacts(
-        n_agents=env.n_agents,
-        team_names=tuple(env.team_names),
-        agent_teams=tuple(int(k) for k in env.agent_teams),
-        observation_dims=tuple(int(d) for d in env.observation_dims),
-        action_dims=tuple(int(d) for d in env.action_dims),
-        discrete=bool(env.discrete),
-    )
+    facts = TeamEnvFacts.of(env)
     env.close()
     return facts
 
@@ -138,77 +114,3 @@ def team_eval_rows(
         }
         for result in teams.values()
     ]
-
-
-def shared_team_vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: Mapping[str, Any]) -> VecEnv:
-    """
-    ``n_envs`` copies of a PettingZoo id's ``parallel_env`` as one SB3 VecEnv with one entry per agent, for one policy
-    shared by every agent (shared PPO), through SuperSuit: ``pad_observations_v0`` and ``pad_action_space_v0`` where
-    the agents' spaces differ (a padded move of an agent with fewer moves is its move 0), and ``agent_indicator_v0``
-    (a one-hot of the agent's index appended to its observation) where there are several agents, so that the shared
-    network can tell them apart. Every team learns: ``opponents`` is refused.
-
-    :param env_id: a PettingZoo id
-    :param n_envs: copies
-    :param seed: copy c starts from seed ``seed + c``
-    :param env_kwargs: the id's keywords (the joint view's ``teams`` are only used for evaluation)
-    """
-    import supersuit as ss
-
-    from sb3_demaddpg.experiments.algorithms import shared_policy_vec_env
-
-    if env_kwargs.get("opponents"):
-        raise ValueError(
-            "env_kwargs['opponents']: shared PPO trains one network for every agent of the env, so no team can be fixed"
-        )
-    parallel_kwargs = {key: value for key, value in env_kwargs.items() if key not in JOINT_VIEW_KWARGS}
-    parallel_env = make_parallel_env(check_env_id(env_id), **parallel_kwargs)
-    agents = parallel_env.possible_agents
-    if len({repr(parallel_env.observation_space(agent)) for agent in agents}) > 1:
-        parallel_env = ss.pad_observations_v0(parallel_env)
-    if len({repr(parallel_env.action_space(agent)) for agent in agents}) > 1:
-        parallel_env = ss.pad_action_space_v0(parallel_env)
-    if len(agents) > 1:
-        parallel_env = ss.agent_indicator_v0(parallel_env)
-    return shared_policy_vec_env(parallel_env, n_envs, seed)
-
-
-class SharedTeamPolicy:
-    """
-    A model of :func:`shared_team_vec_env` as a joint-view policy of the same id: agent i's row of the joint
-    observation (its observation padded with zeros, as ``pad_observations_v0`` pads it) gets its one-hot index appended
-    (as ``agent_indicator_v0``), and a move the agent does not have becomes its move 0 (as ``pad_action_space_v0``).
-
-    :param model: the shared model
-    :param facts: the joint view's agents
-    """
-
-    def __init__(self, model: BaseAlgorithm, facts: TeamEnvFacts) -> None:
-        self.model, self.facts = model, facts
-        n = facts.n_agents
-        self.indicator = np.eye(n, dtype=np.float32) if n > 1 else np.zeros((1, 0), dtype=np.float32)
-        width = max(facts.observation_dims) + self.indicator.shape[1]
-        model_width = int(model.observation_space.shape[0])  # type: ignore[index]
-        if model_width != width:
-            raise ValueError(f"the model observes {model_width} entries; this env's agents give {width} with their indices")
-        self.nvec = np.array(facts.action_dims)
-
-    def predict(
-        self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None, deterministic: bool = False
-    ) -> tuple[np.ndarray, Any]:
-        """
-        Every agent's move from its own row, as SB3's ``predict``.
-
-        :param observation: (n_agents, obs_dim) or (batch, n_agents, obs_dim)
-        :return: (n_agents,) moves, or (n_agents, act_dim) Box actions (with a batch axis where given one)
-        """
-        obs = np.asarray(observation, dtype=np.float32)
-        indicator = np.broadcast_to(self.indicator, (*obs.shape[:-1], self.indicator.shape[1]))
-        rows = np.concatenate([obs, indicator], axis=-1)
-        actions, _ = self.model.predict(rows.reshape(-1, rows.shape[-1]), deterministic=deterministic)
-        if self.facts.discrete:
-            moves = np.asarray(actions).reshape(obs.shape[:-1])
-            return np.where(moves < self.nvec, moves, 0), state
-        space = self.model.action_space
-        assert isinstance(space, spaces.Box)
-        return np.asarray(actions).reshape(*obs.shape[:-1], *space.shape), state

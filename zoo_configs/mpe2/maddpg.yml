@@ -1,5 +1,5 @@
 # MADDPG on the MPE2 scenarios in the joint view: `sb3-demaddpg train --algo maddpg --env PettingZoo/mpe2-simple_tag_v4-v0`.
-# One entry per scenario, with its team table (the same as sb3_demaddpg/teams.yml, which a test checks). Discrete
+# One entry per scenario, with its team table (the same as sb3_demaddpg/pettingzoo/teams.yml, which a test checks). Discrete
 # moves; `--env-kwargs continuous_actions:True` gives Box actions. The hyperparameters are the algorithms' shared
 # defaults, not tuned for MPE2. `diff zoo_configs/mpe2/maddpg.yml zoo_configs/mpe2/demaddpg.yml` shows what differs.
 PettingZoo/mpe2-simple_v3-v0: &mpe2
