@@ -7,10 +7,9 @@ import pytest
 import torch as th
 
 from sb3_demaddpg import DEMADDPG, make_cluster_vec_env
-from sb3_demaddpg.experiments import soak
+from sb3_demaddpg.experiments import EVAL_COLUMNS, RunSpec, soak
 from sb3_demaddpg.experiments.files import read_rows, write_rows
 from sb3_demaddpg.experiments.runner import run
-from sb3_demaddpg.experiments.spec import EVAL_COLUMNS, RunSpec
 
 th.set_num_threads(1)
 

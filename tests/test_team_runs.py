@@ -13,9 +13,9 @@ from stable_baselines3 import PPO
 from sb3_demaddpg import MADDPG
 from sb3_demaddpg.experiments import RunSpec, run, run_grid
 from sb3_demaddpg.experiments import mpe2_grid as grid
-from sb3_demaddpg.experiments.algorithms import TeamEpisodeTracker
 from sb3_demaddpg.experiments.runner import final_row
 from sb3_demaddpg.experiments.sweeps import journal_storage, record_candidates
+from sb3_demaddpg.experiments.targets import TeamEpisodeTracker
 from sb3_demaddpg.experiments.team_runs import make_team_test_env, team_env_facts
 from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
 from sb3_demaddpg.pettingzoo.shared import SharedTeamPolicy, shared_team_vec_env

@@ -17,7 +17,8 @@ from sb3_demaddpg.experiments.configs import PAPER_TABLE2, Settings, paper_setti
 from sb3_demaddpg.experiments.grid import run_grid
 from sb3_demaddpg.experiments.readers import find_runs, read_episodes, read_evaluations
 from sb3_demaddpg.experiments.runner import EVAL_SEED, run
-from sb3_demaddpg.experiments.spec import EPISODE_COLUMNS, EVAL_COLUMNS, RunResult, RunSpec
+from sb3_demaddpg.experiments.spec import EPISODE_COLUMNS, RunResult, RunSpec
+from sb3_demaddpg.experiments.targets import EVAL_COLUMNS
 from sb3_demaddpg.pettingzoo.shared import shared_policy_vec_env
 
 __all__ = [

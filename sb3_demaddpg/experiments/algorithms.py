@@ -1,20 +1,18 @@
-"""The algorithms the experiment runner knows by name, and how it trains, saves, loads and evaluates each.
+"""The algorithms the experiment runner knows by name, and how it builds, trains, saves and loads each.
 
-- ``"demaddpg"``: :class:`~sb3_demaddpg.DEMADDPG` on :func:`~sb3_demaddpg.make_cluster_vec_env`, evaluated as is;
+- ``"demaddpg"``: :class:`~sb3_demaddpg.DEMADDPG` on the joint view, evaluated as is;
 - ``"maddpg"``: :class:`~sb3_demaddpg.MADDPG`, the same way;
-- ``"ppo"``: independent PPO with parameter sharing: SB3 PPO, one network for every UAV, on SuperSuit's
-  ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1`` over ``uav_cluster.parallel_env``, evaluated through
-  :class:`SharedPolicyAdapter`;
+- ``"ppo"``: independent PPO with parameter sharing: SB3 PPO, one network for every agent, on SuperSuit's per-agent
+  VecEnv (the ``"shared"`` view of :mod:`~sb3_demaddpg.experiments.targets`);
 - ``"fly_to_navigator"``, ``"random"``: the scripted :class:`~uav_cluster.FlyToNavigator` and
-  :class:`~uav_cluster.RandomController`, no training, evaluated once.
+  :class:`~uav_cluster.RandomController`, no training, evaluated once; on a PettingZoo env ``"random"`` moves
+  uniformly, and ``"fly_to_navigator"`` knows only the UAV cluster.
 
-A budget is in env steps (one step moves every UAV of one cluster once): the SB3 ``num_timesteps`` of the joint
-algorithms, ``num_timesteps / n_uavs`` of PPO, whose SB3 env has one entry per UAV. :func:`register_algorithm` adds
-another adapter.
-
-On a PettingZoo env (a run with an ``env_id``, :mod:`~sb3_demaddpg.experiments.team_runs`) the joint algorithms
-train on ``make_vec_env(env_id)``, shared PPO on :func:`~sb3_demaddpg.experiments.team_runs.shared_team_vec_env`
-(one entry per agent), and ``"random"`` moves uniformly; ``"fly_to_navigator"`` knows only the UAV cluster.
+An adapter says which view it trains in and which env families it plays; the run's env target
+(:mod:`~sb3_demaddpg.experiments.targets`) builds that view's env, tracker and test policy. A budget is in env steps
+(one step moves every agent of one copy of the env once): the SB3 ``num_timesteps`` of the joint algorithms,
+``num_timesteps / n_agents`` of PPO, whose SB3 env has one entry per agent. :func:`register_algorithm` adds another
+adapter.
 """
 
 from __future__ import annotations
@@ -23,129 +21,23 @@ import inspect
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar
 
-import numpy as np
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_demaddpg.cluster.shared import SharedPolicyAdapter, make_shared_ppo_env
-from sb3_demaddpg.cluster.vec_env import make_cluster_vec_env
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs
 from sb3_demaddpg.demaddpg import DEMADDPG
 from sb3_demaddpg.experiments.configs import build_hyperparams
+from sb3_demaddpg.experiments.targets import View
 from sb3_demaddpg.maddpg import MADDPG
-from sb3_demaddpg.pettingzoo.shared import SharedTeamPolicy, TeamEnvFacts, shared_team_vec_env
 from uav_cluster import FlyToNavigator, RandomController
-from uav_cluster.config import make_config
 from uav_cluster.evaluation import Predictor
-from uav_cluster.gym_env import action_space
 
 # Keywords a run sets itself, never a hyperparameter
 _RESERVED = frozenset({"policy", "env", "seed", "_init_setup_model"})
-
-
-class EpisodeRecord(NamedTuple):
-    """One finished training episode."""
-
-    env: int  # index of the cluster in the training VecEnv
-    length: int  # steps
-    team_return: float  # global + sum of local rewards (the paper's "total reward")
-    success: bool  # target reached without a boundary failure
-
-
-class EpisodeTracker(ABC):
-    """Turns the ``infos`` / ``dones`` of each training step into finished-episode records."""
-
-    @abstractmethod
-    def update(self, infos: list[dict[str, Any]], dones: np.ndarray, rewards: np.ndarray) -> list[EpisodeRecord]:
-        """
-        The episodes that ended in this step.
-
-        :param infos: the step's infos, one per SB3 env
-        :param dones: the step's dones, one per SB3 env
-        :param rewards: the step's rewards, one per SB3 env
-        """
-
-
-class MonitorEpisodeTracker(EpisodeTracker):
-    """Episodes from Monitor-style ``info["episode"]`` (one SB3 env per cluster, team reward as the reward)."""
-
-    def update(self, infos: list[dict[str, Any]], dones: np.ndarray, rewards: np.ndarray) -> list[EpisodeRecord]:
-        records = []
-        for i in np.flatnonzero(dones):
-            episode = infos[i].get("episode")
-            if episode is None:
-                raise RuntimeError("the training env must give Monitor's info['episode'] at the end of an episode")
-            records.append(EpisodeRecord(int(i), int(episode["l"]), float(episode["r"]), bool(infos[i].get("is_success"))))
-        return records
-
-
-class PerAgentEpisodeTracker(EpisodeTracker):
-    """
-    Episodes of a per-agent SB3 env (SuperSuit's: ``n_uavs`` consecutive entries per cluster), with the team return
-    summed from the agents' ``local_reward`` and the shared ``global_reward``.
-
-    :param n_envs: clusters
-    :param n_uavs: agents per cluster
-    """
-
-    def __init__(self, n_envs: int, n_uavs: int) -> None:
-        self.n_envs, self.n_uavs = n_envs, n_uavs
-        self._returns = np.zeros(n_envs)
-        self._lengths = np.zeros(n_envs, dtype=np.int64)
-
-    def update(self, infos: list[dict[str, Any]], dones: np.ndarray, rewards: np.ndarray) -> list[EpisodeRecord]:
-        n = self.n_uavs
-        # A lost UAV (SuperSuit's black_death_v3) has an empty info: its local reward is 0, and the cluster's global
-        # reward and success are read from a UAV still in the episode
-        local = np.array([info.get("local_reward", 0.0) for info in infos]).reshape(self.n_envs, n)
-        shared = [
-            next((info for info in infos[c * n : (c + 1) * n] if "global_reward" in info), {}) for c in range(self.n_envs)
-        ]
-        global_reward = np.array([info.get("global_reward", 0.0) for info in shared])
-        self._returns += global_reward + local.sum(axis=1)
-        self._lengths += 1
-        records = []
-        for c in np.flatnonzero(np.asarray(dones).reshape(self.n_envs, n)[:, 0]):
-            success = bool(shared[c].get("is_success"))
-            records.append(EpisodeRecord(int(c), int(self._lengths[c]), float(self._returns[c]), success))
-            self._returns[c], self._lengths[c] = 0.0, 0
-        return records
-
-
-class TeamEpisodeTracker(EpisodeTracker):
-    """
-    Episodes of a PettingZoo env, with the return summed over every learning agent's rewards: from
-    ``info["agent_rewards"]`` of the joint view (one SB3 env per copy), or from the rewards of a per-agent SB3 env
-    (SuperSuit's: ``n_agents`` consecutive entries per copy).
-
-    :param n_envs: copies of the env
-    :param n_agents: agents per copy
-    :param per_agent: whether the SB3 env has one entry per agent
-    """
-
-    def __init__(self, n_envs: int, n_agents: int, per_agent: bool) -> None:
-        self.n_envs, self.n_agents, self.per_agent = n_envs, n_agents, per_agent
-        self._returns = np.zeros(n_envs)
-        self._lengths = np.zeros(n_envs, dtype=np.int64)
-
-    def update(self, infos: list[dict[str, Any]], dones: np.ndarray, rewards: np.ndarray) -> list[EpisodeRecord]:
-        if self.per_agent:
-            self._returns += np.asarray(rewards, dtype=np.float64).reshape(self.n_envs, self.n_agents).sum(axis=1)
-            ended = np.asarray(dones).reshape(self.n_envs, self.n_agents)[:, 0]
-        else:
-            self._returns += [float(np.sum(info["agent_rewards"])) for info in infos]
-            ended = np.asarray(dones)
-        self._lengths += 1
-        records = []
-        for c in np.flatnonzero(ended):
-            records.append(EpisodeRecord(int(c), int(self._lengths[c]), float(self._returns[c]), False))
-            self._returns[c], self._lengths[c] = 0.0, 0
-        return records
 
 
 class AlgorithmAdapter(ABC):
@@ -155,7 +47,8 @@ class AlgorithmAdapter(ABC):
     display_name: ClassVar[str]  # in figures and tables
     trains: ClassVar[bool] = True
     has_replay_buffer: ClassVar[bool] = False
-    plays_pettingzoo: ClassVar[bool] = False  # whether it runs on a PettingZoo env (a run with an env_id)
+    view: ClassVar[View | None] = None  # the view it trains in (experiments.targets); None: scripted, no training
+    families: ClassVar[frozenset[str]] = frozenset({"cluster"})  # the env targets' families it plays
     default_n_envs: ClassVar[int] = 16
     default_hyperparams: ClassVar[Mapping[str, Any]] = {}
 
@@ -166,45 +59,6 @@ class AlgorithmAdapter(ABC):
 
         :param hyperparams: constructor keywords
         """
-
-    def make_env(self, n_envs: int, seed: int, env_kwargs: Mapping[str, Any]) -> VecEnv:
-        """
-        The training env.
-
-        :param n_envs: clusters
-        :param seed: cluster i starts from seed ``seed + i``
-        :param env_kwargs: ClusterConfig fields
-        """
-        raise NotImplementedError(f"{self.name} does not train")
-
-    def make_team_env(self, env_id: str, n_envs: int, seed: int, env_kwargs: Mapping[str, Any]) -> VecEnv:
-        """
-        The training env on a PettingZoo id.
-
-        :param env_id: the id
-        :param n_envs: copies of the env
-        :param seed: copy i starts from seed ``seed + i``
-        :param env_kwargs: the id's keywords
-        """
-        raise NotImplementedError(f"{self.name} does not train on PettingZoo envs")
-
-    def team_predictor(self, model: BaseAlgorithm, facts: TeamEnvFacts) -> Any:
-        """
-        The model as a policy of the joint view of a PettingZoo id, for ``evaluate_teams``.
-
-        :param model: the model
-        :param facts: the joint view's agents
-        """
-        return model
-
-    def team_episode_tracker(self, n_envs: int, n_agents: int) -> EpisodeTracker:
-        """
-        The training-episode tracker of this algorithm's env on a PettingZoo id.
-
-        :param n_envs: copies of the env
-        :param n_agents: agents per copy
-        """
-        return TeamEpisodeTracker(n_envs, n_agents, per_agent=False)
 
     def make_model(self, env: VecEnv, hyperparams: Mapping[str, Any], seed: int) -> BaseAlgorithm:
         """
@@ -244,29 +98,11 @@ class AlgorithmAdapter(ABC):
         """
         return int(model.num_timesteps)
 
-    def predictor(self, model: BaseAlgorithm, n_uavs: int) -> Predictor:
+    def controller_for(self, space: spaces.Space, seed: int) -> Predictor:
         """
-        The model as a joint-view policy for ``evaluate_cluster``.
+        The joint-view policy of an algorithm that does not train.
 
-        :param model: the model
-        :param n_uavs: UAVs per cluster
-        """
-        return model  # type: ignore[return-value]
-
-    def episode_tracker(self, n_envs: int, n_uavs: int) -> EpisodeTracker:
-        """
-        The training-episode tracker of this algorithm's env.
-
-        :param n_envs: clusters
-        :param n_uavs: UAVs per cluster
-        """
-        return MonitorEpisodeTracker()
-
-    def scripted_policy(self, env_kwargs: Mapping[str, Any], seed: int) -> Predictor:
-        """
-        The policy of an algorithm that does not train.
-
-        :param env_kwargs: ClusterConfig fields
+        :param space: the joint action space
         :param seed: the run's seed
         """
         raise NotImplementedError(f"{self.name} trains; it has no scripted policy")
@@ -305,14 +141,9 @@ class JointAdapter(SB3Adapter):
     """A multi-agent off-policy algorithm of this package on the joint view (:class:`~sb3_demaddpg.ClusterVecEnv`)."""
 
     has_replay_buffer = True
-    plays_pettingzoo = True
+    view = "joint"
+    families = frozenset({"cluster", "pettingzoo"})
     extra_keywords = MultiAgentKwargs.__required_keys__ | MultiAgentKwargs.__optional_keys__
-
-    def make_env(self, n_envs: int, seed: int, env_kwargs: Mapping[str, Any]) -> VecEnv:
-        return make_cluster_vec_env(n_envs, seed=seed, **env_kwargs)
-
-    def make_team_env(self, env_id: str, n_envs: int, seed: int, env_kwargs: Mapping[str, Any]) -> VecEnv:
-        return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs))
 
 
 class DEMADDPGAdapter(JointAdapter):
@@ -344,31 +175,14 @@ class SharedPPOAdapter(SB3Adapter):
     default_n_envs = 8
     default_hyperparams: ClassVar[Mapping[str, Any]] = {"n_steps": 256, "batch_size": 1024, "ent_coef": 0.01}
 
-    plays_pettingzoo = True
-
-    def make_env(self, n_envs: int, seed: int, env_kwargs: Mapping[str, Any]) -> VecEnv:
-        return make_shared_ppo_env(n_envs, seed, **env_kwargs)
-
-    def make_team_env(self, env_id: str, n_envs: int, seed: int, env_kwargs: Mapping[str, Any]) -> VecEnv:
-        return shared_team_vec_env(env_id, n_envs, seed, env_kwargs)
-
-    def team_predictor(self, model: BaseAlgorithm, facts: TeamEnvFacts) -> Any:
-        return SharedTeamPolicy(model, facts)
-
-    def team_episode_tracker(self, n_envs: int, n_agents: int) -> EpisodeTracker:
-        return TeamEpisodeTracker(n_envs, n_agents, per_agent=True)
+    view = "shared"
+    families = frozenset({"cluster", "pettingzoo"})
 
     def sb3_timesteps(self, env_steps: int, n_uavs: int) -> int:
         return env_steps * n_uavs
 
     def env_steps(self, model: BaseAlgorithm, n_uavs: int) -> int:
         return int(model.num_timesteps) // n_uavs
-
-    def predictor(self, model: BaseAlgorithm, n_uavs: int) -> Predictor:
-        return SharedPolicyAdapter(model, n_uavs)
-
-    def episode_tracker(self, n_envs: int, n_uavs: int) -> EpisodeTracker:
-        return PerAgentEpisodeTracker(n_envs, n_uavs)
 
 
 class ScriptedAdapter(AlgorithmAdapter):
@@ -382,8 +196,8 @@ class ScriptedAdapter(AlgorithmAdapter):
         if hyperparams:
             raise ValueError(f"{self.name} is scripted and takes no hyperparameters, got {sorted(hyperparams)}")
 
-    def scripted_policy(self, env_kwargs: Mapping[str, Any], seed: int) -> Predictor:
-        return type(self).controller(action_space(make_config(**env_kwargs)), seed)
+    def controller_for(self, space: spaces.Space, seed: int) -> Predictor:
+        return type(self).controller(space, seed)
 
 
 def _fly_to_navigator(space: spaces.Space, seed: int) -> Predictor:
@@ -405,7 +219,7 @@ class FlyToNavigatorAdapter(ScriptedAdapter):
 class RandomAdapter(ScriptedAdapter):
     """:class:`~uav_cluster.RandomController` seeded with the run's seed; on a PettingZoo env, uniform joint moves."""
 
-    plays_pettingzoo = True
+    families = frozenset({"cluster", "pettingzoo"})
 
     name = "random"
     display_name = "random"

@@ -90,7 +90,7 @@ def run_view(run_dir: Path, episodes: int) -> tuple[RunSpec, dict[str, float]]:
     spec = RunSpec.from_dict(json.loads((run_dir / "spec.json").read_text()))
     adapter = get_algorithm(spec.algo)
     model = adapter.load_model(run_dir / "model.zip", None, spec.hyperparams)
-    return spec, episodes_view(adapter.predictor(model, spec.n_uavs), spec.test_env_kwargs, episodes)
+    return spec, episodes_view(spec.policy(model), spec.test_env_kwargs, episodes)
 
 
 def table(groups: dict[tuple[str, str], list[dict[str, float]]]) -> str:

@@ -6,7 +6,6 @@ Many runs: :func:`run_grid` spreads them over worker processes, one torch thread
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -113,14 +112,7 @@ def run_grid(
         results[i] = result
         if verbose:
             s = result.spec
-            if s.env_id is None:
-                figure = f"success {result.final.get('success_rate', math.nan):.2f}"
-            else:
-                figure = "return " + ", ".join(
-                    f"{key.removeprefix('mean_return[').rstrip(']')}={value:.1f}"
-                    for key, value in result.final.items()
-                    if key.startswith("mean_return[")
-                )
+            figure = s.target.summary(result.final)
             print(f"[{s.name}] {result.status}: {result.steps} steps, {figure}, {result.wall_time_s:.0f} s", flush=True)
 
     if gpus_per_run and ray is None:

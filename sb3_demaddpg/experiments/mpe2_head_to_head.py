@@ -63,7 +63,7 @@ def trained_policy(spec: RunSpec, runs: Path) -> Any:
     if not (run_dir / "model.zip").is_file():
         raise FileNotFoundError(f"{run_dir / 'model.zip'}: the run's final model is needed (models are not committed)")
     model = spec.adapter.load_model(run_dir / "model.zip", None, {**spec.hyperparams, "device": "cpu"})
-    return spec.adapter.team_predictor(model, spec.team_facts)
+    return spec.policy(model)
 
 
 def head_to_head(out: Path, specs: Sequence[RunSpec], verbose: int = 1) -> Path:

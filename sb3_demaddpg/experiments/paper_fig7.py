@@ -86,7 +86,7 @@ def track_frames_from_snapshots(
     for path in snapshots:
         steps = int(path.stem.split("_")[-1])
         model = adapter.load_model(path, None, {**spec.hyperparams, "device": "cpu"})
-        track, info = rollout_track(adapter.predictor(model, spec.n_uavs), EVAL_SEED, **spec.env_kwargs)
+        track, info = rollout_track(spec.policy(model), EVAL_SEED, **spec.env_kwargs)
         at = run_evals[run_evals["steps"] == steps]
         rows.append(
             {

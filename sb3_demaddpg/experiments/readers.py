@@ -10,7 +10,8 @@ if TYPE_CHECKING:
     import pandas as pd
 
 from sb3_demaddpg.experiments.files import read_json
-from sb3_demaddpg.experiments.spec import EPISODE_COLUMNS, EVAL_COLUMNS, RUN_COLUMNS, RunSpec
+from sb3_demaddpg.experiments.spec import EPISODE_COLUMNS, RUN_COLUMNS, RunSpec
+from sb3_demaddpg.experiments.targets import EVAL_COLUMNS
 
 
 def find_runs(out_dir: str | Path) -> list[tuple[RunSpec, Path]]:

@@ -37,7 +37,7 @@ import os
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 import torch as th
@@ -46,15 +46,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED  # the first test episode's seed; training seeds stay below it
-from sb3_demaddpg.experiments.algorithms import EpisodeRecord
-from sb3_demaddpg.experiments.team_runs import TEAM_EVAL_COLUMNS, make_team_test_env, team_eval_rows
-from uav_cluster.evaluation import evaluate_cluster
-
-if TYPE_CHECKING:
-    pass
-
 from sb3_demaddpg.experiments.files import float_row, read_json, read_rows, truncate_rows, write_json, write_rows
-from sb3_demaddpg.experiments.spec import EPISODE_COLUMNS, EVAL_COLUMNS, MUTABLE_FIELDS, RunResult, RunSpec, is_int
+from sb3_demaddpg.experiments.spec import EPISODE_COLUMNS, MUTABLE_FIELDS, RunResult, RunSpec, is_int
+from sb3_demaddpg.experiments.targets import EpisodeRecord
 
 
 def final_row(rows: list[dict[str, Any]] | list[dict[str, str]]) -> dict[str, float]:
@@ -140,8 +134,9 @@ class _Session:
         self.on_checkpoint = on_checkpoint
         self.checkpoint_interval = spec.eval_interval if checkpoint_interval is None else checkpoint_interval
         self.adapter = spec.adapter
+        self.target = spec.target
         self.n = spec.n_agents
-        self.eval_columns = EVAL_COLUMNS if spec.env_id is None else TEAM_EVAL_COLUMNS
+        self.eval_columns = self.target.eval_columns
         self.steps = int(state["steps"])
         self.episodes = int(state["episodes"])
         self.session = int(state["sessions"])
@@ -160,17 +155,12 @@ class _Session:
         saved = {int(p.stem.split("_")[-1]) for p in (run_dir / "snapshots").glob("model_*.zip")}
         self.snapshot_targets = [s for s in spec.snapshot_steps if not any(t >= s for t in saved)]
         self.model: BaseAlgorithm | None = None
-        n_envs = int(spec.n_envs or 1)
-        if spec.env_id is None:
-            self.tracker = self.adapter.episode_tracker(n_envs, self.n)
-        else:
-            self.tracker = self.adapter.team_episode_tracker(n_envs, self.n)
-            self.test_env = make_team_test_env(spec.env_id, spec.env_kwargs)
+        self.tracker = self.target.tracker(self.adapter.view, int(spec.n_envs or 1))
+        self.evaluator = self.target.evaluator(spec.eval_episodes, action_seed=spec.seed)
 
     def close(self) -> None:
-        """Close the test env of a run on a PettingZoo env."""
-        if self.spec.env_id is not None:
-            self.test_env.close()
+        """Close the test env."""
+        self.evaluator.close()
 
     # -- clocks
 
@@ -186,10 +176,8 @@ class _Session:
         spec, adapter = self.spec, self.adapter
         n_envs = int(spec.n_envs or 1)
         seed = _session_seed(spec.seed, self.session, n_envs)
-        if spec.env_id is None:
-            env = adapter.make_env(n_envs, seed, spec.env_kwargs)
-        else:
-            env = adapter.make_team_env(spec.env_id, n_envs, seed, spec.env_kwargs)
+        assert adapter.view is not None, f"{adapter.name} does not train"
+        env = self.target.make_env(adapter.view, n_envs, seed)
         model_path = self.run_dir / "model.zip"
         if self.steps == 0:
             model = adapter.make_model(env, spec.hyperparams, spec.seed)
@@ -245,61 +233,20 @@ class _Session:
     # -- evaluation, checkpoints
 
     def evaluate(self, steps: int) -> dict[str, float]:
+        """Evaluate the policy on the test env, write its rows; the final row (:func:`final_row`)."""
         spec = self.spec
         wall, train = self.wall(), self.wall() - self.overhead()
         start = time.perf_counter()
-        if spec.env_id is not None:
-            return self._evaluate_teams(steps, wall, train, start)
-        if self.model is None:
-            policy = self.adapter.scripted_policy(spec.env_kwargs, spec.seed)
-        else:
-            policy = self.adapter.predictor(self.model, self.n)
-        result = evaluate_cluster(policy, spec.eval_episodes, seed=EVAL_SEED, deterministic=True, **spec.test_env_kwargs)
-        row = {
-            "steps": steps,
-            "episodes": self.episodes,
-            "wall_time_s": round(wall, 3),
-            "train_time_s": round(train, 3),
-            "success_rate": result.success_rate,
-            "mean_steps_to_connect": round(result.mean_steps_to_connect, 4),
-            "exceed_rate": result.exceed_rate,
-            "mean_team_return": round(result.mean_team_return, 4),
-            "std_team_return": round(result.std_team_return, 4),
-            "collision_rate": result.collision_rate,
-            "mean_held_fraction": round(result.mean_held_fraction, 4),
-            "mean_distance_flown": round(result.mean_distance_flown, 4),
-        }
-        write_rows(self.run_dir / "evaluations.csv", EVAL_COLUMNS, [row], append=True)
-        self.eval_rows.append({k: str(v) for k, v in row.items()})
-        self._after_evaluation(steps)
-        if self.verbose:
-            print(
-                f"[{spec.name}] steps={steps} episodes={self.episodes} "
-                f"success={result.success_rate:.2f} steps_to_connect={result.mean_steps_to_connect:.1f} "
-                f"exceed={result.exceed_rate:.2f} return={result.mean_team_return:.1f} wall={wall:.0f}s",
-                flush=True,
-            )
-        self._overhead += time.perf_counter() - start
-        return float_row(row)
-
-    def _evaluate_teams(self, steps: int, wall: float, train: float, start: float) -> dict[str, float]:
-        """An evaluation on a PettingZoo env: one row per team; returns the first team's."""
-        spec = self.spec
-        if self.model is None:
-            policy: Any = "random"
-        else:
-            policy = self.adapter.team_predictor(self.model, spec.team_facts)
         times = {"steps": steps, "episodes": self.episodes, "wall_time_s": round(wall, 3), "train_time_s": round(train, 3)}
-        rows = [
-            {**times, **team}
-            for team in team_eval_rows(policy, self.test_env, spec.eval_episodes, EVAL_SEED, action_seed=spec.seed)
-        ]
-        write_rows(self.run_dir / "evaluations.csv", TEAM_EVAL_COLUMNS, rows, append=True)
+        rows = [{**times, **row} for row in self.evaluator.rows(spec.policy(self.model))]
+        write_rows(self.run_dir / "evaluations.csv", self.eval_columns, rows, append=True)
         self.eval_rows.extend({k: str(v) for k, v in row.items()} for row in rows)
         self._after_evaluation(steps)
         if self.verbose:
-            returns = ", ".join(f"{row['team']}={row['mean_return']:.1f}" for row in rows)
-            print(f"[{spec.name}] steps={steps} episodes={self.episodes} return {returns} wall={wall:.0f}s", flush=True)
+            print(
+                f"[{spec.name}] steps={steps} episodes={self.episodes} {self.target.log_line(rows)} wall={wall:.0f}s",
+                flush=True,
+            )
         self._overhead += time.perf_counter() - start
         return final_row(rows)
 

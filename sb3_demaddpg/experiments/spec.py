@@ -5,36 +5,18 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
+from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED  # the first test episode's seed; training seeds stay below it
 from sb3_demaddpg.experiments.algorithms import ALGORITHMS, AlgorithmAdapter, get_algorithm
 from sb3_demaddpg.experiments.configs import check_json
-from sb3_demaddpg.experiments.team_runs import TeamEnvFacts, check_env_id, env_folder, team_env_facts
-from uav_cluster.config import make_config
-
-if TYPE_CHECKING:
-    pass
-
-
-EVAL_COLUMNS = (
-    "steps",  # env steps trained (SB3 num_timesteps of the joint view; one step moves every UAV of a cluster once)
-    "episodes",  # training episodes finished so far, over all clusters
-    "wall_time_s",  # seconds of this run so far (all sessions), when the evaluation point was reached
-    "train_time_s",  # the same without the time spent evaluating, checkpointing and snapshotting
-    "success_rate",  # the metrics of evaluate_cluster on the test env
-    "mean_steps_to_connect",  # over the successful test episodes; nan if none
-    "exceed_rate",
-    "mean_team_return",
-    "std_team_return",
-    "collision_rate",  # test episodes that ended in a collision (tasks with a separation)
-    "mean_held_fraction",  # fraction of the steps at the target from its first step on (the hold task)
-    "mean_distance_flown",  # energy: world-frame metres per UAV per episode
-)
-"""Columns of ``evaluations.csv`` (runs written before the last three have them empty)."""
+from sb3_demaddpg.experiments.targets import EnvTarget, env_target, families_in_words, players_of
+from sb3_demaddpg.pettingzoo.shared import TeamEnvFacts
 
 EPISODE_COLUMNS = (
     "episode",  # 1, 2, ... over all clusters, in the order they finished
@@ -105,14 +87,13 @@ class RunSpec:
         hyperparams = check_json("hyperparams", {**adapter.default_hyperparams, **self.hyperparams})
         adapter.check_hyperparams(hyperparams)
         env_kwargs = check_json("env_kwargs", dict(self.env_kwargs))
-        if self.env_id is None:
-            make_config(**env_kwargs)  # TypeError / ValueError naming a bad field
-        else:
-            check_env_id(self.env_id)
-            if not adapter.plays_pettingzoo:
-                plays = sorted(name for name, other in ALGORITHMS.items() if other.plays_pettingzoo)
-                raise ValueError(f"algorithm {self.algo!r} runs on the UAV cluster only, not on {self.env_id}; {plays} do")
-            team_env_facts(self.env_id, env_kwargs)  # the env's own exception naming a bad keyword
+        target = env_target(self.env_id, env_kwargs)  # a TypeError / ValueError naming a bad id or keyword
+        if target.family not in adapter.families:
+            raise ValueError(
+                f"algorithm {self.algo!r} runs on {families_in_words(adapter.families)} only, not on {target.describe_env()}; "
+                f"{players_of(target.family, ALGORITHMS)} do"
+            )
+        target.check()
         n_envs = adapter.default_n_envs if self.n_envs is None else self.n_envs
         if not (is_int(n_envs) and n_envs >= 1):
             raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
@@ -146,6 +127,12 @@ class RunSpec:
             ("snapshot_steps", tuple(sorted({int(s) for s in snapshots}))),
         ):
             object.__setattr__(self, name, value)
+        self.__dict__["target"] = target  # the cached_property's value
+
+    @cached_property
+    def target(self) -> EnvTarget:
+        """What the run trains and is evaluated on (:mod:`~sb3_demaddpg.experiments.targets`)."""
+        return env_target(self.env_id, self.env_kwargs)
 
     @property
     def adapter(self) -> AlgorithmAdapter:
@@ -155,29 +142,30 @@ class RunSpec:
     @property
     def n_uavs(self) -> int:
         """UAVs per cluster (a run on the UAV cluster)."""
-        return make_config(**self._cluster_kwargs("n_uavs")).n_uavs
+        return self._cluster_config("n_uavs").n_uavs
 
     @property
     def connectivity(self) -> str:
         """The connectivity target of the env (a run on the UAV cluster)."""
-        return make_config(**self._cluster_kwargs("connectivity")).connectivity
+        return self._cluster_config("connectivity").connectivity
 
-    def _cluster_kwargs(self, name: str) -> dict[str, Any]:
-        if self.env_id is not None:
-            raise AttributeError(f"{name} is a UAV cluster's; this run is on {self.env_id} (see n_agents and team_facts)")
-        return self.env_kwargs
+    def _cluster_config(self, name: str) -> Any:
+        try:
+            return self.target.cluster_config
+        except AttributeError:
+            raise AttributeError(
+                f"{name} is a UAV cluster's; this run is on {self.target.describe_env()} (see n_agents and team_facts)"
+            ) from None
 
     @property
     def team_facts(self) -> TeamEnvFacts:
         """The agents and teams of the PettingZoo env (a run with an ``env_id``)."""
-        if self.env_id is None:
-            raise AttributeError("team_facts is a PettingZoo env's; this run is on the UAV cluster (see n_uavs)")
-        return team_env_facts(self.env_id, self.env_kwargs)
+        return self.target.team_facts
 
     @property
     def n_agents(self) -> int:
         """Agents moved by one env step: the UAVs of a cluster, or the agents of the PettingZoo env's joint view."""
-        return self.n_uavs if self.env_id is None else self.team_facts.n_agents
+        return self.target.n_agents
 
     @property
     def name(self) -> str:
@@ -186,8 +174,18 @@ class RunSpec:
 
     @property
     def test_env_kwargs(self) -> dict[str, Any]:
-        """ClusterConfig fields of the test env: the training env's with ``boundary="fail"``."""
-        return {**self.env_kwargs, "boundary": "fail"}
+        """The keywords of the test env: on the UAV cluster, the training env's ClusterConfig fields with
+        ``boundary="fail"``."""
+        return self.target.test_env_kwargs
+
+    def policy(self, model: BaseAlgorithm | None) -> Any:
+        """
+        What an evaluation of this run runs: ``model`` as a policy of the test env's joint view, or, for a scripted
+        algorithm (``model`` None), its policy.
+
+        :param model: the run's model
+        """
+        return self.target.policy(self.adapter, model, self.seed)
 
     def run_dir(self, out_dir: str | Path) -> Path:
         """
@@ -196,8 +194,7 @@ class RunSpec:
 
         :param out_dir: the experiment's output folder
         """
-        env = f"n{self.n_uavs}" if self.env_id is None else env_folder(self.env_id)
-        return Path(out_dir) / self.algo / self.label / env / f"seed{self.seed}"
+        return Path(out_dir) / self.algo / self.label / self.target.folder / f"seed{self.seed}"
 
     def to_dict(self) -> dict[str, Any]:
         """The spec as JSON values."""

@@ -145,7 +145,7 @@ def final_episodes(out: Path, runs: Sequence[tuple[RunSpec, Path]]) -> pd.DataFr
         spec, run_dir = by_key[(task, method, seed)]
         adapter = get_algorithm(spec.algo)
         model = adapter.load_model(_model_of(run_dir), None, spec.hyperparams)
-        policy = adapter.predictor(model, spec.n_uavs)
+        policy = spec.policy(model)
         result = evaluate_cluster(policy, spec.eval_episodes, seed=EVAL_SEED, deterministic=True, **spec.test_env_kwargs)
         last = read_evaluations_of(run_dir).iloc[-1]
         if result.success_rate != last["success_rate"]:
