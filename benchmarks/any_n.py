@@ -106,7 +106,7 @@ def scripted(n_values: list[int], episodes: int, fields: dict[str, Any]) -> dict
 
 
 def main() -> None:
-    from sb3_demaddpg.experiments.stats import t_interval
+    from sb3_demaddpg.experiments.reporting.stats import t_interval
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[400, 401, 402, 403, 404])

@@ -5,7 +5,7 @@ stop earlier (a smaller budget): rows are compared up to the new runs' last eval
 
 Usage, after training the same specs again into another folder::
 
-    python -m sb3_demaddpg.experiments.learn --algos demaddpg --seeds 200 201 202 203 204 --n 8 --budget 200000 \\
+    python -m sb3_demaddpg.experiments.suites.learn.suite --algos demaddpg --seeds 200 201 202 203 204 --n 8 --budget 200000 \\
         --eval-interval 20000 --workers 2 --label defaults --out /tmp/recheck
     python benchmarks/compare_runs.py --stored results/defaults --new /tmp/recheck --algo demaddpg --label defaults
 

@@ -27,7 +27,7 @@ import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_demaddpg import DEMADDPG, MADDPG, pettingzoo_id
-from sb3_demaddpg.experiments.stats import t_interval
+from sb3_demaddpg.experiments.reporting.stats import t_interval
 from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
 
 ALGOS = {"maddpg": (MADDPG, {"reward": "individual"}), "demaddpg": (DEMADDPG, {})}

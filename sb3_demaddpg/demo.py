@@ -9,7 +9,7 @@
 
 ``--task jam`` or ``--task hold`` (``make demo-task TASK=...``) does the same on ``UAVClusterJam-v0`` or
 ``UAVClusterHold-v0`` with n = 8 and the hyperparameters the tasks' learning grid chose
-(:data:`sb3_demaddpg.experiments.tasks_grid.TUNED`, as ``zoo_configs/demaddpg.yml`` holds them for the task's id:
+(:data:`sb3_demaddpg.experiments.suites.tasks.suite.TUNED`, as ``zoo_configs/demaddpg.yml`` holds them for the task's id:
 read from there, the demo needs neither Optuna nor the grid's other tools), compares it with the planner as well, and
 draws the tracks with the jammer's path or the lost UAVs.
 
@@ -37,7 +37,7 @@ from uav_cluster.render import plot_tracks
 DEFAULT_TIMESTEPS = 200_000
 """The training env steps of both demos (``make demo STEPS=...`` changes them)."""
 TASK_IDS: dict[str, str] = {"jam": "UAVClusterJam-v0", "hold": "UAVClusterHold-v0"}
-"""The tasks of ``--task`` by their short name (as :data:`~sb3_demaddpg.experiments.tasks_grid.GRID_TASKS` names them)."""
+"""The tasks of ``--task`` by their short name (as :data:`.suites.tasks.suite.GRID_TASKS` names them)."""
 ZOO_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
 """The repository's rl-zoo3 files: ``demaddpg.yml`` has the grid's tuned settings under each task's id."""
 THREADS_NOTE = (
@@ -70,7 +70,7 @@ def task_settings(task: str) -> tuple[dict[str, Any], dict[str, Any]]:
 
     :param task: a key of :data:`TASK_IDS`
     """
-    from sb3_demaddpg.experiments.configs import ZOO_ENV_ID, read_zoo_settings
+    from sb3_demaddpg.experiments.run.configs import ZOO_ENV_ID, read_zoo_settings
 
     tuned = read_zoo_settings("demaddpg", ZOO_DIR, TASK_IDS[task])
     base = read_zoo_settings("demaddpg", ZOO_DIR, ZOO_ENV_ID)
@@ -96,7 +96,7 @@ def task_demo(task: str, timesteps: int, n_envs: int, seed: int, episodes: int, 
 
     :param task: a key of :data:`TASK_IDS`
     """
-    from sb3_demaddpg.experiments.configs import build_hyperparams
+    from sb3_demaddpg.experiments.run.configs import build_hyperparams
     from uav_cluster import CentralPlanner
     from uav_cluster.evaluation import rollout_scene
     from uav_cluster.tasks import task_fields

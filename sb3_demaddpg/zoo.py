@@ -17,7 +17,7 @@ rl-zoo3's own ``train`` / ``enjoy`` entry points, so every rl-zoo3 flag works. W
   evaluation's metrics as user attributes. Trials are seeded with ``--seed`` (rl-zoo3 leaves them unseeded), so the
   trials of a sweep, and two algorithms' sweeps, differ by their hyperparameters only.
 
-Tuning (``-optimize``) on ``--storage`` opens the study through :func:`~sb3_demaddpg.experiments.studies.open_study`:
+Tuning (``-optimize``) on ``--storage`` opens the study through :func:`~sb3_demaddpg.experiments.tuning.studies.open_study`:
 a ``.log`` journal file for one machine, or a database URL (``sqlite:///...``, ``postgresql://...``) for workers on
 many hosts, with heartbeats and Optuna's retry of a dead worker's trial; a study that exists with another direction or
 metric is refused.
@@ -75,9 +75,9 @@ from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv, VecFrameStac
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED, ClusterEvalCallback
 from sb3_demaddpg.cluster.vec_env import ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.common.policies import check_joint_spaces
-from sb3_demaddpg.experiments.algorithms import joint_algorithms
-from sb3_demaddpg.experiments.configs import eval_config_string, parse_schedule
-from sb3_demaddpg.experiments.studies import open_study, optuna_storage, skip_unqueued
+from sb3_demaddpg.experiments.run.algorithms import joint_algorithms
+from sb3_demaddpg.experiments.run.configs import eval_config_string, parse_schedule
+from sb3_demaddpg.experiments.tuning.studies import open_study, optuna_storage, skip_unqueued
 from sb3_demaddpg.pettingzoo.evaluation import VecTeamReturns
 from sb3_demaddpg.pettingzoo.ids import ENTRY_POINT as PETTINGZOO_ENTRY_POINT
 from sb3_demaddpg.pettingzoo.ids import register_pettingzoo_id

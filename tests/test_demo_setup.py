@@ -13,8 +13,8 @@ import pytest
 from sb3_demaddpg import DEMADDPG, demo
 from sb3_demaddpg.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_demaddpg.demaddpg.policies import DEMADDPGPolicy
-from sb3_demaddpg.experiments import tasks_grid
-from sb3_demaddpg.experiments.configs import build_hyperparams
+from sb3_demaddpg.experiments.run.configs import build_hyperparams
+from sb3_demaddpg.experiments.suites.tasks import suite as tasks_grid
 
 ROOT = Path(__file__).resolve().parent.parent
 # Packages of the tests' and the zoo's extras that the demos' install (the planner extra) does not have

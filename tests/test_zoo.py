@@ -27,7 +27,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, PettingZooJointEnv, make_cluster_vec_env
 from sb3_demaddpg.cluster.callbacks import ClusterEvalCallback, success_score
-from sb3_demaddpg.experiments.studies import QUEUE_ONLY_ATTR
+from sb3_demaddpg.experiments.tuning.studies import QUEUE_ONLY_ATTR
 from sb3_demaddpg.pettingzoo.evaluation import VecTeamReturns, evaluate_teams
 from sb3_demaddpg.pettingzoo.teams import TEAMS_FILE
 from sb3_demaddpg.zoo import (
@@ -479,7 +479,7 @@ def test_two_workers_tune_one_journal_study(tmp_path: Path) -> None:
 
 
 def test_tune_benchmark_runs_the_same_candidates_for_both_algorithms(tmp_path: Path) -> None:
-    from sb3_demaddpg.experiments import tune
+    from sb3_demaddpg.experiments.tuning import zoo_sweep as tune
 
     second = list(tune.CANDIDATES)[1]
     changes = ", ".join(f"{k}={v}" for k, v in tune.CANDIDATES[second].items())

@@ -1,6 +1,16 @@
 """
-Experiments: one resumable runner (train, evaluate every K env steps on the test env, write CSVs, checkpoint),
-the algorithms it knows by name, and the paper reproduction (``python -m sb3_demaddpg.experiments.paper``).
+Experiments, in wings:
+
+- :mod:`~sb3_demaddpg.experiments.run`: one resumable runner (train, evaluate every K env steps on the test env, write
+  CSVs, checkpoint) over an env target, and the algorithms it knows by name;
+- :mod:`~sb3_demaddpg.experiments.dispatch`: many runs, on a local pool or on Ray;
+- :mod:`~sb3_demaddpg.experiments.tuning`: candidates and Optuna studies;
+- :mod:`~sb3_demaddpg.experiments.reporting`: statistics, figures, the gap to the planner;
+- :mod:`~sb3_demaddpg.experiments.suites`: the paper, tasks, MPE2 and learn suites;
+- :mod:`~sb3_demaddpg.experiments.diagnostics`: analyses of trained models and long runs.
+
+The module paths from before the wings (``sb3_demaddpg.experiments.tasks_grid``, ...) stay importable and runnable
+with ``python -m`` (:mod:`~sb3_demaddpg.experiments._moved`).
 
 ```python
 from sb3_demaddpg.experiments import RunSpec, run_grid, read_evaluations
@@ -12,14 +22,17 @@ print(read_evaluations("runs/learn").groupby("steps").success_rate.mean())
 """
 
 from sb3_demaddpg.cluster.shared import SharedPolicyAdapter, make_shared_ppo_env
-from sb3_demaddpg.experiments.algorithms import ALGORITHMS, AlgorithmAdapter, get_algorithm, register_algorithm
-from sb3_demaddpg.experiments.configs import PAPER_TABLE2, Settings, paper_settings, parse_overrides, read_zoo_settings
-from sb3_demaddpg.experiments.grid import run_grid
-from sb3_demaddpg.experiments.readers import find_runs, read_episodes, read_evaluations
-from sb3_demaddpg.experiments.runner import EVAL_SEED, run
-from sb3_demaddpg.experiments.spec import EPISODE_COLUMNS, RunResult, RunSpec
-from sb3_demaddpg.experiments.targets import EVAL_COLUMNS
+from sb3_demaddpg.experiments import _moved
+from sb3_demaddpg.experiments.dispatch.pool import run_grid
+from sb3_demaddpg.experiments.run.algorithms import ALGORITHMS, AlgorithmAdapter, get_algorithm, register_algorithm
+from sb3_demaddpg.experiments.run.configs import PAPER_TABLE2, Settings, paper_settings, parse_overrides, read_zoo_settings
+from sb3_demaddpg.experiments.run.readers import find_runs, read_episodes, read_evaluations
+from sb3_demaddpg.experiments.run.runner import EVAL_SEED, run
+from sb3_demaddpg.experiments.run.spec import EPISODE_COLUMNS, RunResult, RunSpec
+from sb3_demaddpg.experiments.run.targets import EVAL_COLUMNS
 from sb3_demaddpg.pettingzoo.shared import shared_policy_vec_env
+
+_moved.install()
 
 __all__ = [
     "ALGORITHMS",

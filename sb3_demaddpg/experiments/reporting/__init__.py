@@ -1,0 +1,4 @@
+"""
+Reporting: statistics over seeds (:mod:`.stats`), figures (:mod:`.figures`) and the gap to the planner
+(:mod:`.optimality`).
+"""

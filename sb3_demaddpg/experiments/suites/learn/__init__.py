@@ -1,0 +1,1 @@
+"""A learning benchmark of any algorithms and settings over seeds (:mod:`.suite`)."""
