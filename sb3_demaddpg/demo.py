@@ -8,9 +8,9 @@
 4. Saves the model, agent 0's exported actor (TorchScript) and track plots under the output folder.
 
 ``--task jam`` or ``--task hold`` (``make demo-task TASK=...``) does the same on ``UAVClusterJam-v0`` or
-``UAVClusterHold-v0`` with n = 8 and the hyperparameters the tasks' learning grid chose
-(:data:`sb3_demaddpg.experiments.suites.tasks.suite.TUNED`, as ``zoo_configs/demaddpg.yml`` holds them for the task's id:
-read from there, the demo needs neither Optuna nor the grid's other tools), compares it with the planner as well, and
+``UAVClusterHold-v0`` with n = 8 and the hyperparameters the tasks' learning grid chose, as
+``zoo_configs/demaddpg.yml`` holds them for the task's id (read from there, the demo needs neither Optuna nor the
+grid's other tools), compares it with the planner as well, and
 draws the tracks with the jammer's path or the lost UAVs.
 
 Training runs on one torch thread (the demo says so when it starts): the networks are small, and on a CPU shared

@@ -24,6 +24,6 @@ def test_an_old_command_runs_its_module() -> None:
     )  # fmt: skip
     lines = done.stdout.splitlines()
     assert lines[0].startswith("results/tasks_learning/runs/demaddpg/v0/n8/seed500 200000")  # the tasks suite's grid
-    assert re.fullmatch(r"15 runs in this stage; \d+ training runs in the experiment", lines[-1])
+    assert re.fullmatch(r"15 runs in this stage, 0 to make; \d+ training runs in the experiment", lines[-1])
     with pytest.raises(ModuleNotFoundError):
         importlib.import_module(f"{PACKAGE}.no_such_module")

@@ -311,6 +311,29 @@ class _RunCallback(BaseCallback):
 _FRESH_STATE = {"steps": 0, "episodes": 0, "wall_time_s": 0.0, "overhead_s": 0.0, "sessions": 0, "finished": False}
 
 
+def run_state(spec: RunSpec, out_dir: str | Path) -> Literal["finished", "unfinished", "new"]:
+    """
+    Whether :func:`run` would skip ``spec`` (``"finished"``), resume it (``"unfinished"``) or start it (``"new"``). A
+    folder that holds a run with other settings raises the ``ValueError`` :func:`run` would.
+
+    :param spec: the run
+    :param out_dir: the experiment's output folder
+    """
+    run_dir = spec.run_dir(out_dir)
+    stored = read_json(run_dir / "spec.json")
+    if stored is None:
+        return "new"
+    check_same_run(stored, spec, run_dir)
+    state = {**_FRESH_STATE, **(read_json(run_dir / "state.json") or {})}
+    return "finished" if _is_finished(spec, state) else "unfinished"
+
+
+def _is_finished(spec: RunSpec, state: Mapping[str, Any]) -> bool:
+    """The runner's rule: a scripted run is finished once evaluated, a trained one once it trained its budget."""
+    trains = spec.adapter.trains
+    return bool((state["finished"] and not trains) or (trains and 0 < spec.budget <= state["steps"]))
+
+
 def run(
     spec: RunSpec,
     out_dir: str | Path,
@@ -352,7 +375,7 @@ def run(
             check_same_run(stored, spec, run_dir)
         state = {**_FRESH_STATE, **(read_json(run_dir / "state.json") or {})}
         trains = spec.adapter.trains
-        if (state["finished"] and not trains) or (trains and 0 < spec.budget <= state["steps"]):
+        if _is_finished(spec, state):
             final = final_row(read_rows(run_dir / "evaluations.csv"))
             return RunResult(spec, run_dir, "skipped", state["steps"], state["episodes"], state["wall_time_s"], final)
         write_json(run_dir / "spec.json", spec.to_dict())

@@ -125,6 +125,7 @@ def test_tuning_records_one_trial_per_candidate_and_resumes(tmp_path, monkeypatc
     monkeypatch.setattr(grid, "N_UAVS", 3)
     monkeypatch.setattr(grid, "EVAL_INTERVAL", 64)
     monkeypatch.setattr(grid, "EVAL_EPISODES", 3)
+    monkeypatch.setattr(grid, "SUITE", grid.make_suite())  # the suite of the changed constants
     best = grid.tune(tmp_path, workers=1, budget=128, verbose=0)
     assert best == grid.best_candidates(tmp_path)
     for algo in ("demaddpg", "ppo"):
@@ -151,11 +152,13 @@ def test_report_tables_references_and_final_models(tmp_path, monkeypatch):
     from sb3_demaddpg.experiments.suites.tasks import report as tasks_report
 
     monkeypatch.setattr(grid, "GRID_TASKS", {"hold": "UAVClusterHold-v0"})
+    monkeypatch.setattr(grid, "TUNING_TASK", "hold")
     monkeypatch.setattr(grid, "LEARNERS", ("demaddpg", "ppo"))
     monkeypatch.setattr(grid, "CANDIDATES", {"demaddpg": {"defaults": FAST_JOINT}, "ppo": {"defaults": FAST_PPO}})
     monkeypatch.setattr(grid, "N_UAVS", 4)
     monkeypatch.setattr(grid, "EVAL_INTERVAL", 64)
     monkeypatch.setattr(grid, "EVAL_EPISODES", 3)
+    monkeypatch.setattr(grid, "SUITE", grid.make_suite())  # the suite of the changed constants
     monkeypatch.setattr(tasks_report, "RANDOM_SEEDS", (0, 1))
     monkeypatch.setattr(tasks_report, "CRITIC_EPISODES", 2)
     specs = grid.grid_specs({"demaddpg": "defaults", "ppo": "defaults"}, seeds=(7, 8), budgets={"hold": 128})
@@ -234,7 +237,9 @@ def test_decomposition_table_gives_de_maddpg_minus_maddpg_with_welch_intervals()
         for algo, rates in finals.items() for seed, rate in enumerate(rates)
     ]  # fmt: skip
     empty = pd.DataFrame(columns=["task", "method", "seed", "episode", "success", "connect_steps"])
-    text = tasks_report.decomposition_table(["jam", "hold"], pd.DataFrame(rows), empty, empty)
+    text = tasks_report.decomposition_table(
+        ["jam", "hold"], pd.DataFrame(rows), empty, empty, {"demaddpg": "sets,tf1", "maddpg": "sets,tf1"}
+    )
     header, _, line = text.splitlines()
     assert header.startswith("| task | settings | seeds | final success | steps to connect |")
     success = welch_interval(finals["demaddpg"], finals["maddpg"])
@@ -242,7 +247,7 @@ def test_decomposition_table_gives_de_maddpg_minus_maddpg_with_welch_intervals()
     energy = welch_interval([100.0, 101.0, 102.0], [100.0, 101.0, 102.0])
     assert f"| - | 0.0 [{energy.low:.1f}, {energy.high:.1f}] | 0.00 [0.00, 0.00] |" in line  # no planner: no gap
     only_de = pd.DataFrame([r for r in rows if r["algo"] == "demaddpg"])
-    assert tasks_report.decomposition_table(["jam"], only_de, empty, empty) == ""
+    assert tasks_report.decomposition_table(["jam"], only_de, empty, empty, {}) == ""
 
 
 def _collections_segments(figure) -> list[int]:
@@ -381,12 +386,12 @@ def test_critics_view_values_against_a_loop(tmp_path, algo):
             th.testing.assert_close(swing[live, i, c], value(joint, i)[live], atol=1e-5, rtol=1e-5)
 
 
-def test_tuned_candidates_are_the_committed_studies_winners():
+def test_the_grid_trains_the_committed_studies_winners():
     out = ROOT / "results" / "tasks_learning"
-    assert grid.best_candidates(out) == grid.TUNED
+    best = grid.best_candidates(out)
     for algo in grid.LEARNERS:
-        assert grid.tuned_hyperparams(algo, "jam") == grid.CANDIDATES[algo][grid.TUNED[algo]]
-        assert grid.tuned_hyperparams(algo, "v0") == {}
+        assert grid.tuned_hyperparams(algo, "jam", out) == grid.CANDIDATES[algo][best[algo]]
+        assert grid.tuned_hyperparams(algo, "v0", out) == {}
     with pytest.raises(ValueError, match="task must be one of"):
         grid.tuned_hyperparams("demaddpg", "jamming")
 
@@ -519,15 +524,22 @@ def test_probe_changes_the_grid_settings_on_the_tuning_seed_and_counts_against_t
         grid.main(["probe", "--algo", "maddpg", "--dry-run", "--out", str(tmp_path)])  # no --task, no --label
     assert "probe needs --task, --label" in capsys.readouterr().err
     argv = ["probe", "--algo", "maddpg", "--task", "hold", "--set", "tau=0.01", "--label", "tau", "--out", str(tmp_path)]
+    with pytest.raises(RuntimeError, match="tuning of demaddpg on jam is not finished"):
+        grid.main([*argv, "--dry-run"])  # a probe runs the grid's settings: the suite folder's studies name them
+    shutil.copytree(ROOT / "results" / "tasks_learning" / "tune", tmp_path / "tune", dirs_exist_ok=True)
     grid.main([*argv, "--dry-run"])
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith(str(tmp_path / "probes" / "maddpg" / "probe-hold-tau" / "n8" / "seed105"))
     planned = len(grid.tuning_specs()) + len(grid.grid_specs(dict.fromkeys(grid.LEARNERS, "defaults")))
-    assert lines[1] == f"1 runs in this stage; {planned + 1} training runs in the experiment"
+    assert (
+        lines[0].endswith(" new")
+        and lines[1] == f"1 runs in this stage, 1 to make; {planned + 1} training runs in the experiment"
+    )
     done = tmp_path / "probes" / "demaddpg" / "probe-hold-x" / "n8" / "seed105"
     done.mkdir(parents=True)
     (done / "spec.json").write_text("{}")
     assert grid.training_runs(tmp_path) == planned + 1
     monkeypatch.setattr(grid, "MAX_TRAINING_RUNS", planned + 1)
+    monkeypatch.setattr(grid, "SUITE", grid.make_suite())  # the suite of the changed constants
     with pytest.raises(SystemExit, match=f"would make {planned + 2} training runs"):
         grid.main([*argv, "--dry-run"])

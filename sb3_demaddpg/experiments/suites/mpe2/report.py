@@ -472,22 +472,38 @@ def report(out: Path, figure: Path) -> str:
     return "\n\n".join(sections)
 
 
+TITLE = "# The MPE2 suite: MADDPG and DE-MADDPG against shared PPO and random moves"
+
+
+def write(out: Path, figure: Path | None = None, page: Path | None = None) -> str:
+    """
+    Write ``<out>/tables.md``, the curves and ``page`` between its markers.
+
+    :param out: the suite's folder
+    :param figure: the curves' PNG (None: ``<out>/curves.png``)
+    :param page: the results page (None: none)
+    :return: the generated text
+    """
+    generated = report(out, figure or out / "curves.png")
+    (out / "tables.md").write_text(generated + "\n")
+    if page is not None:
+        write_page(page, generated, BEGIN, END, TITLE)
+    return generated
+
+
 def main(argv: Sequence[str] | None = None) -> str:
+    """
+    The report stage's old command line (``--out``, ``--figure``, ``--page``); ``python -m
+    sb3_demaddpg.experiments.suites mpe2 report`` is the suite's.
+
+    :param argv: the arguments (default: ``sys.argv[1:]``)
+    """
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("results/mpe2"))
     parser.add_argument("--figure", type=Path, default=None, help="the curves' PNG (default: <out>/curves.png)")
     parser.add_argument("--page", type=Path, default=None, help="the results page to fill in between its markers")
     args = parser.parse_args(argv)
-    generated = report(args.out, args.figure or args.out / "curves.png")
-    (args.out / "tables.md").write_text(generated + "\n")
-    if args.page is not None:
-        write_page(
-            args.page,
-            generated,
-            BEGIN,
-            END,
-            title="# The MPE2 suite: MADDPG and DE-MADDPG against shared PPO and random moves",
-        )
+    generated = write(args.out, args.figure, args.page)
     print(generated)
     return generated
 

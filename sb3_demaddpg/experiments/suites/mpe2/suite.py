@@ -13,7 +13,7 @@ and the reference ``random`` (uniform moves, evaluated once per seed). Each run 
 is evaluated every :data:`EVAL_INTERVAL` steps on :data:`EVAL_EPISODES` test episodes from seed 1,000,000 on, with
 every team's return summed over its members and per member.
 
-Two stages, each a resumable call of the experiment runner (rerun the same command after an interruption):
+The stages of :class:`~sb3_demaddpg.experiments.suites.suite.Suite` (:data:`SUITE`):
 
 1. ``tune``: on :data:`TUNED_SCENARIOS` only, every learner's :data:`CANDIDATES` (the same number for each) on the
    tuning seed :data:`TUNING_SEED`, each recorded as a trial of an Optuna study per learner and scenario (journal
@@ -21,17 +21,17 @@ Two stages, each a resumable call of the experiment runner (rerun the same comma
    evaluations.
 2. ``grid``: every scenario, learner and seed of :data:`GRID_SEEDS` (never the tuning seed), with the best candidate
    on the tuned scenarios and the defaults on the others; and random on the same seeds.
+3. ``finished``: the files of every finished run (settings, state, evaluations), the ones to commit: an unfinished
+   run is not, since its model and replay buffer are not committed and it could not resume elsewhere.
+4. ``report``: the page (:mod:`~sb3_demaddpg.experiments.suites.mpe2.report`).
 
 Usage::
 
-    python -m sb3_demaddpg.experiments.suites.mpe2.suite tune --workers 2 --out results/mpe2
-    python -m sb3_demaddpg.experiments.suites.mpe2.suite grid --workers 2 --out results/mpe2
-    python -m sb3_demaddpg.experiments.suites.mpe2.suite grid --scenarios simple_tag_v4 --out results/mpe2
-
-``finished`` prints the files of every finished run (settings, state, evaluations), the ones to commit: an unfinished
-run is not, since its model and replay buffer are not committed and it could not resume elsewhere::
-
-    git add -f $(python -m sb3_demaddpg.experiments.suites.mpe2.suite finished --out results/mpe2)
+    python -m sb3_demaddpg.experiments.suites mpe2 tune --workers 2
+    python -m sb3_demaddpg.experiments.suites mpe2 grid --workers 2
+    python -m sb3_demaddpg.experiments.suites mpe2 grid --tasks simple_tag_v4
+    git add -f $(python -m sb3_demaddpg.experiments.suites mpe2 finished)
+    python -m sb3_demaddpg.experiments.suites mpe2 report --page docs/MPE2_RESULTS.md
 
 ``--dry-run`` prints the runs a stage would make. The experiment makes at most :data:`MAX_TRAINING_RUNS` training
 runs, tuning included.
@@ -39,7 +39,6 @@ runs, tuning included.
 
 from __future__ import annotations
 
-import argparse
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -49,10 +48,9 @@ import numpy as np
 import optuna
 import yaml
 
-from sb3_demaddpg.experiments.dispatch.pool import add_dispatch_arguments, dispatch_of, run_grid
 from sb3_demaddpg.experiments.run.files import read_rows
 from sb3_demaddpg.experiments.run.spec import RunSpec
-from sb3_demaddpg.experiments.tuning.candidates import journal_storage, record_candidates, recorded_best
+from sb3_demaddpg.experiments.suites.suite import Suite, SuiteTask
 from sb3_demaddpg.pettingzoo.ids import pettingzoo_id
 from sb3_demaddpg.pettingzoo.teams import TEAMS_FILE
 
@@ -69,6 +67,7 @@ EVAL_EPISODES = 100
 SCORE_EVALUATIONS = 3
 MAX_TRAINING_RUNS = 200
 ZOO_DIR = Path("zoo_configs/mpe2")
+OUT = Path("results/mpe2")
 ENV_KWARGS: dict[str, Any] = {"max_cycles": 25}
 """The env keywords every run shares (the zoo entries' teams come with the ids)."""
 
@@ -117,50 +116,6 @@ def defaults_of(algo: str, scenario: str) -> tuple[dict[str, Any], int | None]:
     return {}, None
 
 
-def candidate_of(scenario: str, best: Mapping[str, str], algo: str) -> str:
-    """The candidate the grid runs: the sweep's best on a tuned scenario, the defaults elsewhere."""
-    return best[algo] if scenario in TUNED_SCENARIOS else "defaults"
-
-
-def _spec(algo: str, scenario: str, seed: int, label: str, candidate: str) -> RunSpec:
-    if algo in REFERENCES:
-        return RunSpec(algo, seed=seed, budget=0, eval_interval=EVAL_INTERVAL, label=label, env_kwargs=ENV_KWARGS,
-                       eval_episodes=EVAL_EPISODES, env_id=env_id_of(scenario))  # fmt: skip
-    hyperparams, n_envs = defaults_of(algo, scenario)
-    return RunSpec(
-        algo,
-        seed=seed,
-        budget=BUDGET,
-        eval_interval=EVAL_INTERVAL,
-        label=label,
-        hyperparams={**hyperparams, **CANDIDATES[algo][candidate]},
-        env_kwargs=ENV_KWARGS,
-        n_envs=n_envs,
-        eval_episodes=EVAL_EPISODES,
-        env_id=env_id_of(scenario),
-    )
-
-
-def tuning_label(candidate: str) -> str:
-    """The run label of a sweep candidate."""
-    return "tune-" + candidate.replace(",", "+")
-
-
-def tuning_specs() -> list[RunSpec]:
-    """The sweep's runs: every candidate of every learner on each tuned scenario, with the tuning seed."""
-    return [
-        _spec(algo, scenario, TUNING_SEED, tuning_label(name), name)
-        for scenario in TUNED_SCENARIOS
-        for algo in LEARNERS
-        for name in CANDIDATES[algo]
-    ]
-
-
-def storage_of(out: Path, algo: str, scenario: str) -> optuna.storages.BaseStorage:
-    """The journal storage of ``algo``'s sweep on ``scenario`` under ``out``."""
-    return journal_storage(out / "tune" / f"{algo}-{scenario}.log")
-
-
 def learning_return(rows: Sequence[Mapping[str, str]], steps: int | None = None) -> float:
     """
     The summed return of the learning teams at one evaluation of ``evaluations.csv``: over its teams that are not
@@ -195,6 +150,67 @@ def trial_score(run_dir: Path) -> tuple[float, dict[str, Any]]:
     return value, {"final_return": learning_return(rows), "wall_time_s": wall, "steps": last}
 
 
+def _study(algo: str, scenario: str) -> tuple[str, str]:
+    return f"{algo}-{scenario}.log", f"{algo}-{scenario}"
+
+
+def _report(out: Path, figure: Path | None, page: Path | None) -> str:
+    from sb3_demaddpg.experiments.suites.mpe2.report import write
+
+    return write(out, figure, page)
+
+
+SUITE = Suite(
+    name="mpe2",
+    out=OUT,
+    learners=LEARNERS,
+    tasks={
+        scenario: SuiteTask(
+            env_id=env_id_of(scenario),
+            env_kwargs=ENV_KWARGS,
+            title=scenario,
+            tuned_on=scenario if scenario in TUNED_SCENARIOS else None,
+        )
+        for scenario in SCENARIOS
+    },
+    seeds=GRID_SEEDS,
+    tuning_seed=TUNING_SEED,
+    tuning_tasks=TUNED_SCENARIOS,
+    candidates=CANDIDATES,
+    budget=BUDGET,
+    eval_interval=EVAL_INTERVAL,
+    eval_episodes=EVAL_EPISODES,
+    max_training_runs=MAX_TRAINING_RUNS,
+    score=trial_score,
+    study=_study,
+    base=lambda algo, scenario: defaults_of(algo, scenario),
+    references=REFERENCES,
+    grid_label="grid",
+    report=_report,
+)
+"""The MPE2 suite."""
+
+
+def candidate_of(scenario: str, best: Mapping[str, str], algo: str) -> str:
+    """The candidate the grid runs: the sweep's best on a tuned scenario, the defaults elsewhere."""
+    return best[algo] if scenario in TUNED_SCENARIOS else "defaults"
+
+
+def tuning_label(candidate: str) -> str:
+    """The run label of a sweep candidate."""
+    return Suite.tuning_label(candidate)
+
+
+def tuning_specs() -> list[RunSpec]:
+    """The sweep's runs: every candidate of every learner on each tuned scenario, with the tuning seed."""
+    return SUITE.tuning_specs()
+
+
+def storage_of(out: Path, algo: str, scenario: str) -> optuna.storages.BaseStorage:
+    """The journal storage of ``algo``'s sweep on ``scenario`` under ``out``."""
+    return SUITE.storage(out, algo, scenario)
+
+
 def tune(out: Path, workers: int, verbose: int = 1, **dispatch: Any) -> dict[str, dict[str, str]]:
     """
     Run the sweep (resumable) and record each candidate as a trial of its learner's study on each tuned scenario.
@@ -204,35 +220,12 @@ def tune(out: Path, workers: int, verbose: int = 1, **dispatch: Any) -> dict[str
     :param dispatch: more :func:`~sb3_demaddpg.experiments.dispatch.pool.run_grid` keywords (``ray``, ``gpus_per_run``)
     :return: the best candidate of each tuned scenario and learner
     """
-    specs = tuning_specs()
-    run_grid(specs, out / "runs", workers=workers, keep_buffer=False, verbose=verbose, **dispatch)
-    best: dict[str, dict[str, str]] = {}
-    for scenario in TUNED_SCENARIOS:
-        best[scenario] = {}
-        for algo in LEARNERS:
-
-            def score(name: str, algo: str = algo, scenario: str = scenario) -> tuple[float, dict[str, Any]]:
-                spec = next(
-                    s for s in specs if s.algo == algo and s.label == tuning_label(name) and s.env_id == env_id_of(scenario)
-                )
-                return trial_score(spec.run_dir(out / "runs"))
-
-            storage = storage_of(out, algo, scenario)
-            best[scenario][algo] = record_candidates(storage, f"{algo}-{scenario}", list(CANDIDATES[algo]), score)
-    return best
+    return SUITE.tune(out, workers, verbose=verbose, **dispatch)
 
 
 def best_candidates(out: Path) -> dict[str, dict[str, str]]:
     """The best candidate of each tuned scenario and learner, from the studies of a finished sweep."""
-    return {
-        scenario: {
-            algo: recorded_best(
-                storage_of(out, algo, scenario), f"{algo}-{scenario}", len(CANDIDATES[algo]), f"{algo} on {scenario}"
-            )
-            for algo in LEARNERS
-        }
-        for scenario in TUNED_SCENARIOS
-    }
+    return SUITE.best_candidates(out)
 
 
 def grid_specs(
@@ -245,61 +238,26 @@ def grid_specs(
     :param scenarios: the scenarios
     :param seeds: the training seeds
     """
-    if TUNING_SEED in seeds:
-        raise ValueError(f"the grid's seeds must not include the tuning seed {TUNING_SEED}")
-    specs = []
-    for scenario in scenarios:
-        for seed in seeds:
-            for algo in (*LEARNERS, *REFERENCES):
-                candidate = "defaults" if algo in REFERENCES else candidate_of(scenario, best.get(scenario, {}), algo)
-                specs.append(_spec(algo, scenario, seed, "grid", candidate))
-    return specs
+    return SUITE.grid_specs(best, scenarios, seeds)
 
 
 def training_runs() -> int:
     """The training runs of the whole experiment: the sweep's and the grid's learners."""
-    return len(tuning_specs()) + len(GRID_SEEDS) * len(SCENARIOS) * len(LEARNERS)
+    return SUITE.training_runs(OUT)
 
 
 def finished_files(out: Path) -> list[Path]:
     """The settings, state and evaluations of every finished run under ``<out>/runs``."""
-    files = []
-    for state in sorted((out / "runs").glob("*/*/PettingZoo+*/seed*/state.json")):
-        if json.loads(state.read_text()).get("finished"):
-            files += [state.parent / "spec.json", state, state.parent / "evaluations.csv"]
-    return files
+    return SUITE.finished_files(out)
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("stage", choices=("tune", "grid", "finished"))
-    parser.add_argument("--out", type=Path, default=Path("results/mpe2"))
-    add_dispatch_arguments(parser)
-    parser.add_argument("--scenarios", nargs="+", choices=SCENARIOS, default=SCENARIOS, help="the grid's, in this order")
-    parser.add_argument("--dry-run", action="store_true", help="print the runs and stop")
-    args = parser.parse_args(argv)
-    if args.stage == "finished":
-        print("\n".join(map(str, finished_files(args.out))))
-        return
-    if training_runs() > MAX_TRAINING_RUNS:
-        raise SystemExit(f"the experiment would make {training_runs()} training runs, more than {MAX_TRAINING_RUNS}")
-    if args.stage == "tune":
-        specs = tuning_specs()
-    else:
-        tuned = [s for s in args.scenarios if s in TUNED_SCENARIOS]
-        best = best_candidates(args.out) if tuned else {}
-        specs = grid_specs(best, args.scenarios)
-    if args.dry_run:
-        for spec in specs:
-            print(spec.run_dir(args.out / "runs"), spec.budget, json.dumps(spec.hyperparams))
-        print(f"{len(specs)} runs in this stage; {training_runs()} training runs in the experiment")
-        return
-    if args.stage == "tune":
-        for scenario, learners in tune(args.out, **dispatch_of(args)).items():
-            for algo, name in learners.items():
-                print(f"{scenario} {algo}: best candidate {name!r} ({CANDIDATES[algo][name]})")
-    else:
-        run_grid(specs, args.out / "runs", keep_buffer=False, verbose=1, **dispatch_of(args))
+def main(argv: Sequence[str] | None = None) -> str:
+    """
+    The suite's command line (module docstring).
+
+    :param argv: the arguments (default: ``sys.argv[1:]``)
+    """
+    return SUITE.main(argv)
 
 
 if __name__ == "__main__":

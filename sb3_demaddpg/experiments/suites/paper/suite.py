@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from sb3_demaddpg.experiments.run.algorithms import get_algorithm
 from sb3_demaddpg.experiments.run.configs import ZOO_ENV_ID, Settings, paper_settings, read_zoo_settings
 from sb3_demaddpg.experiments.run.spec import RunSpec
+from sb3_demaddpg.experiments.suites.suite import Suite, SuiteTask
 from uav_cluster.config import make_config
-
-if TYPE_CHECKING:
-    pass
 
 DEFAULT_ALGOS = ("demaddpg", "maddpg", "ppo", "fly_to_navigator", "random")
 VARIANTS = ("main", "paper", "biconnected")
@@ -150,3 +149,55 @@ class PaperGrid:
                     order = (0 if v.role == "main" and n == self.variant_n else 1 if v.role == "main" else 2, seed)
                     keyed.append((order, len(keyed), spec))
         return [spec for *_, spec in sorted(keyed, key=lambda item: (item[0], item[1]))]
+
+
+MAX_TRAINING_RUNS = 65
+"""The paper suite's cap: its grid's trained runs (3 learners at 3 n, and 2 variants of 2 algorithms, over 5 seeds)."""
+
+
+def _grid(variants: Sequence[str]) -> list[RunSpec]:
+    return PaperGrid(variants=tuple(variants)).specs()
+
+
+def _report(out: Path, figure: Path | None, page: Path | None) -> str:
+    import pandas as pd
+
+    from sb3_demaddpg.experiments.suites.paper.page import markdown_summary, write_results_md
+    from sb3_demaddpg.experiments.suites.paper.report import write_report
+
+    write_report(out, PaperGrid())
+    if page is not None:
+        write_results_md(out, page)
+    return markdown_summary(pd.read_csv(out / "summary.csv"))
+
+
+def _no_score(run_dir: Path) -> tuple[float, dict[str, Any]]:
+    raise RuntimeError("the paper suite has no tuning")
+
+
+def _no_study(algo: str, task: str) -> tuple[str, str]:
+    raise RuntimeError("the paper suite has no tuning")
+
+
+SUITE = Suite(
+    name="paper",
+    out=Path("results/paper"),
+    learners=(*TABLE2_ALGOS, "ppo"),
+    tasks={variant: SuiteTask(title=variant) for variant in VARIANTS},
+    seeds=PaperGrid.seeds,
+    tuning_seed=None,
+    tuning_tasks=(),
+    candidates={algo: {"defaults": {}} for algo in (*TABLE2_ALGOS, "ppo")},
+    budget=PaperGrid.budget,
+    eval_interval=PaperGrid.eval_interval,
+    eval_episodes=PaperGrid.eval_episodes,
+    max_training_runs=MAX_TRAINING_RUNS,
+    score=_no_score,
+    study=_no_study,
+    references=("fly_to_navigator", "random"),
+    report=_report,
+    grid=_grid,
+    keep_all_buffers=True,
+)
+"""The paper suite: its tasks are the grid's variants (``main``, ``paper``, ``biconnected``), its settings the zoo's
+and Table 2's (``python -m sb3_demaddpg.experiments.paper`` runs the same grid with every option of the paper's)."""

@@ -27,7 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -317,16 +317,17 @@ DECOMPOSITION = (
 
 
 def decomposition_table(
-    tasks: Sequence[str], evaluations: pd.DataFrame, finals: pd.DataFrame, references: pd.DataFrame
+    tasks: Sequence[str], evaluations: pd.DataFrame, finals: pd.DataFrame, references: pd.DataFrame, best: Mapping[str, str]
 ) -> str:
     """
     DE-MADDPG's figures minus MADDPG's on every task both finished runs of, with Welch's 95% intervals over seeds
-    (both run at the same settings on each task: ``tasks_grid.candidate_of``); empty where no task has both.
+    (both run at the same settings on each task: ``Suite.candidate_of``); empty where no task has both.
 
     :param tasks: the grid's tasks
     :param evaluations: the finished runs' evaluations
     :param finals: the final models' test episodes
     :param references: the references' test episodes
+    :param best: each learner's tuning candidate (``"untuned"`` where the tuning is not finished)
     """
     lines = []
     for task in tasks:
@@ -334,7 +335,8 @@ def decomposition_table(
         de, ma = (seed_figures(task, algo, evaluations, finals, planner) for algo in ("demaddpg", "maddpg"))
         if de.empty or ma.empty:
             continue
-        settings = " / ".join(sorted({tasks_grid.candidate_of(task, tasks_grid.TUNED[a]) for a in ("demaddpg", "maddpg")}))
+        chosen = {tasks_grid.TUNING_TASK: {a: best.get(a, "untuned") for a in ("demaddpg", "maddpg")}}
+        settings = " / ".join(sorted({tasks_grid.SUITE.candidate_of(task, a, chosen) for a in ("demaddpg", "maddpg")}))
         cells = [_fmt(welch_interval(de[key], ma[key]), digits) for key, _, digits in DECOMPOSITION]
         lines.append(f"| {tasks_grid.task_title(task)} | {settings} | {len(de)} / {len(ma)} | " + " | ".join(cells) + " |")
     if not lines:
@@ -578,7 +580,7 @@ def report(out: Path, figure: Path) -> tuple[str, dict[str, list[dict[str, Any]]
         rows = learner_rows(task, evaluations, finals, planner) + reference_rows(task, references)
         all_rows[task] = rows
         sections.append(f"### {tasks_grid.task_title(task)}\n\n{table(rows)}")
-    decomposition = decomposition_table(tasks, evaluations, finals, references)
+    decomposition = decomposition_table(tasks, evaluations, finals, references, _best_or_untuned(out))
     if decomposition:
         sections.append("### DE-MADDPG minus MADDPG at equal settings (Welch's 95% intervals over seeds)\n\n" + decomposition)
     plot_curves(evaluations, references, figure)
@@ -609,27 +611,53 @@ def status(out: Path) -> str:
     )
 
 
+def _best_or_untuned(out: Path) -> dict[str, str]:
+    """Each learner's best candidate where the tuning under ``out`` is finished, else none."""
+    try:
+        return tasks_grid.best_candidates(out)
+    except RuntimeError:
+        return {}
+
+
+def write(out: Path, figure: Path | None = None, page: Path | None = None) -> str:
+    """
+    Evaluate what is missing, write ``<out>/tables.md``, the curves and ``page`` between its markers.
+
+    :param out: the suite's folder
+    :param figure: the curves' PNG (None: ``<out>/curves.png``)
+    :param page: the results page (None: none)
+    :return: the generated text
+    """
+    text, rows = report(out, figure or out / "curves.png")
+    any_n = {
+        task: json.loads(path.read_text())
+        for task in ("jam", "hold")
+        if (path := out / "any_n" / task / "summary.json").is_file()
+    }
+    generated = (
+        f"{status(out)}\n\n## Targets\n\n{targets(rows, any_n)}\n\n"
+        f"## Tuning on {TARGET_TASKS[tasks_grid.TUNING_TASK]}, seed {tasks_grid.TUNING_SEED}\n\n"
+        f"{tuning_table(out)}\n\n## Results per task\n\n{text}"
+    )
+    (out / "tables.md").write_text(generated + "\n")
+    if page is not None:
+        write_page(page, generated, BEGIN, END, TITLE)
+    return generated
+
+
 def main(argv: Sequence[str] | None = None) -> str:
+    """
+    The report stage's old command line (``--out``, ``--figure``, ``--page``); ``python -m
+    sb3_demaddpg.experiments.suites tasks report`` is the suite's.
+
+    :param argv: the arguments (default: ``sys.argv[1:]``)
+    """
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("results/tasks_learning"))
     parser.add_argument("--figure", type=Path, default=None, help="the curves' PNG (default: <out>/curves.png)")
     parser.add_argument("--page", type=Path, default=None, help="the results page to fill in between its markers")
     args = parser.parse_args(argv)
-    figure = args.figure or args.out / "curves.png"
-    text, rows = report(args.out, figure)
-    any_n = {
-        task: json.loads(path.read_text())
-        for task in ("jam", "hold")
-        if (path := args.out / "any_n" / task / "summary.json").is_file()
-    }
-    generated = (
-        f"{status(args.out)}\n\n## Targets\n\n{targets(rows, any_n)}\n\n"
-        f"## Tuning on {TARGET_TASKS[tasks_grid.TUNING_TASK]}, seed {tasks_grid.TUNING_SEED}\n\n"
-        f"{tuning_table(args.out)}\n\n## Results per task\n\n{text}"
-    )
-    (args.out / "tables.md").write_text(generated + "\n")
-    if args.page is not None:
-        write_page(args.page, generated, BEGIN, END, TITLE)
+    generated = write(args.out, args.figure, args.page)
     print(generated)
     return generated
 

@@ -1,0 +1,50 @@
+"""
+The suites' one command line: ``python -m sb3_demaddpg.experiments.suites <suite> <stage> [options]``, with the
+stages ``tune | grid | probe | finished | report`` of :class:`~sb3_demaddpg.experiments.suites.suite.Suite`;
+``python -m sb3_demaddpg.experiments.suites <suite> --help`` lists a suite's options.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+from sb3_demaddpg.experiments.suites.suite import Suite
+
+SUITES = {
+    "paper": "sb3_demaddpg.experiments.suites.paper.suite",
+    "tasks": "sb3_demaddpg.experiments.suites.tasks.suite",
+    "mpe2": "sb3_demaddpg.experiments.suites.mpe2.suite",
+}
+"""Each suite's module, whose ``SUITE`` is its definition."""
+
+
+def suite_of(name: str) -> Suite:
+    """
+    The definition of the suite ``name``.
+
+    :param name: one of :data:`SUITES`
+    """
+    if name not in SUITES:
+        raise SystemExit(f"the suite must be one of {sorted(SUITES)}, got {name!r}")
+    suite = importlib.import_module(SUITES[name]).SUITE
+    assert isinstance(suite, Suite)
+    return suite
+
+
+def main(argv: Sequence[str] | None = None) -> str:
+    """
+    Run one stage of one suite.
+
+    :param argv: ``<suite> <stage> [options]`` (default: ``sys.argv[1:]``)
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(f"{__doc__.strip()}\n\nsuites: {', '.join(SUITES)}")
+        return ""
+    return suite_of(args[0]).main(args[1:])
+
+
+if __name__ == "__main__":
+    main()
