@@ -8,7 +8,7 @@ episodes per step depends on the policy.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -348,8 +348,132 @@ def plot_track_panels(panels: Sequence[tuple[str, np.ndarray]], config: ClusterC
 Style = Callable[[Method], dict[str, Any]]
 
 
+class Curve(NamedTuple):
+    """
+    One line of a curve plot: a metric at each evaluation, one value per seed.
+
+    :param name: its legend text
+    :param values: ``steps`` and ``value`` columns, a row per seed and evaluation; one row at 0 steps (a scripted
+        method) or ``level`` draws a horizontal line at the mean
+    :param style: extra ``plot`` keywords (``color`` by default: the name's colour, the same on every panel)
+    :param level: draw the mean over every row as a horizontal line
+    """
+
+    name: str
+    values: pd.DataFrame
+    style: Mapping[str, Any] = {}
+    level: bool = False
+
+
+class Panel(NamedTuple):
+    """One axes of a curve plot: its title and curves."""
+
+    title: str
+    curves: Sequence[Curve]
+
+
+def t_band(values: pd.DataFrame, clip: tuple[float, float] | None = None) -> tuple[np.ndarray, ...]:
+    """
+    The steps, mean and 95% t band over seeds of a curve's values (:func:`~.stats.t_interval`; where one seed gives a
+    step no interval, the band is the mean there).
+
+    :param values: ``steps`` and ``value`` columns
+    :param clip: the metric's range, to clip the band to
+    """
+    stats = [(steps, t_interval(group["value"])) for steps, group in values.groupby("steps", sort=True)]
+    x = np.array([s for s, _ in stats], dtype=float)
+    mean = np.array([i.mean for _, i in stats])
+    low = np.array([i.low if np.isfinite(i.low) else i.mean for _, i in stats])
+    high = np.array([i.high if np.isfinite(i.high) else i.mean for _, i in stats])
+    if clip is not None:
+        low, high = np.clip(low, *clip), np.clip(high, *clip)
+    return x, mean, low, high
+
+
+def plot_curves(
+    panels: Sequence[Panel],
+    path: str | Path,
+    ylabel: str,
+    clip: tuple[float, float] | None = None,
+    columns: int = 4,
+    episodes: tuple[Sequence[float], Sequence[float], str] | None = None,
+    legend_below: bool | None = None,
+) -> Path:
+    """
+    The one curve plot of the experiments: a metric against env steps on each panel, every curve's mean over seeds
+    with its 95% t band (:func:`t_band`), scripted methods and references as horizontal lines. A name keeps its
+    colour on every panel.
+
+    :param panels: the axes, up to ``columns`` a row
+    :param path: the PNG
+    :param ylabel: the y label of each row's first axes
+    :param clip: the metric's range (e.g. ``(0, 1)`` for a rate): the bands and the y axis stay inside it
+    :param columns: axes per row
+    :param episodes: a secondary axis of training episodes (steps, episodes, label) on a single panel
+    :param legend_below: one legend below the panels (default: with several panels) instead of one per panel
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    rows = max(1, math.ceil(len(panels) / columns))
+    cols = max(1, min(columns, len(panels)))
+    width = 4.6 * cols if len(panels) > 1 else 6.4
+    figure = Figure(figsize=(width, 3.6 * rows + 0.6), dpi=110, layout="constrained")
+    FigureCanvasAgg(figure)
+    axes = [figure.add_subplot(rows, cols, k + 1) for k in range(max(1, len(panels)))]
+    below = len(panels) > 1 if legend_below is None else legend_below
+    colours: dict[str, str] = {}
+    legend: dict[str, Any] = {}
+    for ax, panel in zip(axes, panels):
+        handles: dict[str, Any] = {}
+        for curve in panel.curves:
+            colour = colours.setdefault(curve.name, f"C{len(colours) % 10}")
+            kwargs = {"color": colour, **curve.style}
+            values = curve.values
+            if values.empty:
+                continue
+            if curve.level or (values["steps"].nunique() == 1 and float(values["steps"].iloc[0]) == 0):
+                kwargs.setdefault("ls", ":")
+                handles[curve.name] = ax.axhline(float(values["value"].mean()), **kwargs)
+                continue
+            x, mean, low, high = t_band(values, clip)
+            (handles[curve.name],) = ax.plot(x, mean, marker=".", **kwargs)
+            ax.fill_between(x, low, high, color=handles[curve.name].get_color(), alpha=0.2, lw=0)
+        ax.set_title(panel.title, fontsize=10)
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+        if clip is not None:
+            ax.set_ylim(clip[0] - 0.02 * (clip[1] - clip[0]), clip[1] + 0.02 * (clip[1] - clip[0]))
+        if handles and not below:
+            ax.legend(list(handles.values()), list(handles), fontsize=8)
+        for name, handle in handles.items():
+            legend.setdefault(name, handle)
+    for k, ax in enumerate(axes):
+        if k % cols == 0:
+            ax.set_ylabel(ylabel)
+    if not legend:
+        _no_data(axes[0], "no evaluations")
+    elif below:
+        figure.legend(list(legend.values()), list(legend), loc="outside lower center", ncol=min(len(legend), 4), fontsize=9)
+    if episodes is not None and len(axes) == 1:
+        episodes_axis(axes[0], *episodes)
+    return save_figure(figure, path)
+
+
+def metric_curves(evaluations: pd.DataFrame, method: Method, metric: str) -> pd.DataFrame:
+    """
+    A method's metric at every evaluation of every seed, as a curve's values.
+
+    :param evaluations: :func:`~sb3_demaddpg.experiments.read_evaluations`'s table
+    :param method: the method
+    :param metric: an evaluation column
+    """
+    rows = _select(evaluations, method)
+    return rows[["steps", "seed", metric]].rename(columns={metric: "value"})
+
+
 def plot_metric(
-    curves: pd.DataFrame,
+    evaluations: pd.DataFrame,
     methods: Sequence[Method],
     metric: str,
     ylabel: str,
@@ -359,10 +483,10 @@ def plot_metric(
     name: Callable[[Method], str] | None = None,
 ) -> Path:
     """
-    An evaluation metric against env steps, mean over seeds with a +- std band; scripted methods (one evaluation at
-    0 steps) as horizontal lines.
+    An evaluation metric of several methods against env steps on one panel (:func:`plot_curves`), with the training
+    episodes of the first trained method on top.
 
-    :param curves: :func:`aggregate_curves`'s output
+    :param evaluations: :func:`~sb3_demaddpg.experiments.read_evaluations`'s table
     :param methods: the lines
     :param metric: one of :data:`METRICS`
     :param ylabel: the y label
@@ -371,44 +495,20 @@ def plot_metric(
     :param style: extra ``plot`` keywords per method
     :param name: legend text per method (default: :func:`method_name`)
     """
-    figure, (ax,) = new_figure()
-    reference: pd.DataFrame | None = None
-    drawn = 0
+    curves, episodes = [], None
     for method in methods:
-        rows = _select(curves, method).sort_values("steps")
-        if rows.empty:
-            continue
-        kwargs = {
-            "label": (name or (lambda m: method_name(m.algo, m.label, m.connectivity)))(method),
-            "color": f"C{drawn % 10}",  # axhline does not advance the colour cycle
-            **(style(method) if style else {}),
-        }
-        mean, std = rows[f"{metric}_mean"].to_numpy(float), rows[f"{metric}_std"].to_numpy(float)
-        if len(rows) == 1 and int(rows["steps"].iloc[0]) == 0:
-            kwargs.setdefault("ls", ":")
-            ax.axhline(mean[0], **kwargs)
-        else:
-            (line,) = ax.plot(rows["steps"], mean, marker=".", **kwargs)
-            ax.fill_between(rows["steps"], mean - std, mean + std, color=line.get_color(), alpha=0.15, lw=0)
-            if reference is None:
-                reference = rows
-        drawn += 1
-    if not drawn:
-        _no_data(ax, "no evaluations")
-    else:
-        ax.legend(fontsize=8)
-    if reference is not None and reference["episodes_mean"].max() > 0:
-        first = reference.iloc[0]
-        episodes_axis(
-            ax,
-            reference["steps"],
-            reference["episodes_mean"],
-            f"training episodes of {method_name(first['algo'], first['label'], first['connectivity'])} (mean over seeds)",
-        )
-    ax.set_xlabel("env steps")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    return save_figure(figure, path)
+        values = metric_curves(evaluations, method, metric)
+        label = (name or (lambda m: method_name(m.algo, m.label, m.connectivity)))(method)
+        curves.append(Curve(label, values, style(method) if style else {}))
+        if episodes is None and values["steps"].nunique() > 1:
+            rows = _select(evaluations, method)
+            mean = rows.groupby("steps", sort=True)["episodes"].mean()
+            if mean.max() > 0:
+                first = f"training episodes of {method_name(method.algo, method.label, method.connectivity)} (mean over seeds)"
+                episodes = (mean.index.to_numpy(float), mean.to_numpy(float), first)
+    clip = _RANGES.get(metric)
+    bounded = None if clip is None or not math.isfinite(clip[1]) else clip
+    return plot_curves([Panel(title, curves)], path, ylabel, clip=bounded, episodes=episodes)
 
 
 def plot_reward_bands(bands: pd.DataFrame, methods: Sequence[Method], path: str | Path, title: str, window: int = 50) -> Path:

@@ -298,11 +298,19 @@ def test_paper_pipeline(tmp_path):
     assert len(pd.read_csv(out / "fig07_tracks.csv")) == 3  # snapshots at 64, 128, 192 steps
     assert pd.read_csv(out / "fig06_rewards.csv")["seed"].eq(0).all()
     text = md.read_text()
-    assert paper_results.NOTES_BEGIN in text and "python -m sb3_demaddpg.experiments.paper --seeds 0 1" in text
+    assert text.index(paper_results.BEGIN) < text.index(paper_results.END) < text.index(paper_results.NOTES_PLACEHOLDER)
+    assert "python -m sb3_demaddpg.experiments.paper --seeds 0 1" in text
     assert "![Fig. 11" in text and "| DE-MADDPG (defaults) | 3 | 192 | 2 |" in text
     md.write_text(text.replace(paper_results.NOTES_PLACEHOLDER, "Our notes."))
     paper.main([*argv, "--report-only"])
     assert "Our notes." in md.read_text() and paper_results.NOTES_PLACEHOLDER not in md.read_text()
+    assert md.read_text().split(paper_results.END)[1] == "\n\n## Notes\n\nOur notes.\n"  # the notes outside the markers
+    earlier = tmp_path / "earlier.md"  # a page of the earlier layout: generated, with a notes block at its end
+    earlier.write_text(f"# Old\n\nold tables\n\n## Notes\n\n{paper_results.NOTES_BEGIN}\nKept.\n{paper_results.NOTES_END}\n")
+    paper_results.write_results_md(out, earlier)
+    text = earlier.read_text()
+    assert text.endswith(f"{paper_results.END}\n\n## Notes\n\nKept.\n") and "old tables" not in text
+    assert paper_results.NOTES_BEGIN not in text and text.startswith(paper_results.TITLE)
     assert len(pd.read_csv(out / "grid_log.csv")) == 1  # --report-only runs nothing
     assert "optimality gap" not in md.read_text()  # no planner's episodes beside the results
 

@@ -38,7 +38,7 @@ from sb3_demaddpg.experiments import (
     run_grid,
 )
 from sb3_demaddpg.experiments.dispatch.pool import add_dispatch_arguments, dispatch_of
-from sb3_demaddpg.experiments.reporting.figures import Method, aggregate_curves, method_name, plot_metric
+from sb3_demaddpg.experiments.reporting.figures import Method, method_name, plot_metric
 
 
 def base_settings(base: str, algo: str, zoo_dir: str) -> Settings:
@@ -90,22 +90,21 @@ def tables(evaluations: pd.DataFrame) -> str:
 
 def plot(evaluations: pd.DataFrame, path: Path) -> Path:
     """
-    Test success rate against env steps, mean over seeds with a +- std band, one line per algorithm / label / n.
+    Test success rate against env steps, mean over seeds with a 95% t band, one line per algorithm / label / n.
 
     :param evaluations: ``read_evaluations`` of the runs
     :param path: the PNG
     """
-    curves = aggregate_curves(evaluations)
-    keys = curves[["algo", "label", "n_uavs", "connectivity"]].drop_duplicates()
+    keys = evaluations[["algo", "label", "n_uavs", "connectivity"]].drop_duplicates()
     methods = [Method(a, lab, int(n), c) for a, lab, n, c in keys.itertuples(index=False)]
     several_n = len({m.n_uavs for m in methods}) > 1
     return plot_metric(
-        curves,
+        evaluations,
         methods,
         "success_rate",
         "test success rate (100 episodes)",
         path,
-        "Learning curves (mean over seeds, band: +- std)",
+        "Learning curves (mean over seeds, band: 95% t-interval)",
         name=lambda m: method_name(m.algo, m.label, m.connectivity, m.n_uavs if several_n else None),
     )
 

@@ -26,13 +26,14 @@ import json
 import math
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import optuna
 import pandas as pd
 from optuna.trial import TrialState
 
+from sb3_demaddpg.experiments.reporting import figures
+from sb3_demaddpg.experiments.reporting.figures import Curve, Panel
 from sb3_demaddpg.experiments.reporting.pages import write_page
 from sb3_demaddpg.experiments.reporting.stats import Interval, t_interval
 from sb3_demaddpg.experiments.suites.mpe2 import suite as grid
@@ -237,47 +238,19 @@ def tuning_table(out: Path) -> str:
 
 def plot_curves(evaluations: pd.DataFrame, path: Path) -> Path:
     """Each scenario's first team's summed return against env steps: mean over seeds with a 95% t band per method."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    scenarios = [s for s in grid.SCENARIOS if (evaluations["scenario"] == s).any()]
-    columns = 4
-    n_rows = max(1, math.ceil(len(scenarios) / columns))
-    fig, axes = plt.subplots(n_rows, columns, figsize=(4.2 * columns, 3.3 * n_rows), squeeze=False)
-    legend: dict[str, Any] = {}
-    for ax, scenario in zip(axes.flat, scenarios):
+    panels = []
+    for scenario in (s for s in grid.SCENARIOS if (evaluations["scenario"] == s).any()):
         here = evaluations[evaluations["scenario"] == scenario]
         team = here["team"].iloc[0]
-        for k, algo in enumerate(METHODS):
+        curves = []
+        for algo in METHODS:
             runs = here[(here["algo"] == algo) & (here["team"] == team)]
-            if runs.empty:
-                continue
-            if algo == "random":
-                legend.setdefault(NAMES[algo], ax.axhline(runs["mean_return"].mean(), color="grey", linestyle=":"))
-                continue
-            stats = [(steps, t_interval(g["mean_return"])) for steps, g in runs.groupby("steps")]
-            x = np.array([s for s, _ in stats]) / 1000
-            mean = np.array([i.mean for _, i in stats])
-            (line,) = ax.plot(x, mean, color=f"C{k}")
-            low = np.array([i.low if np.isfinite(i.low) else i.mean for _, i in stats])
-            high = np.array([i.high if np.isfinite(i.high) else i.mean for _, i in stats])
-            ax.fill_between(x, low, high, alpha=0.2, color=f"C{k}")
-            legend.setdefault(f"{NAMES[algo]} (mean, 95% t band over seeds)", line)
-        ax.set_title(f"{scenario}: {team}", fontsize=10)
-        ax.set_xlabel("env steps (thousands)")
-        ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(scenarios) :]:
-        ax.axis("off")
-    for row in axes:
-        row[0].set_ylabel("return summed over members")
-    fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=max(1, len(legend)), fontsize=9, frameon=False)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+            if len(runs):
+                values = runs[["steps", "seed", "mean_return"]].rename(columns={"mean_return": "value"})
+                style = {"color": "grey", "ls": ":"} if algo == "random" else {}
+                curves.append(Curve(NAMES[algo], values, style, level=algo == "random"))
+        panels.append(Panel(f"{scenario}: {team}", curves))
+    return figures.plot_curves(panels, path, "return summed over members", columns=4)
 
 
 def _scenario_frames(path: Path) -> Iterator[tuple[str, pd.DataFrame]]:

@@ -89,7 +89,7 @@ def _metric_figure(name: str, metric: str, ylabel: str, title: str) -> Callable[
             return {"ls": "--"} if method.label == "paper" else {}
 
         caption = f"{title}: n = {r.n0}, {len(r.grid.seeds)} seeds"
-        return {name: figures.plot_metric(r.curves, at_n, metric, ylabel, r.out / name, caption, style=style)}
+        return {name: figures.plot_metric(r.evaluations, at_n, metric, ylabel, r.out / name, caption, style=style)}
 
     return draw
 
@@ -117,7 +117,7 @@ def _fig12(r: _Report) -> dict[str, Path]:
         return {"color": colours.get(method.n_uavs, "k"), "ls": "-" if method.algo == algos_by_n[0] else "--"}
 
     path = figures.plot_metric(
-        r.curves,
+        r.evaluations,
         by_n,
         "success_rate",
         "success rate",
@@ -140,7 +140,7 @@ def _fig13(r: _Report) -> dict[str, Path]:
         return {"ls": "--" if method.connectivity == "biconnected" else "-"}
 
     path = figures.plot_metric(
-        r.curves,
+        r.evaluations,
         methods,
         "success_rate",
         "success rate",

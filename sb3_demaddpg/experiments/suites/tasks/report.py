@@ -36,6 +36,8 @@ import optuna
 import pandas as pd
 from optuna.trial import TrialState
 
+from sb3_demaddpg.experiments.reporting import figures
+from sb3_demaddpg.experiments.reporting.figures import Curve, Panel
 from sb3_demaddpg.experiments.reporting.pages import write_page
 from sb3_demaddpg.experiments.reporting.stats import Interval, t_interval, welch_interval, wilson_interval
 from sb3_demaddpg.experiments.run.algorithms import get_algorithm
@@ -416,44 +418,22 @@ def table(rows: Sequence[dict[str, Any]]) -> str:
 
 def plot_curves(evaluations: pd.DataFrame, references: pd.DataFrame, path: Path) -> Path:
     """Test success against env steps per task: the learners' mean over seeds with a 95% t band, the references' rates."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import FuncFormatter
-
-    tasks = [t for t in tasks_grid.GRID_TASKS if (evaluations["label"] == t).any()]
-    fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 4.4), squeeze=False)
-    legend: dict[str, Any] = {}  # one legend for the figure: a learner keeps its colour on every task
-    for ax, task in zip(axes[0], tasks, strict=True):
-        for k, algo in enumerate(tasks_grid.LEARNERS):
+    panels = []
+    for task in (t for t in tasks_grid.GRID_TASKS if (evaluations["label"] == t).any()):
+        curves = []
+        for algo in tasks_grid.LEARNERS:
             runs = evaluations[(evaluations["label"] == task) & (evaluations["algo"] == algo)]
-            if runs.empty:
-                continue
-            stats = [(steps, t_interval(g["success_rate"])) for steps, g in runs.groupby("steps")]
-            x = np.array([s for s, _ in stats])
-            mean = np.array([i.mean for _, i in stats])
-            (line,) = ax.plot(x, mean, color=f"C{k}")
-            legend.setdefault(f"{NAMES[algo]} (mean and 95% t band over seeds)", line)
-            low = np.array([i.low if np.isfinite(i.low) else i.mean for _, i in stats])
-            high = np.array([i.high if np.isfinite(i.high) else i.mean for _, i in stats])
-            ax.fill_between(x, np.clip(low, 0, 1), np.clip(high, 0, 1), alpha=0.2, color=f"C{k}")
+            if len(runs):
+                curves.append(
+                    Curve(NAMES[algo], runs[["steps", "seed", "success_rate"]].rename(columns={"success_rate": "value"}))
+                )
         for method, style in (("planner", ":"), ("fly_to_navigator", "--")):
             frame = references[(references["task"] == task) & (references["method"] == method)]
             if len(frame):
-                legend.setdefault(NAMES[method], ax.axhline(frame["success"].mean(), linestyle=style, color="grey"))
-        ax.set_title(tasks_grid.task_title(task))
-        ax.set_xlabel("env steps")
-        ax.xaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value / 1000:.0f}k"))
-        ax.set_ylim(-0.02, 1.02)
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("test success rate (100 episodes)")
-    fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=len(legend), fontsize=9, frameon=False)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+                level = pd.DataFrame({"steps": 0, "value": frame["success"].to_numpy(float)})
+                curves.append(Curve(NAMES[method], level, {"ls": style, "color": "grey"}, level=True))
+        panels.append(Panel(tasks_grid.task_title(task), curves))
+    return figures.plot_curves(panels, path, "test success rate (100 episodes)", clip=(0.0, 1.0), columns=max(1, len(panels)))
 
 
 def _row_of(rows: Sequence[dict[str, Any]], algo: str) -> dict[str, Any] | None:
