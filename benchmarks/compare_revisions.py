@@ -2,7 +2,8 @@
 
 Each revision runs in its own process with its own ``uav_cluster`` (``<tree>/envs`` first on ``PYTHONPATH``), on the
 same machine, in one job, so that no golden file made on another CPU (whose ``exp`` may round differently) is needed.
-Every action mode, boundary, connectivity target and link dropout of ``UAVCluster-v0``'s fields, and every registered
+Every action mode, boundary, connectivity target and link dropout of ``UAVCluster-v0``'s fields, a number of UAVs drawn
+per episode (``n_uavs=(4, 16)``, alone and on two tasks' fields), and every registered
 task (each id of the new revision's ``uav_cluster.TASKS`` with its frozen fields, in each action mode it accepts), is
 stepped with B = 1 (through ``UAVClusterEnv``, the Gymnasium face) and B = 5 (``ClusterSim.step``, done clusters
 reset), under the same seeded actions. Positions, world positions and velocity commands, links, observations, every
@@ -37,16 +38,25 @@ from pathlib import Path
 
 import numpy as np
 
-CASES: list[dict] = [
-    {"n_uavs": 6, "action_mode": mode, "boundary": boundary, "connectivity": target, "link_dropout": dropout}
-    for mode, boundary, target, dropout in itertools.product(
-        ("discrete", "polar", "cartesian"), ("rebound", "fail"), ("connected", "biconnected"), (0.0, 0.2)
-    )
-] + [
-    # Large swarms: the graph kept per pair and searched sparsely (n >= graph.SPARSE_MIN_N in the new revision)
-    {"n_uavs": 24, "action_mode": mode, "boundary": "fail", "connectivity": target, "link_dropout": dropout}
-    for mode, target, dropout in itertools.product(("discrete", "cartesian"), ("connected", "biconnected"), (0.0, 0.2))
-]
+CASES: list[dict] = (
+    [
+        {"n_uavs": 6, "action_mode": mode, "boundary": boundary, "connectivity": target, "link_dropout": dropout}
+        for mode, boundary, target, dropout in itertools.product(
+            ("discrete", "polar", "cartesian"), ("rebound", "fail"), ("connected", "biconnected"), (0.0, 0.2)
+        )
+    ]
+    + [
+        # Large swarms: the graph kept per pair and searched sparsely (n >= graph.SPARSE_MIN_N in the new revision)
+        {"n_uavs": 24, "action_mode": mode, "boundary": "fail", "connectivity": target, "link_dropout": dropout}
+        for mode, target, dropout in itertools.product(("discrete", "cartesian"), ("connected", "biconnected"), (0.0, 0.2))
+    ]
+    + [
+        # A number of UAVs drawn per episode from 4 to 16 (the rest absent), alone and on a registered task's fields
+        {"n_uavs": (4, 16), "action_mode": mode, "boundary": "fail", "connectivity": "connected", "link_dropout": dropout}
+        for mode, dropout in itertools.product(("discrete", "cartesian"), (0.0, 0.2))
+    ]
+    + [{"env_id": env_id, "n_uavs": (4, 16)} for env_id in ("UAVClusterJam-v0", "UAVClusterHold-v0")]
+)
 
 #: Action modes each registered task is stepped in (where its config accepts the mode).
 TASK_MODES = ("discrete", "polar", "cartesian")
@@ -238,7 +248,7 @@ def _same(a: object, b: object) -> bool:
 
 def _label(case: dict) -> str:
     if "env_id" in case:
-        return f"{case['env_id']}, {case['action_mode']}"
+        return ", ".join([case["env_id"], *(f"{key} = {value}" for key, value in case.items() if key != "env_id")])
     return (
         f"n = {case['n_uavs']}, {case['action_mode']}, {case['boundary']}, {case['connectivity']}, "
         f"dropout {case['link_dropout']}"

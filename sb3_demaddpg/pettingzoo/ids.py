@@ -78,7 +78,8 @@ def mpe2_team_table(module: str) -> dict[str, list[str]] | None:
 def _opponent(team: str, spec: Any) -> Opponent:
     """An opponent as a YAML config gives it: ``"random"``, or ``{"algo": ..., "path": ...}`` of a saved model."""
     if isinstance(spec, Mapping):
-        from sb3_demaddpg import DEMADDPG, MADDPG  # the package imports this module
+        from sb3_demaddpg.demaddpg import DEMADDPG
+        from sb3_demaddpg.maddpg import MADDPG
 
         algorithms: dict[str, type[DEMADDPG] | type[MADDPG]] = {"demaddpg": DEMADDPG, "maddpg": MADDPG}
         if set(spec) != {"algo", "path"} or spec["algo"] not in algorithms:

@@ -425,32 +425,13 @@ def plot_curves(
     colours: dict[str, str] = {}
     legend: dict[str, Any] = {}
     for ax, panel in zip(axes, panels):
-        handles: dict[str, Any] = {}
-        for curve in panel.curves:
-            colour = colours.setdefault(curve.name, f"C{len(colours) % 10}")
-            kwargs = {"color": colour, **curve.style}
-            values = curve.values
-            if values.empty:
-                continue
-            if curve.level or (values["steps"].nunique() == 1 and float(values["steps"].iloc[0]) == 0):
-                kwargs.setdefault("ls", ":")
-                handles[curve.name] = ax.axhline(float(values["value"].mean()), **kwargs)
-                continue
-            x, mean, low, high = t_band(values, clip)
-            (handles[curve.name],) = ax.plot(x, mean, marker=".", **kwargs)
-            ax.fill_between(x, low, high, color=handles[curve.name].get_color(), alpha=0.2, lw=0)
-        ax.set_title(panel.title, fontsize=10)
-        ax.set_xlabel("env steps")
-        ax.grid(alpha=0.3)
-        if clip is not None:
-            ax.set_ylim(clip[0] - 0.02 * (clip[1] - clip[0]), clip[1] + 0.02 * (clip[1] - clip[0]))
+        handles = _draw_panel(ax, panel, colours, clip)
         if handles and not below:
             ax.legend(list(handles.values()), list(handles), fontsize=8)
         for name, handle in handles.items():
             legend.setdefault(name, handle)
-    for k, ax in enumerate(axes):
-        if k % cols == 0:
-            ax.set_ylabel(ylabel)
+    for ax in axes[::cols]:
+        ax.set_ylabel(ylabel)
     if not legend:
         _no_data(axes[0], "no evaluations")
     elif below:
@@ -458,6 +439,27 @@ def plot_curves(
     if episodes is not None and len(axes) == 1:
         episodes_axis(axes[0], *episodes)
     return save_figure(figure, path)
+
+
+def _draw_panel(ax: Axes, panel: Panel, colours: dict[str, str], clip: tuple[float, float] | None) -> dict[str, Any]:
+    """One panel of :func:`plot_curves`: its curves (colours kept by name across panels); its legend handles."""
+    handles: dict[str, Any] = {}
+    for curve in (c for c in panel.curves if not c.values.empty):
+        kwargs = {"color": colours.setdefault(curve.name, f"C{len(colours) % 10}"), **curve.style}
+        values = curve.values
+        if curve.level or (values["steps"].nunique() == 1 and float(values["steps"].iloc[0]) == 0):
+            kwargs.setdefault("ls", ":")
+            handles[curve.name] = ax.axhline(float(values["value"].mean()), **kwargs)
+            continue
+        x, mean, low, high = t_band(values, clip)
+        (handles[curve.name],) = ax.plot(x, mean, marker=".", **kwargs)
+        ax.fill_between(x, low, high, color=handles[curve.name].get_color(), alpha=0.2, lw=0)
+    ax.set_title(panel.title, fontsize=10)
+    ax.set_xlabel("env steps")
+    ax.grid(alpha=0.3)
+    if clip is not None:
+        ax.set_ylim(clip[0] - 0.02 * (clip[1] - clip[0]), clip[1] + 0.02 * (clip[1] - clip[0]))
+    return handles
 
 
 def metric_curves(evaluations: pd.DataFrame, method: Method, metric: str) -> pd.DataFrame:

@@ -6,6 +6,7 @@ stages ``tune | grid | probe | finished | report`` of :class:`~sb3_demaddpg.expe
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import sys
 from collections.abc import Sequence
@@ -13,11 +14,12 @@ from collections.abc import Sequence
 from sb3_demaddpg.experiments.suites.suite import Suite
 
 SUITES = {
-    "paper": "sb3_demaddpg.experiments.suites.paper.suite",
-    "tasks": "sb3_demaddpg.experiments.suites.tasks.suite",
-    "mpe2": "sb3_demaddpg.experiments.suites.mpe2.suite",
+    "paper": ("sb3_demaddpg.experiments.suites.paper.suite", "sb3_demaddpg.experiments.suites.paper.page"),
+    "tasks": ("sb3_demaddpg.experiments.suites.tasks.suite", "sb3_demaddpg.experiments.suites.tasks.report"),
+    "mpe2": ("sb3_demaddpg.experiments.suites.mpe2.suite", "sb3_demaddpg.experiments.suites.mpe2.report"),
 }
-"""Each suite's module, whose ``SUITE`` is its definition."""
+"""Each suite's module, whose ``SUITE`` is its definition, and its report's module, whose ``write(out, figure, page)``
+is its report stage (the report reads the suite, so the suite does not import it)."""
 
 
 def suite_of(name: str) -> Suite:
@@ -28,9 +30,10 @@ def suite_of(name: str) -> Suite:
     """
     if name not in SUITES:
         raise SystemExit(f"the suite must be one of {sorted(SUITES)}, got {name!r}")
-    suite = importlib.import_module(SUITES[name]).SUITE
+    suite_module, report_module = SUITES[name]
+    suite = importlib.import_module(suite_module).SUITE
     assert isinstance(suite, Suite)
-    return suite
+    return dataclasses.replace(suite, report=importlib.import_module(report_module).write)
 
 
 def main(argv: Sequence[str] | None = None) -> str:

@@ -154,12 +154,6 @@ def _study(algo: str, scenario: str) -> tuple[str, str]:
     return f"{algo}-{scenario}.log", f"{algo}-{scenario}"
 
 
-def _report(out: Path, figure: Path | None, page: Path | None) -> str:
-    from sb3_demaddpg.experiments.suites.mpe2.report import write
-
-    return write(out, figure, page)
-
-
 SUITE = Suite(
     name="mpe2",
     out=OUT,
@@ -186,7 +180,6 @@ SUITE = Suite(
     base=lambda algo, scenario: defaults_of(algo, scenario),
     references=REFERENCES,
     grid_label="grid",
-    report=_report,
 )
 """The MPE2 suite."""
 

@@ -232,3 +232,23 @@ def write_results_md(
         return target
     target.write_text(target.read_text() + f"\n## Notes\n\n{NOTES_PLACEHOLDER}\n")  # a new page
     return target
+
+
+def write(out: Path, figure: Path | None = None, page: Path | None = None) -> str:
+    """
+    The paper suite's report stage: the grid's CSVs and figures (:func:`~.report.write_report`), ``page`` where given
+    (:func:`write_results_md`); the summary table.
+
+    :param out: the suite's folder
+    :param figure: unused (the paper's figures have their own names in ``out``)
+    :param page: the results page (None: none)
+    """
+    import pandas as pd
+
+    from sb3_demaddpg.experiments.suites.paper.report import write_report
+    from sb3_demaddpg.experiments.suites.paper.suite import PaperGrid
+
+    write_report(out, PaperGrid())
+    if page is not None:
+        write_results_md(out, page)
+    return markdown_summary(pd.read_csv(out / "summary.csv"))

@@ -159,18 +159,6 @@ def _grid(variants: Sequence[str]) -> list[RunSpec]:
     return PaperGrid(variants=tuple(variants)).specs()
 
 
-def _report(out: Path, figure: Path | None, page: Path | None) -> str:
-    import pandas as pd
-
-    from sb3_demaddpg.experiments.suites.paper.page import markdown_summary, write_results_md
-    from sb3_demaddpg.experiments.suites.paper.report import write_report
-
-    write_report(out, PaperGrid())
-    if page is not None:
-        write_results_md(out, page)
-    return markdown_summary(pd.read_csv(out / "summary.csv"))
-
-
 def _no_score(run_dir: Path) -> tuple[float, dict[str, Any]]:
     raise RuntimeError("the paper suite has no tuning")
 
@@ -195,7 +183,6 @@ SUITE = Suite(
     score=_no_score,
     study=_no_study,
     references=("fly_to_navigator", "random"),
-    report=_report,
     grid=_grid,
     keep_all_buffers=True,
 )

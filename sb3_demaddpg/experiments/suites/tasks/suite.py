@@ -136,12 +136,6 @@ def _extra_training_runs(out: Path) -> int:
     return len(list(out.glob("any_n/*/summary.json")))
 
 
-def _report(out: Path, figure: Path | None, page: Path | None) -> str:
-    from sb3_demaddpg.experiments.suites.tasks.report import write
-
-    return write(out, figure, page)
-
-
 def make_suite() -> Suite:
     """The suite of the module's constants (tests change a constant and make it again)."""
     return Suite(
@@ -169,7 +163,6 @@ def make_suite() -> Suite:
         score=_score,
         study=_study,
         extra_training_runs=_extra_training_runs,
-        report=_report,
     )
 
 
