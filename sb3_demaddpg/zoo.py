@@ -8,19 +8,18 @@ rl-zoo3's own ``train`` / ``enjoy`` entry points, so every rl-zoo3 flag works. W
 
 - Training envs are one batched :class:`sb3_demaddpg.ClusterVecEnv` (YAML key ``vec_env_class``, default for these
   ids; rl-zoo3's ``--vec-env`` only knows dummy/subproc), with a ``VecMonitor`` writing the log folder's monitor file.
-- Evaluation (``--eval-freq``, ``--eval-episodes``, and the Optuna objective) is
-  :class:`~sb3_demaddpg.cluster.callbacks.ClusterEvalCallback`: ``uav_cluster.evaluate_cluster`` on the test env
-  (``boundary="fail"``) of the training config; ``--eval-env-kwargs`` override fields of it (rl-zoo3 would reuse the
-  training env's kwargs). ``enjoy`` runs the test env too unless ``--env-kwargs boundary:"'rebound'"`` says otherwise.
-- The Optuna objective is the eval success rate, ties broken by fewer steps to connect
-  (:func:`~sb3_demaddpg.cluster.callbacks.success_score`); each trial records its worker (``host:pid``) and its last
-  evaluation's metrics as user attributes. Trials are seeded with ``--seed`` (rl-zoo3 leaves them unseeded), so the
-  trials of a sweep, and two algorithms' sweeps, differ by their hyperparameters only.
+- Evaluation (``--eval-freq``, ``--eval-episodes``) is :class:`~sb3_demaddpg.cluster.callbacks.ClusterEvalCallback`:
+  ``uav_cluster.evaluate_cluster`` on the test env (``boundary="fail"``) of the training config;
+  ``--eval-env-kwargs`` override fields of it (rl-zoo3 would reuse the training env's kwargs). ``enjoy`` runs the
+  test env too unless ``--env-kwargs boundary:"'rebound'"`` says otherwise.
 
-Tuning (``-optimize``) on ``--storage`` opens the study through :func:`~sb3_demaddpg.experiments.tuning.studies.open_study`:
-a ``.log`` journal file for one machine, or a database URL (``sqlite:///...``, ``postgresql://...``) for workers on
-many hosts, with heartbeats and Optuna's retry of a dead worker's trial; a study that exists with another direction or
-metric is refused.
+Tuning (``-optimize``) is rl-zoo3's own, with this package's samplers and converters: its objective is the mean
+reward of its ``TrialEvalCallback`` on the evaluation env (for a UAV-cluster id, the test env's team return). On
+``--storage`` the study opens through :func:`~sb3_demaddpg.experiments.tuning.studies.open_study`: a ``.log`` journal
+file for one machine, or a database URL (``sqlite:///...``, ``postgresql://...``) for workers on many hosts, with
+heartbeats and Optuna's retry of a dead worker's trial; a study that exists with another direction or metric is
+refused. The suites tune through the experiment runner instead (:mod:`sb3_demaddpg.experiments.suites`), the shared
+defaults' sweep too (``python -m sb3_demaddpg.experiments.suites sweep tune``).
 
 PettingZoo envs run in the joint view by id: ``--env PettingZoo/<module, "-" for ".">-v0``
 (:mod:`sb3_demaddpg.pettingzoo.ids`), e.g. ``PettingZoo/mpe2-simple_tag_v4-v0``, with ``teams`` / ``opponents`` / the
@@ -50,7 +49,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import socket
 import sys
 import warnings
 from collections import OrderedDict
@@ -60,14 +58,12 @@ from pprint import pprint
 from typing import Any, NoReturn
 
 import gymnasium as gym
-import numpy as np
 import optuna
 import yaml
 from rl_zoo3.callbacks import SaveVecNormalizeCallback
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
-from rl_zoo3.utils import ALGOS, get_callback_list, get_class_by_name, get_latest_run_id, get_model_path
-from stable_baselines3 import HerReplayBuffer
+from rl_zoo3.utils import ALGOS, get_class_by_name, get_latest_run_id, get_model_path
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv, VecFrameStack, VecMonitor
@@ -77,7 +73,7 @@ from sb3_demaddpg.cluster.vec_env import ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.common.policies import check_joint_spaces
 from sb3_demaddpg.experiments.run.algorithms import joint_algorithms
 from sb3_demaddpg.experiments.run.configs import eval_config_string, parse_schedule
-from sb3_demaddpg.experiments.tuning.studies import open_study, optuna_storage, skip_unqueued
+from sb3_demaddpg.experiments.tuning.studies import open_study, optuna_storage
 from sb3_demaddpg.pettingzoo.evaluation import VecTeamReturns
 from sb3_demaddpg.pettingzoo.ids import ENTRY_POINT as PETTINGZOO_ENTRY_POINT
 from sb3_demaddpg.pettingzoo.ids import register_pettingzoo_id
@@ -223,31 +219,6 @@ def _default_config(algo: str, env_id: str = "") -> str:
             "repository) does not exist here"
         )
     return str(path)
-
-
-class ClusterTrialEvalCallback(ClusterEvalCallback):
-    """
-    :class:`ClusterEvalCallback` that reports :func:`success_score` to an Optuna trial and prunes it when told to.
-
-    :param trial: The Optuna trial
-    :param kwargs: The keywords of :class:`ClusterEvalCallback`
-    """
-
-    def __init__(self, trial: optuna.Trial, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.trial = trial
-        self.eval_idx = 0
-        self.is_pruned = False
-
-    def _on_step(self) -> bool:
-        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
-            super()._on_step()
-            self.eval_idx += 1
-            self.trial.report(self.last_score, self.eval_idx)
-            if self.trial.should_prune():
-                self.is_pruned = True
-                return False
-        return True
 
 
 class EvalAtEndCallback(EvalCallback):
@@ -468,10 +439,8 @@ class ClusterExperimentManager(ExperimentManager):
                 )
             )
 
-    @property
-    def objective_metric(self) -> str:
-        """What a trial's value measures: the success score on a UAV-cluster id, rl-zoo3's mean eval reward elsewhere."""
-        return "success_score" if self._is_cluster_env else "mean_reward"
+    objective_metric = "mean_reward"
+    """What a trial's value measures: rl-zoo3's mean eval reward."""
 
     def hyperparameters_optimization(self) -> None:
         if self.storage is None:
@@ -489,68 +458,6 @@ class ClusterExperimentManager(ExperimentManager):
             super().hyperparameters_optimization()
         finally:
             exp_manager.optuna = optuna
-
-    def objective(self, trial: optuna.Trial) -> float:
-        skip_unqueued(trial)  # a sweep of enqueued candidates trains nothing else
-        if not self._is_cluster_env:
-            return super().objective(trial)
-        kwargs = self._hyperparams.copy()
-        additional_args = {
-            "using_her_replay_buffer": kwargs.get("replay_buffer_class") == HerReplayBuffer,
-            "her_kwargs": kwargs.get("replay_buffer_kwargs", {}),
-        }
-        sampled_hyperparams = HYPERPARAMS_SAMPLER[self.algo](trial, self.n_actions, self.n_envs, additional_args)
-        if isinstance(kwargs.get("policy_kwargs"), dict) and "policy_kwargs" in sampled_hyperparams:
-            # The sampled network sizes replace the YAML's, its other policy keywords stay
-            sampled_hyperparams["policy_kwargs"] = {**kwargs["policy_kwargs"], **sampled_hyperparams["policy_kwargs"]}
-        kwargs.update(sampled_hyperparams)
-        trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
-
-        env = self.create_envs(self.n_envs, no_log=True)
-        model = ALGOS[self.algo](
-            env=env,
-            tensorboard_log=None,
-            seed=self.seed,  # --seed: every trial trains on the same draws as the env (rl-zoo3 leaves trials unseeded)
-            verbose=self.verbose if self.verbose >= 2 else 0,
-            device=self.device,
-            **kwargs,
-        )
-        path = (
-            None if self.optimization_log_path is None else os.path.join(self.optimization_log_path, f"trial_{trial.number}")
-        )
-        callbacks = get_callback_list({"callback": self.specified_callbacks})
-        eval_callback = ClusterTrialEvalCallback(
-            trial,
-            eval_freq=max(int(self.n_timesteps / self.n_evaluations) // self.n_envs, 1),
-            n_eval_episodes=self.n_eval_episodes,
-            seed=EVAL_SEED,
-            env_kwargs=self._eval_overrides(),
-            deterministic=self.deterministic_eval,
-            best_model_save_path=path,
-            log_path=path,
-            verbose=0,
-        )
-        callbacks.append(eval_callback)
-        try:
-            model.learn(self.n_timesteps, callback=callbacks)
-        except (AssertionError, ValueError) as error:
-            # Sampled hyperparameters that diverge (NaN) prune the trial, as in rl-zoo3
-            print(error, "\n============\nSampled hyperparams:")
-            pprint(sampled_hyperparams)
-            raise optuna.exceptions.TrialPruned() from error
-        finally:
-            assert model.env is not None
-            model.env.close()
-        result = eval_callback.last_evaluation
-        if result is not None:
-            steps = result.mean_steps_to_connect
-            trial.set_user_attr("success_rate", result.success_rate)
-            trial.set_user_attr("mean_steps_to_connect", None if np.isnan(steps) else steps)
-            trial.set_user_attr("exceed_rate", result.exceed_rate)
-            trial.set_user_attr("mean_team_return", result.mean_team_return)
-        if eval_callback.is_pruned:
-            raise optuna.exceptions.TrialPruned()
-        return eval_callback.last_score
 
 
 # ---------------------------------------------------------------------------------------------- command line

@@ -27,7 +27,6 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, PettingZooJointEnv, make_cluster_vec_env
 from sb3_demaddpg.cluster.callbacks import ClusterEvalCallback, success_score
-from sb3_demaddpg.experiments.tuning.studies import QUEUE_ONLY_ATTR
 from sb3_demaddpg.pettingzoo.evaluation import VecTeamReturns, evaluate_teams
 from sb3_demaddpg.pettingzoo.teams import TEAMS_FILE
 from sb3_demaddpg.zoo import (
@@ -311,16 +310,6 @@ def test_sampler_and_converter(algo: str) -> None:
         study.tell(trial, 0.0)
 
 
-def test_the_objective_of_a_queue_only_study_prunes_a_trial_the_sampler_drew(tmp_path: Path) -> None:
-    manager = _manager(tmp_path, "maddpg", CONFIGS / "maddpg.yml")
-    study = optuna.create_study(direction="maximize")
-    study.set_user_attr(QUEUE_ONLY_ATTR, True)
-    trial = study.ask()  # the queue is empty: a drawn trial
-    with pytest.raises(optuna.TrialPruned, match="runs only its enqueued trials"):
-        manager.objective(trial)
-    assert trial.params == {} and not (tmp_path / "logs").exists()  # nothing sampled, nothing trained
-
-
 def test_cluster_eval_callback_direct_use(tmp_path: Path) -> None:
     model = MADDPG("MlpPolicy", make_cluster_vec_env(4, seed=0, **EASY), learning_starts=100, batch_size=32, seed=0)
     callback = ClusterEvalCallback(eval_freq=25, n_eval_episodes=6, log_path=str(tmp_path), verbose=0)
@@ -465,9 +454,8 @@ def test_two_workers_tune_one_journal_study(tmp_path: Path) -> None:
         study_name="S", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(storage)))
     )
     trials = study.get_trials(states=[optuna.trial.TrialState.COMPLETE])
-    assert len(trials) == 4
-    assert len({trial.user_attrs["worker"] for trial in trials}) == 2  # trials from both workers
-    assert all(-1.0 <= trial.value <= 1.0 and "success_rate" in trial.user_attrs for trial in trials)
+    assert len(trials) == 4 and all(np.isfinite(trial.value) for trial in trials)  # rl-zoo3's objective: mean reward
+    assert study.user_attrs["metric"] == "mean_reward"  # the two workers' 2 trials each, in one study
 
     # --trial-id loads a trial's hyperparameters through the converter (rl-zoo3 skips trial 0)
     manager = _manager(tmp_path, "demaddpg", CONFIGS / "demaddpg.yml", storage=str(storage), study_name="S", trial_id=1,
@@ -476,25 +464,3 @@ def test_two_workers_tune_one_journal_study(tmp_path: Path) -> None:
     params = study.trials[1].params
     assert model.tau == params["tau"] and model.batch_size == 2 ** params["batch_size_pow"]
     assert model.local_weight == params["local_weight"]
-
-
-def test_tune_benchmark_runs_the_same_candidates_for_both_algorithms(tmp_path: Path) -> None:
-    from sb3_demaddpg.experiments.tuning import zoo_sweep as tune
-
-    second = list(tune.CANDIDATES)[1]
-    changes = ", ".join(f"{k}={v}" for k, v in tune.CANDIDATES[second].items())
-    argv = ["--budget", "128", "--eval-interval", "64", "--eval-episodes", "4", "--candidates", "defaults", second]
-    argv += ["--out", str(tmp_path), "--zoo-args", "-params n_envs:4 learning_starts:16 --env-kwargs n_uavs:3 max_steps:10"]
-    text = tune.main(argv)
-    assert text.count("| defaults | (the base) |") == 2 and text.count(f"| {second} | {changes} |") == 2
-    for algo in ("demaddpg", "maddpg"):
-        study = optuna.load_study(study_name=f"{algo}-sweep", storage=tune.storage_of(tmp_path, algo))
-        trials = {t.user_attrs["candidate"]: t.params for t in study.get_trials(states=[optuna.trial.TrialState.COMPLETE])}
-        assert set(trials) == {"defaults", second}
-        assert trials["defaults"]["critic_learning_rate"] == 1e-3
-        assert all(trials[second][k] == v for k, v in tune.CANDIDATES[second].items())
-    # Rerun: nothing left to do, no trial added
-    tune.main(argv)
-    assert len(optuna.load_study(study_name="maddpg-sweep", storage=tune.storage_of(tmp_path, "maddpg")).trials) == 2
-    with pytest.raises(ValueError, match="candidate must be one of"):
-        tune.candidate_params("maddpg", "nope")

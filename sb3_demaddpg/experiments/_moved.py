@@ -29,7 +29,7 @@ MOVED: dict[str, str] = {
     "ray_grid": "dispatch.ray_tasks",
     "studies": "tuning.studies",
     "sweeps": "tuning.candidates",
-    "tune": "tuning.zoo_sweep",
+    "tune": "suites.sweep.suite",
     "stats": "reporting.stats",
     "figures": "reporting.figures",
     "optimality": "reporting.optimality",

@@ -275,18 +275,3 @@ def _command(command: list[str]) -> int:
     import subprocess
 
     return subprocess.run(command, check=False).returncode
-
-
-def run_commands_on_ray(commands: Sequence[list[str]], address: str, cpus_per_command: float = 1.0) -> list[int]:
-    """
-    Each command line as a Ray task (the tuning's workers, :mod:`~sb3_demaddpg.experiments.tuning.zoo_sweep`); their exit
-    statuses. What a command writes stays on its node: its results must go to a shared place (a study database).
-
-    :param commands: the command lines
-    :param address: ``"local"``, ``"auto"`` or ``"ray://host:port"``
-    :param cpus_per_command: CPUs each task asks for
-    """
-    connect(address)  # before Ray's first import
-    ray = _ray()
-    remote = ray.remote(_command).options(num_cpus=cpus_per_command, max_retries=0)
-    return [int(code) for code in ray.get([remote.remote(list(command)) for command in commands])]

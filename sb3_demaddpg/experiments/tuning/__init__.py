@@ -1,4 +1,4 @@
 """
 Tuning: named candidates recorded as Optuna trials (:mod:`.candidates`), the study storages a sweep shares
-(:mod:`.studies`), and the sweep through the zoo's own Optuna tuning (:mod:`.zoo_sweep`).
+(:mod:`.studies`, also the zoo's ``-optimize`` on ``--storage``).
 """

@@ -20,12 +20,6 @@ MySQL) for many, with heartbeats.
   working locks; across machines use PostgreSQL.
 
 :func:`open_study` refuses a study that exists with another direction or metric.
-
-A study whose user attribute :data:`QUEUE_ONLY_ATTR` is true runs only its enqueued trials (each named by the user
-attribute :data:`CANDIDATE_ATTR`); :func:`skip_unqueued`, called first in the objective, prunes any other trial
-before it trains. Optuna's ``MaxTrialsCallback`` counts the study's trials after a trial ends, so a worker that
-counts a waiting trial which another worker takes a moment later asks for one more trial and is given a new one from
-the sampler.
 """
 
 from __future__ import annotations
@@ -48,15 +42,11 @@ GRACE_S = 180
 MAX_RETRY = 3
 """Times a dead trial's parameters are enqueued again."""
 SQLITE_TIMEOUT_S = 60.0
-#: The forms of a storage, for the messages that refuse another
-STORAGE_FORMS = "a journal file path ending in .log, or a database URL: sqlite:///<file>.db, postgresql://<user>@<host>/<db>"
 """Seconds an SQLite connection waits for the database's lock."""
+STORAGE_FORMS = "a journal file path ending in .log, or a database URL: sqlite:///<file>.db, postgresql://<user>@<host>/<db>"
+"""The forms of a storage, for the messages that refuse another."""
 METRIC_ATTR = "metric"
 """The study's user attribute that names what its values measure."""
-QUEUE_ONLY_ATTR = "queue_only"
-"""The study's user attribute that, true, limits it to its enqueued trials (:func:`skip_unqueued`)."""
-CANDIDATE_ATTR = "candidate"
-"""The user attribute that names an enqueued trial's candidate."""
 
 
 class SQLiteStorage(optuna.storages.RDBStorage):
@@ -167,16 +157,3 @@ def open_study(
     study = optuna.create_study(study_name=study_name, storage=storage, direction=direction, **kwargs)
     study.set_user_attr(METRIC_ATTR, metric)
     return study
-
-
-def skip_unqueued(trial: optuna.Trial) -> None:
-    """
-    In a study that runs only its queue (:data:`QUEUE_ONLY_ATTR`), prune ``trial`` where it was not enqueued (it has
-    no :data:`CANDIDATE_ATTR`): the queue is empty. Call it first in the objective; a ``MaxTrialsCallback`` that counts
-    pruned trials (rl-zoo3's ``--max-total-trials``) then ends the worker's optimization. Other studies' trials pass.
-
-    :param trial: the trial the objective was given
-    :raises optuna.TrialPruned: for a trial the study does not run
-    """
-    if trial.study.user_attrs.get(QUEUE_ONLY_ATTR) and CANDIDATE_ATTR not in trial.user_attrs:
-        raise optuna.TrialPruned(f"study {trial.study.study_name!r} runs only its enqueued trials and none is left")

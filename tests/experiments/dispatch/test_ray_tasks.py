@@ -135,22 +135,26 @@ def test_a_run_folder_travels_as_its_files(tmp_path):
     assert read_folder(copy) == {"model.zip": b"newer"}
 
 
-def test_the_tuning_workers_as_ray_tasks_share_one_sqlite_study(ray_local, tmp_path):
+def test_a_suites_tuning_on_ray_records_every_candidate_once(ray_local, tmp_path):
+    import dataclasses
+
     import optuna
 
-    from sb3_demaddpg.experiments.tuning import zoo_sweep as tune
+    from sb3_demaddpg.experiments.suites.suite import SuiteTask
+    from sb3_demaddpg.experiments.suites.sweep.suite import SUITE
 
-    url = f"sqlite:///{tmp_path / 'sweep.db'}"
-    second = list(tune.CANDIDATES)[1]
-    argv = ["--algos", "maddpg", "--budget", "128", "--eval-interval", "64", "--eval-episodes", "4", "--workers", "2"]
-    argv += ["--candidates", "defaults", second, "--out", str(tmp_path), "--storage", url, "--ray", "local"]
-    argv += ["--zoo-args", "-params n_envs:4 learning_starts:16 --env-kwargs n_uavs:3 max_steps:10"]
-    tune.main(argv)
-    study = optuna.load_study(study_name="maddpg-sweep", storage=url)
+    small = {algo: {name: {**c, **FAST} for name, c in list(SUITE.candidates[algo].items())[:2]} for algo in SUITE.learners}
+    suite = dataclasses.replace(
+        SUITE, learners=("maddpg",), candidates={"maddpg": small["maddpg"]}, budget=128, eval_interval=64, eval_episodes=3,
+        tasks={"v0": SuiteTask(env_kwargs={"n_uavs": 3, "max_steps": 10})},
+    )  # fmt: skip
+    best = suite.tune(tmp_path, workers=2, verbose=0, ray="local")
+    study = optuna.load_study(study_name="maddpg-sweep", storage=suite.storage(tmp_path, "maddpg", "v0"))
     complete = study.get_trials(states=[optuna.trial.TrialState.COMPLETE])
-    assert sorted(t.user_attrs["candidate"] for t in complete) == sorted(["defaults", second]) and len(study.trials) == 2
-    with pytest.raises(SystemExit):  # a cluster's nodes cannot write this machine's journal files
-        tune.main([*argv[: argv.index("--storage")], "--ray", "auto"])
+    assert sorted(t.user_attrs["candidate"] for t in complete) == sorted(small["maddpg"]) and len(study.trials) == 2
+    assert best["v0"]["maddpg"] in small["maddpg"]
+    suite.tune(tmp_path, workers=2, verbose=0, ray="local")  # finished: nothing run or recorded again
+    assert len(optuna.load_study(study_name="maddpg-sweep", storage=suite.storage(tmp_path, "maddpg", "v0")).trials) == 2
 
 
 def test_without_ray_the_pool_works_and_ray_asks_for_the_extra(tmp_path, monkeypatch):

@@ -27,7 +27,11 @@ ROOT = Path(__file__).resolve().parents[3]
 CLASSES = {"demaddpg": DEMADDPG, "maddpg": MADDPG}
 
 
-@pytest.mark.parametrize("name", sorted(SUITES))
+COMMITTED = ("mpe2", "paper", "tasks")
+"""The suites whose runs are committed under ``results/``."""
+
+
+@pytest.mark.parametrize("name", COMMITTED)
 @pytest.mark.parametrize("stage", ["tune", "grid"])
 def test_every_committed_run_counts_as_finished(name: str, stage: str, capsys: pytest.CaptureFixture[str]) -> None:
     suite = suite_of(name)
@@ -40,6 +44,26 @@ def test_every_committed_run_counts_as_finished(name: str, stage: str, capsys: p
     lines = capsys.readouterr().out.splitlines()
     assert re.fullmatch(r"(\d+) runs in this stage, 0 to make; \d+ training runs in the experiment", lines[-1])
     assert len(lines) - 1 == int(lines[-1].split()[0]) > 0 and all(line.endswith(" finished") for line in lines[:-1])
+
+
+def test_the_sweep_is_a_new_experiment_of_its_own(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    suite = suite_of("sweep")
+    assert set(SUITES) - set(COMMITTED) == {"sweep"} and not (ROOT / suite.out).exists()
+    suite.main(["tune", "--dry-run", "--out", str(tmp_path)])
+    assert capsys.readouterr().out.splitlines()[-1] == "12 runs in this stage, 12 to make; 12 training runs in the experiment"
+    for algo in suite.learners:  # the candidates are the zoo sampler's parameters through its converters
+        assert suite.candidates[algo]["buf1M,tf2,g0.95"] == {
+            **suite.candidates[algo]["defaults"], "buffer_size": 1_000_000, "train_freq": 2, "gamma": 0.95
+        }  # fmt: skip
+    small = {algo: dict(list(suite.candidates[algo].items())[:2]) for algo in suite.learners}
+    tiny = dataclasses.replace(
+        suite, candidates={a: {n: {**c, "learning_starts": 16} for n, c in small[a].items()} for a in suite.learners},
+        budget=64, eval_interval=32, eval_episodes=2, tasks={"v0": SuiteTask(env_kwargs={"n_uavs": 3, "max_steps": 10})},
+    )  # fmt: skip
+    tiny.tune(tmp_path, workers=1, verbose=0)
+    text = tiny.report(tmp_path, None, None) if tiny.report else ""
+    assert text.count("| defaults | (the base) |") == 2 and (tmp_path / "tables.md").read_text() == text + "\n"
+    assert tiny.best_candidates(tmp_path)["v0"].keys() == {"demaddpg", "maddpg"}
 
 
 def _effective(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
@@ -87,11 +111,11 @@ def test_the_paper_zoo_files_hold_table_2(algo: str) -> None:
 
 def test_the_command_line_names_the_suites_and_refuses_what_a_suite_lacks() -> None:
     done = subprocess.run([sys.executable, "-m", "sb3_demaddpg.experiments.suites", "--help"], capture_output=True, text=True)
-    assert done.returncode == 0 and "suites: paper, tasks, mpe2" in done.stdout
+    assert done.returncode == 0 and "suites: paper, tasks, mpe2, sweep" in done.stdout
     done = subprocess.run(
         [sys.executable, "-m", "sb3_demaddpg.experiments.suites", "nope", "grid"], capture_output=True, text=True
     )
-    assert done.returncode == 1 and "the suite must be one of ['mpe2', 'paper', 'tasks'], got 'nope'" in done.stderr
+    assert done.returncode == 1 and "the suite must be one of ['mpe2', 'paper', 'sweep', 'tasks'], got 'nope'" in done.stderr
     options = {name: suite_of(name).parser().format_help() for name in SUITES}
     assert "--hold-budget" in options["tasks"] and "--hold-budget" not in options["mpe2"]
     assert all("tune,grid,probe,finished,report" in text for text in options.values())

@@ -14,24 +14,25 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from sb3_demaddpg.experiments.tuning import zoo_sweep as tune
-from sb3_demaddpg.experiments.tuning.studies import METRIC_ATTR, QUEUE_ONLY_ATTR, open_study, optuna_storage, skip_unqueued
+from sb3_demaddpg.experiments.tuning.studies import METRIC_ATTR, open_study, optuna_storage
 
-# A worker like the zoo's: it opens the study through open_study and optimizes until MaxTrialsCallback says stop
+# A worker like the zoo's: it opens the study through open_study and optimizes until MaxTrialsCallback says stop. Its
+# objective runs only the enqueued trials (a trial drawn by the sampler, once the queue is empty, is pruned)
 WORKER = textwrap.dedent(
     """
     import os, sys, time
     import optuna
     from optuna.study import MaxTrialsCallback
     from optuna.trial import TrialState
-    from sb3_demaddpg.experiments.tuning.studies import open_study, optuna_storage, skip_unqueued
+    from sb3_demaddpg.experiments.tuning.studies import open_study, optuna_storage
 
     url, total, sleep = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = open_study(optuna_storage(url, heartbeat_interval=1, grace_period=2), "sweep", "score")
 
     def objective(trial):
-        skip_unqueued(trial)
+        if "candidate" not in trial.user_attrs:
+            raise optuna.TrialPruned("the queue is empty")
         trial.set_user_attr("worker", os.getpid())
         time.sleep(sleep)
         return trial.suggest_float("x", 0.0, 100.0)  # the enqueued value
@@ -48,7 +49,6 @@ def start_worker(url: str, total: int, sleep: float) -> subprocess.Popen:
 
 def enqueue(url: str, n: int) -> optuna.Study:
     study = open_study(url, "sweep", "score")
-    study.set_user_attr(QUEUE_ONLY_ATTR, True)
     for x in range(n):
         study.enqueue_trial({"x": float(x)}, user_attrs={"candidate": f"c{x}"})
     return study
@@ -109,15 +109,6 @@ def test_workers_on_one_sqlite_study_run_every_queued_trial_once_and_train_nothi
     assert len({t.user_attrs["worker"] for t in study.get_trials(states=[TrialState.COMPLETE])}) >= 2
 
 
-def test_skip_unqueued_prunes_only_a_drawn_trial_of_a_queue_only_study(tmp_path: Path) -> None:
-    study = enqueue(f"sqlite:///{tmp_path / 'sweep.db'}", 1)
-    skip_unqueued(study.ask())  # the enqueued one passes
-    with pytest.raises(optuna.TrialPruned, match="runs only its enqueued trials"):
-        skip_unqueued(study.ask())  # drawn by the sampler
-    free = optuna.create_study()
-    skip_unqueued(free.ask())  # a study without the attribute runs whatever it draws
-
-
 def test_a_dead_workers_trial_is_retried_by_a_live_one_once_its_heartbeats_stop(tmp_path: Path) -> None:
     path = tmp_path / "sweep.db"
     url = f"sqlite:///{path}"
@@ -144,24 +135,6 @@ def test_a_dead_workers_trial_is_retried_by_a_live_one_once_its_heartbeats_stop(
     complete = study.get_trials(states=[TrialState.COMPLETE])
     retried = [t for t in complete if t.system_attrs.get("failed_trial") == failed.number]
     assert len(retried) == 1 and retried[0].user_attrs["candidate"] == running.user_attrs["candidate"]
-
-
-def test_the_zoo_sweep_on_sqlite_with_two_workers(tmp_path: Path) -> None:
-    url = f"sqlite:///{tmp_path / 'sweep.db'}"
-    second = list(tune.CANDIDATES)[1]
-    argv = ["--algos", "maddpg", "--budget", "128", "--eval-interval", "64", "--eval-episodes", "4", "--workers", "2"]
-    argv += ["--candidates", "defaults", second, "--out", str(tmp_path), "--storage", url]
-    argv += ["--zoo-args", "-params n_envs:4 learning_starts:16 --env-kwargs n_uavs:3 max_steps:10"]
-    tune.main(argv)
-    study = optuna.load_study(study_name="maddpg-sweep", storage=url)
-    assert candidates_of(study, TrialState.COMPLETE) == sorted(["defaults", second]) and len(study.trials) == 2
-    assert len({t.user_attrs["worker"] for t in study.trials}) == 2  # two zoo processes on one study
-    assert study.user_attrs[METRIC_ATTR] == tune.METRIC
-    # preparing again (another host's start, or a restart) enqueues nothing
-    assert tune.prepare_study(tmp_path, "maddpg", ["defaults", second], url) == 2 and len(study.trials) == 2
-    open_study(url, "demaddpg-sweep", "mean_reward")
-    with pytest.raises(ValueError, match="study 'demaddpg-sweep' exists with direction 'maximize' and metric 'mean_reward'"):
-        tune.prepare_study(tmp_path, "demaddpg", ["defaults"], url)
 
 
 @pytest.mark.parametrize("storage", ["notadb://x/y", "study.txt", ""])
