@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import os
+import re
 import sys
+
+from sphinx.application import Sphinx
+from sphinx.util import logging
 
 DOCS = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(DOCS)
@@ -36,9 +40,59 @@ myst_enable_extensions = ["colon_fence"]
 autodoc_mock_imports = ["clarabel", "cvxpy", "mpe2", "networkx", "optuna", "pygame", "ray", "rl_zoo3", "seaborn", "sqlalchemy"]
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
-autodoc_default_options = {"members": True, "show-inheritance": True}
+autodoc_default_options = {"show-inheritance": True}
 autoclass_content = "class"
 
 html_theme = "sphinx_rtd_theme"
 html_title = f"sb3-demaddpg {version}"
 html_static_path: list[str] = []
+
+
+# Links to files outside docs/ (the tables and logs in results/, say). Sphinx knows only the pages under docs/, so a link
+# to a file elsewhere is made an explicit download (MyST's ``path:``): the build copies the file into the site, and a
+# file that does not exist is an error. A link to a folder is refused, as nothing could be downloaded.
+_FENCE = re.compile(r"^(```|~~~).*?^\1[ \t]*$", re.MULTILINE | re.DOTALL)
+_LINK = re.compile(r"(?<!!)(\[[^\]]*\])\((?!<|#|[A-Za-z][A-Za-z0-9+.-]*:)([^)\s#]+)(#[^)\s]*)?\)")
+_logger = logging.getLogger(__name__)
+
+
+def _outside_links(text: str, docname: str) -> str:
+    """``text`` with every link to a file outside docs/ made a download; missing files and folders warned about."""
+    folder = os.path.dirname(os.path.join(DOCS, docname))
+
+    def rewrite(match: re.Match[str]) -> str:
+        label, target = match[1], match[2]
+        path = os.path.normpath(os.path.join(folder, target))
+        if os.path.commonpath([path, DOCS]) == DOCS:
+            return match[0]  # a page or a file of the site: Sphinx resolves it
+        line = text.count("\n", 0, match.start()) + 1
+        if os.path.isdir(path):
+            _logger.warning("link to a folder outside docs/: %s (link a file in it)", target, location=(docname, line))
+        elif not os.path.isfile(path):
+            _logger.warning("link to a missing file outside docs/: %s", target, location=(docname, line))
+        return f"{label}(path:{target})"
+
+    parts = []
+    last = 0
+    for fence in _FENCE.finditer(text):
+        parts += [_LINK.sub(rewrite, text[last : fence.start()]), fence[0]]
+        last = fence.end()
+    return "".join(parts) + _LINK.sub(rewrite, text[last:])
+
+
+def _on_source_read(app: Sphinx, docname: str, source: list[str]) -> None:
+    if app.env.doc2path(docname).suffix == ".md":
+        source[0] = _outside_links(source[0], docname)
+
+
+# Docstrings are written for help() first: a |beta| there is an absolute value, not a reST substitution.
+_BARS = re.compile(r"(?<![\\|`])\|(\w+)\|(?![`_])")
+
+
+def _on_docstring(app: Sphinx, what: str, name: str, obj: object, options: object, lines: list[str]) -> None:
+    lines[:] = [_BARS.sub(r"\\|\1\\|", line) for line in lines]
+
+
+def setup(app: Sphinx) -> None:
+    app.connect("source-read", _on_source_read)
+    app.connect("autodoc-process-docstring", _on_docstring)
