@@ -9,20 +9,21 @@ LINT_PATHS := sb3_demaddpg envs tests benchmarks
 LOCK ?= requirements-lock.txt
 LOCK_PATH := $(abspath $(LOCK))
 # The extras a development venv installs; `make lock` resolves every extra of setup.cfg.
-DEV_EXTRAS := tests,zoo
+DEV_EXTRAS := tests,zoo,docs
 # The demos' extras: the planner that `make demo-task` compares with (no Ray, Optuna, rl-zoo3, moviepy or mypy)
 DEMO_EXTRAS := planner
 LOCKED := --constraint $(LOCK_PATH) --build-constraint $(LOCK_PATH)
 # torch first, as the local CPU build: a bare `torch` requirement would resolve a multi-GB CUDA build
 TORCH := torch==2.13.0
 
-.PHONY: help install install-demo test pytest demo demo-task demo-intro demo-task-intro lint format type check-codestyle commit-checks lock check-unlocked clean
+.PHONY: help install install-demo test pytest docs demo demo-task demo-intro demo-task-intro lint format type check-codestyle commit-checks lock check-unlocked clean
 
 help:
 	@echo "make test    create .venv if missing, install from the lock, run the test suite"
 	@echo "make demo    install only what the demo needs (1.4 GB, not the tests' 2.0 GB), then the main job"
 	@echo "make demo-task TASK=jam|hold   the same on a new task, with the jammer or the lost UAVs drawn"
 	@echo "             STEPS=<env steps> trains either demo that long (default: the demo's --timesteps, 200000)"
+	@echo "make docs    the Sphinx site into $(DOCS_OUT), warnings as errors (make test builds it too)"
 	@echo "make lint    ruff"
 	@echo "make type    mypy"
 	@echo "make lock    resolve setup.cfg's ranges anew (newest releases) and write $(LOCK)"
@@ -61,6 +62,11 @@ pytest: install
 	PIP_CONSTRAINT=$(LOCK_PATH) $(PYTHON) -m pytest -n 2 --durations=15 tests
 
 test: pytest
+
+# The Sphinx site (docs/conf.py), every warning an error; tests/test_docs_snippets.py runs the same build
+DOCS_OUT ?= build/docs/html
+docs: install
+	$(PYTHON) -m sphinx -b html -W --keep-going -d build/docs/doctrees docs $(DOCS_OUT)
 
 # Training env steps of the demos; empty: the demo's default (--timesteps 200000)
 STEPS ?=
