@@ -10,6 +10,8 @@ Usage: ``python benchmarks/buffer_memory.py``
 
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
 
 from sb3_demaddpg import make_cluster_vec_env
@@ -35,6 +37,7 @@ def transition_bytes(fields: dict[str, object], agents_leave: bool, rows: int = 
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None).parse_args()
     print("## Replay buffer memory (float32 arrays, one-hot actions of 6 moves)\n")
     print("| case | obs_dim | bytes per transition | 1,000,000 transitions (GB) | 200,000 transitions (GB) |")
     print("|---|---|---|---|---|")
