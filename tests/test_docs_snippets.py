@@ -306,6 +306,13 @@ def test_the_links_of_the_top_pages_resolve(page: Path):
     assert not broken, f"{page.name}: links to nothing: {broken}"
 
 
+def test_the_readme_stays_short():
+    # what a newcomer reads first; the rest is a page of docs/ (CONTRIBUTING.md says where each section went)
+    text = (ROOT / "README.md").read_text()
+    long_lines = [number for number, line in enumerate(text.splitlines(), start=1) if len(line) > 120]
+    assert len(text.splitlines()) <= 250 and len(text.encode()) <= 20 * 1024 and not long_lines, long_lines
+
+
 def glance_items() -> list[str]:
     """The README's results at a glance: each table row and each bullet, joined onto one line."""
     text = (ROOT / "README.md").read_text()
