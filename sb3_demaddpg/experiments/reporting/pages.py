@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 
@@ -24,3 +26,24 @@ def write_page(page: Path, generated: str, begin: str, end: str, title: str) -> 
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     page.parent.mkdir(parents=True, exist_ok=True)
     page.write_text(text)
+
+
+def report_main(
+    write: Callable[[Path, Path | None, Path | None], str], out: Path, description: str, argv: Sequence[str] | None = None
+) -> str:
+    """
+    A report's own command line (``--out``, ``--figure``, ``--page``): ``write`` the suite's report and print it.
+
+    :param write: the report (``write(out, figure, page)``)
+    :param out: the default ``--out``
+    :param description: the command's help text
+    :param argv: the arguments (default: ``sys.argv[1:]``)
+    """
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=out)
+    parser.add_argument("--figure", type=Path, default=None, help="the curves' PNG (default: <out>/curves.png)")
+    parser.add_argument("--page", type=Path, default=None, help="the results page to fill in between its markers")
+    args = parser.parse_args(argv)
+    generated = write(args.out, args.figure, args.page)
+    print(generated)
+    return generated

@@ -45,8 +45,9 @@ def main(argv: Sequence[str] | None = None) -> str:
     """
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help"):
-        print(f"{__doc__.strip()}\n\nsuites: {', '.join(SUITES)}")
-        return ""
+        usage = f"usage: python -m sb3_demaddpg.experiments.suites {{{','.join(SUITES)}}} <stage> [options]"
+        print(f"{usage}\n\n{__doc__.strip()}\n\nsuites: {', '.join(SUITES)}")
+        raise SystemExit(0 if args else 2)
     return suite_of(args[0]).main(args[1:])
 
 

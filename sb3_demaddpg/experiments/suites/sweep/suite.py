@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_demaddpg.experiments.suites.suite import Suite, SuiteTask
-from sb3_demaddpg.experiments.suites.tasks.suite import trial_score
+from sb3_demaddpg.experiments.suites.tasks.suite import success_trial
 from sb3_demaddpg.zoo import convert_demaddpg_params, convert_maddpg_params
 
 # The sweep's base: the sampler's parameters (sb3_demaddpg.zoo._sample_shared) at the shared defaults of
@@ -99,11 +99,6 @@ def candidate_hyperparams(algo: str, name: str) -> dict[str, Any]:
     return _CONVERTERS[algo](candidate_params(algo, name))
 
 
-def _score(run_dir: Path) -> tuple[float, dict[str, Any]]:
-    value, last = trial_score(run_dir)
-    return value, {key: last.get(key) for key in ("success_rate", "mean_steps_to_connect", "wall_time_s")}
-
-
 def _study(algo: str, task: str) -> tuple[str, str]:
     return f"{algo}.log", f"{algo}-sweep"
 
@@ -121,7 +116,7 @@ SUITE = Suite(
     eval_interval=EVAL_INTERVAL,
     eval_episodes=EVAL_EPISODES,
     max_training_runs=MAX_TRAINING_RUNS,
-    score=_score,
+    score=success_trial,
     study=_study,
 )
 """The sweep suite (a tuning stage, no grid)."""

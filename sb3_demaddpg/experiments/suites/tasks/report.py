@@ -24,7 +24,6 @@ and the tuning studies' table, to ``<out>/tables.md`` and between the page's mar
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -38,7 +37,7 @@ from optuna.trial import TrialState
 
 from sb3_demaddpg.experiments.reporting import figures
 from sb3_demaddpg.experiments.reporting.figures import Curve, Panel
-from sb3_demaddpg.experiments.reporting.pages import write_page
+from sb3_demaddpg.experiments.reporting.pages import report_main, write_page
 from sb3_demaddpg.experiments.reporting.stats import Interval, t_interval, welch_interval, wilson_interval
 from sb3_demaddpg.experiments.run.algorithms import get_algorithm
 from sb3_demaddpg.experiments.run.readers import find_runs, read_evaluations
@@ -632,14 +631,7 @@ def main(argv: Sequence[str] | None = None) -> str:
 
     :param argv: the arguments (default: ``sys.argv[1:]``)
     """
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("results/tasks_learning"))
-    parser.add_argument("--figure", type=Path, default=None, help="the curves' PNG (default: <out>/curves.png)")
-    parser.add_argument("--page", type=Path, default=None, help="the results page to fill in between its markers")
-    args = parser.parse_args(argv)
-    generated = write(args.out, args.figure, args.page)
-    print(generated)
-    return generated
+    return report_main(write, Path("results/tasks_learning"), __doc__ or "", argv)
 
 
 if __name__ == "__main__":

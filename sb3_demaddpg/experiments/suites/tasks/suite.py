@@ -122,7 +122,13 @@ def trial_score(run_dir: Path) -> tuple[float, dict[str, float]]:
     return score_of(last["success_rate"], last["mean_steps_to_connect"], int(spec["eval_episodes"]), max_steps), last
 
 
-def _score(run_dir: Path) -> tuple[float, dict[str, Any]]:
+def success_trial(run_dir: Path) -> tuple[float, dict[str, Any]]:
+    """
+    A finished tuning run as a trial: the zoo's score of its last evaluation, and that evaluation's success rate,
+    steps to connect and wall time as the trial's attributes.
+
+    :param run_dir: the run's folder
+    """
     value, last = trial_score(run_dir)
     return value, {key: last.get(key) for key in ("success_rate", "mean_steps_to_connect", "wall_time_s")}
 
@@ -160,7 +166,7 @@ def make_suite() -> Suite:
         eval_interval=EVAL_INTERVAL,
         eval_episodes=EVAL_EPISODES,
         max_training_runs=MAX_TRAINING_RUNS,
-        score=_score,
+        score=success_trial,
         study=_study,
         extra_training_runs=_extra_training_runs,
     )
