@@ -5,6 +5,7 @@ The bare install takes the lock's versions, so that a new release cannot turn th
 user's ``pip install .`` does.
 """
 
+import json
 import os
 import shutil
 import subprocess
@@ -57,6 +58,38 @@ def test_wheel_holds_every_subpackage(wheel: Path) -> None:
     assert not any(name.startswith("envs/") for name in names)  # the env package installs as uav_cluster
     assert "uav_cluster/py.typed" in names and "sb3_demaddpg/py.typed" in names
     assert "sb3_demaddpg/pettingzoo/teams.yml" in names  # the MPE2 team tables, which the PettingZoo ids read
+
+
+# Imports every module of the unpacked wheel in a fresh process, the wheel first on the path (so that no module
+# comes from the checkout's editable install), with the development venv's packages for the optional imports
+_IMPORT_ALL = """
+import importlib, json, sys
+root = sys.argv[1]
+names = json.loads(sys.argv[2])
+for name in names:
+    module = importlib.import_module(name)
+    assert module.__file__.startswith(root), (name, module.__file__)
+import sb3_demaddpg.pettingzoo.teams as teams
+assert str(teams.TEAMS_FILE).startswith(root) and teams.TEAMS_FILE.is_file()
+print(len(names))
+"""
+
+
+def test_every_module_of_the_wheel_imports_from_it(wheel: Path, tmp_path: Path) -> None:
+    zipfile.ZipFile(wheel).extractall(tmp_path / "site")
+    names = sorted(
+        name.removesuffix(".py").removesuffix("/__init__").replace("/", ".")
+        for name in zipfile.ZipFile(wheel).namelist()
+        if name.endswith(".py") and not name.endswith("__main__.py")
+    )
+    assert {"sb3_demaddpg.experiments.suites.suite", "sb3_demaddpg.pettingzoo.ids", "uav_cluster.sim"} <= set(names)
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}
+    done = subprocess.run(
+        [sys.executable, "-c", _IMPORT_ALL, str(tmp_path / "site"), json.dumps(names)],
+        capture_output=True, text=True, env=env, cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert int(done.stdout.split()[-1]) == len(names)
 
 
 def test_bare_install_imports_and_steps(wheel: Path, tmp_path: Path) -> None:
