@@ -365,6 +365,11 @@ def main() -> None:
     if not args.batched_only:
         for algo in (MADDPG, DEMADDPG):
             check_same_update(algo)
+    timing_table(args)
+
+
+def timing_table(args: argparse.Namespace) -> None:
+    """The table of ms per update: the batched update, and the loop over agents beside it unless ``--batched-only``."""
     variants: dict[str, Callable[[Algo, int], None]] = {"batched": batched_update}
     if not args.batched_only:
         variants["loop"] = loop_update

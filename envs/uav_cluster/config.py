@@ -268,6 +268,10 @@ class ClusterConfig:
             self._fail("jammer_offset", "a finite number >= 0 (metres)")
         for name in ("jammer_window", "loss_window"):
             object.__setattr__(self, name, self._window(name))
+        self._check_losses()
+
+    def _check_losses(self) -> None:
+        """The UAVs an episode draws and loses, and the window of the losses."""
         if not (_is_int(self.min_uavs) and (self.min_uavs == 0 or 2 <= self.min_uavs <= self.n_uavs)):
             self._fail("min_uavs", f"0 (every episode has n_uavs UAVs) or an int in [2, n_uavs] = [2, {self.n_uavs}]")
         fewest = self.min_uavs or self.n_uavs

@@ -411,15 +411,7 @@ def _best_trees(
         ]
 
     for _ in range(max_rounds):
-        owners: list[int] = []
-        new_trees: list[np.ndarray] = []
-        for c, (e, _, formation, tree, swaps) in enumerate(chains):
-            for neighbour in _neighbours(starts[e], formation, tree, swaps):
-                key = _tree_key(neighbour)
-                if key not in seen[e]:
-                    seen[e].add(key)
-                    owners.append(c)
-                    new_trees.append(neighbour)
+        owners, new_trees = _unseen_neighbours(starts, chains, seen)
         if not new_trees:
             break
         chain_of = np.array(owners)
@@ -437,6 +429,22 @@ def _best_trees(
                     best_time[e], best_formation[e], best_tree[e] = improved.times[k], improved.formations[k], new_trees[k]
         chains = next_chains
     return best_time, best_formation, best_tree
+
+
+def _unseen_neighbours(
+    starts: np.ndarray, chains: list[tuple[int, float, np.ndarray, np.ndarray, bool]], seen: list[set[bytes]]
+) -> tuple[list[int], list[np.ndarray]]:
+    """Every chain's neighbouring trees not tried yet in its episode (marked tried), and the chain of each."""
+    owners: list[int] = []
+    new_trees: list[np.ndarray] = []
+    for c, (e, _, formation, tree, swaps) in enumerate(chains):
+        for neighbour in _neighbours(starts[e], formation, tree, swaps):
+            key = _tree_key(neighbour)
+            if key not in seen[e]:
+                seen[e].add(key)
+                owners.append(c)
+                new_trees.append(neighbour)
+    return owners, new_trees
 
 
 def _neighbours(start: np.ndarray, formation: np.ndarray, tree: np.ndarray, swaps: bool) -> list[np.ndarray]:

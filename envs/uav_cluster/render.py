@@ -282,23 +282,7 @@ def plot_tracks(
     """
     t = _check_track(tracks, config)
     assert t is not None
-    if alive is not None:
-        alive = np.asarray(alive)
-        if alive.shape != t.shape[:2] or alive.dtype != bool:
-            raise ValueError(
-                f"alive must be a bool array of shape (T, n_uavs) = {t.shape[:2]}, got {alive.dtype} {alive.shape}"
-            )
-    if jammer is not None:
-        jammer = np.asarray(jammer, dtype=np.float64)
-        if jammer.shape != (t.shape[0], 3):
-            raise ValueError(f"jammer must have shape (T, 3) = ({t.shape[0]}, 3), got {jammer.shape}")
-    if links is not None:
-        links = np.asarray(links)
-        if links.shape != (config.n_uavs, config.n_uavs) or links.dtype != bool:
-            n = config.n_uavs
-            raise ValueError(
-                f"links must be a bool array of shape (n_uavs, n_uavs) = ({n}, {n}), got {links.dtype} {links.shape}"
-            )
+    alive, jammer, links = _checked_track_extras(t, config, alive, jammer, links)
     if ax is None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -326,6 +310,30 @@ def plot_tracks(
         target.parent.mkdir(parents=True, exist_ok=True)
         figure.savefig(target, format="png")
     return figure
+
+
+def _checked_track_extras(
+    t: np.ndarray, config: ClusterConfig, alive: np.ndarray | None, jammer: np.ndarray | None, links: np.ndarray | None
+) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """:func:`plot_tracks`' ``alive``, ``jammer`` and ``links`` as arrays; a ``ValueError`` naming one of another shape."""
+    if alive is not None:
+        alive = np.asarray(alive)
+        if alive.shape != t.shape[:2] or alive.dtype != bool:
+            raise ValueError(
+                f"alive must be a bool array of shape (T, n_uavs) = {t.shape[:2]}, got {alive.dtype} {alive.shape}"
+            )
+    if jammer is not None:
+        jammer = np.asarray(jammer, dtype=np.float64)
+        if jammer.shape != (t.shape[0], 3):
+            raise ValueError(f"jammer must have shape (T, 3) = ({t.shape[0]}, 3), got {jammer.shape}")
+    if links is not None:
+        links = np.asarray(links)
+        if links.shape != (config.n_uavs, config.n_uavs) or links.dtype != bool:
+            n = config.n_uavs
+            raise ValueError(
+                f"links must be a bool array of shape (n_uavs, n_uavs) = ({n}, {n}), got {links.dtype} {links.shape}"
+            )
+    return alive, jammer, links
 
 
 class Viewer:

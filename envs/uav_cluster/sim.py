@@ -31,6 +31,7 @@ from uav_cluster.scenario import (
     Scenario,
     StepView,
     TaskInputs,
+    TaskOutcome,
     build_scenario,
 )
 
@@ -135,6 +136,18 @@ class StepResult(NamedTuple):
     collided: np.ndarray  # (B, n) bool: closer than the separation to another alive UAV (never without separation)
     collision_failure: np.ndarray  # (B,) bool: a collision in the test env (boundary="fail")
     alive: np.ndarray  # (B, n) bool: alive during this step
+
+
+class _Links(NamedTuple):
+    """The communication graph of a step (:meth:`ClusterSim._link_graph`)."""
+
+    pair_links: np.ndarray | None  # (pairs, B) where the graph is kept per pair (large n)
+    adj: np.ndarray | None  # (n, n, B) otherwise
+    collided_bl: np.ndarray | None  # (n, B) UAVs closer than the separation (tasks with one)
+    collision_failure: np.ndarray  # (B,)
+    n_components: np.ndarray  # (B,)
+    connected: np.ndarray  # (B,)
+    target_met: np.ndarray  # (B,)
 
 
 class ClusterStep(NamedTuple):
@@ -460,13 +473,50 @@ class ClusterSim:
             raise RuntimeError(
                 f"clusters {np.flatnonzero(self._needs_reset).tolist()} have no running episode: call reset(indices=...) first"
             )
-        cfg = self.config
+        b = self.num_clusters
+        pos, velocities, exceeded, boundary_failure, view, alive = self._move(actions)
+        steps = self._steps + self._c_one
+        alive_bl = None if alive is None else alive.T  # (n, B)
+        links = self._link_graph(pos, steps, view, alive_bl)
+        collided = None if links.collided_bl is None else links.collided_bl.T
+        outcome, terminated, truncated, done, any_done = self._outcome(
+            pos, velocities, exceeded, boundary_failure, steps, alive, links, collided
+        )
+        metrics_mask, algebraic, biconnected = self._metrics(links, alive_bl, done, any_done, compute_metrics)
+        return StepResult(
+            observations=self.observations(),
+            local_rewards=outcome.local_rewards,
+            global_reward=outcome.global_reward,
+            terminated=terminated,
+            truncated=truncated,
+            success=outcome.success,
+            connected=links.connected,
+            n_components=links.n_components,
+            exceeded=exceeded.T,
+            boundary_failure=boundary_failure,
+            steps=steps.copy(),
+            metrics_computed=metrics_mask,
+            algebraic_connectivity=algebraic,
+            biconnected=biconnected,
+            target_met=links.target_met,
+            collided=np.zeros((b, self.n_uavs), dtype=bool) if collided is None else collided,
+            collision_failure=links.collision_failure,
+            alive=self._alive.copy(),
+        )
+
+    def _move(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, StepView | None, np.ndarray | None]:
+        """
+        The step's move: the velocities of the actions (a lost UAV's zero), the new positions (reflected off the walls,
+        or held at them where leaving fails), who tried to leave, which clusters failed at a wall, the disturbances'
+        view of the step and who is alive (losses apply at its start).
+        """
         h = self._h
         b = self.num_clusters
         velocities = self._decode_bl(actions)  # (3, n, B)
         self._last_moves = np.array(actions) if self._move_world_velocities is not None else None
-        disturbances = self.scenario.disturbances
-        view = self._step_view() if disturbances else None
+        view = self._step_view() if self.scenario.disturbances else None
         alive = self._update_alive(view)  # (B, n) or None: losses apply at the start of the step
         if alive is not None:
             velocities = velocities * alive.T[None]  # a lost UAV no longer moves
@@ -479,25 +529,26 @@ class ClusterSim:
         else:
             outside = np.abs(pos) > self._c_h
             exceeded = np.logical_or.reduce(outside, axis=0)  # (n, B), eq. (20): s'_i not in S
-            if cfg.boundary == "rebound":
+            if self.config.boundary == "rebound":
                 # Reflect off the walls: 2 h - p above, -2 h - p below; v_max * dt <= h keeps a reflected UAV inside.
                 np.subtract(np.copysign(self._c_two_h, pos), pos, out=pos, where=outside)
             else:
                 np.clip(pos, -h, h, out=pos)
                 boundary_failure = np.logical_or.reduce(exceeded, axis=0)
+        return pos, velocities, exceeded, boundary_failure, view, alive
 
-        # Communication graph (eq. 11) of the alive UAVs, the links the disturbances take down, the target.
-        steps = self._steps + self._c_one
-        alive_bl = None if alive is None else alive.T  # (n, B)
+    def _link_graph(self, pos: np.ndarray, steps: np.ndarray, view: StepView | None, alive_bl: np.ndarray | None) -> _Links:
+        """The communication graph (eq. 11) of the alive UAVs after the move, the links the disturbances take down,
+        the collisions and the target."""
         pair_links: np.ndarray | None = None  # (pairs, B) where the graph is kept per pair (large n)
         adj: np.ndarray | None = None  # (n, n, B) otherwise
         collided_bl: np.ndarray | None = None
-        collision_failure = np.zeros(b, dtype=bool)
+        collision_failure = np.zeros(self.num_clusters, dtype=bool)
         if self._pair_graph:
             pair_links = graph.pair_squared_distances_bl(pos) <= self._range * self._range
             rows, cols = graph.pairs(self.n_uavs)
-            for disturbance in disturbances:
-                assert view is not None  # made above whenever there are disturbances
+            for disturbance in self.scenario.disturbances:
+                assert view is not None  # made whenever there are disturbances
                 up = disturbance.links_up(view)
                 if up is not None:
                     pair_links &= up[:, rows, cols].T
@@ -512,30 +563,33 @@ class ClusterSim:
                 collided_bl, collision_failure = self._collisions(self._squared, alive_bl)
             n_components = graph.n_components_bl(adj, alive_bl)
         connected = n_components == self._c_one
-        biconnected_target = cfg.connectivity == "biconnected"
-        if biconnected_target:
+        if self.config.connectivity == "biconnected":
             assert adj is not None  # the pair graph is for the connected target only
             target_met = graph.biconnected_bl(adj, alive_bl)
         else:
             target_met = connected
+        return _Links(pair_links, adj, collided_bl, collision_failure, n_components, connected, target_met)
 
-        # The task's rewards, termination and success; the horizon truncates the rest.
+    def _outcome(
+        self, pos: np.ndarray, velocities: np.ndarray, exceeded: np.ndarray, boundary_failure: np.ndarray,
+        steps: np.ndarray, alive: np.ndarray | None, links: _Links, collided: np.ndarray | None,
+    ) -> tuple[TaskOutcome, np.ndarray, np.ndarray, np.ndarray, bool]:  # fmt: skip
+        """The task's rewards, termination and success; the horizon truncates the rest. Keeps the step's state."""
         squares = pos * pos
         dist = squares[0] + squares[1]
         dist += squares[2]
         np.sqrt(dist, out=dist)  # (n, B)
-        collided = None if collided_bl is None else collided_bl.T
         outcome = self.scenario.task.outcome(
             TaskInputs(
                 dist.T,
                 (dist - self._dist).T,
                 exceeded.T,
-                target_met,
+                links.target_met,
                 boundary_failure,
                 steps,
                 alive,
                 collided,
-                collision_failure,
+                links.collision_failure,
             )
         )
         self._pos = pos
@@ -548,43 +602,29 @@ class ClusterSim:
         any_done = _any(done)
         self._needs_reset = done
         self._any_needs_reset = any_done
+        return outcome, terminated, truncated, done, any_done
 
+    def _metrics(
+        self, links: _Links, alive_bl: np.ndarray | None, done: np.ndarray, any_done: bool, compute_metrics: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The costly metrics (algebraic connectivity, biconnectivity) where asked for or where an episode ended."""
+        b = self.num_clusters
         metrics_mask = np.ones(b, dtype=bool) if compute_metrics else done
         algebraic = self._no_metric.copy()
         biconnected = np.zeros(b, dtype=bool)
         if compute_metrics or any_done:
-            if adj is not None:
-                sub = adj[:, :, metrics_mask]
+            if links.adj is not None:
+                sub = links.adj[:, :, metrics_mask]
             else:
-                assert pair_links is not None
-                sub = graph.pairs_to_adjacency(pair_links[:, metrics_mask], self.n_uavs)
+                assert links.pair_links is not None
+                sub = graph.pairs_to_adjacency(links.pair_links[:, metrics_mask], self.n_uavs)
             sub_alive = None if alive_bl is None else alive_bl[:, metrics_mask]
             algebraic[metrics_mask] = graph.algebraic_connectivity_bl(sub, sub_alive)
-            if biconnected_target:
-                biconnected[metrics_mask] = target_met[metrics_mask]
+            if self.config.connectivity == "biconnected":
+                biconnected[metrics_mask] = links.target_met[metrics_mask]
             else:
                 biconnected[metrics_mask] = graph.biconnected_bl(sub, sub_alive)
-
-        return StepResult(
-            observations=self.observations(),
-            local_rewards=outcome.local_rewards,
-            global_reward=outcome.global_reward,
-            terminated=terminated,
-            truncated=truncated,
-            success=outcome.success,
-            connected=connected,
-            n_components=n_components,
-            exceeded=exceeded.T,
-            boundary_failure=boundary_failure,
-            steps=steps.copy(),
-            metrics_computed=metrics_mask,
-            algebraic_connectivity=algebraic,
-            biconnected=biconnected,
-            target_met=target_met,
-            collided=np.zeros((b, self.n_uavs), dtype=bool) if collided is None else collided,
-            collision_failure=collision_failure,
-            alive=self._alive.copy(),
-        )
+        return metrics_mask, algebraic, biconnected
 
     def _adjacency(self, pos: np.ndarray, steps: np.ndarray, view: StepView | None, alive_bl: np.ndarray | None) -> np.ndarray:
         """

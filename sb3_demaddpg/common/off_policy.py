@@ -70,6 +70,32 @@ class MultiAgentKwargs(TypedDict):
     device: NotRequired[th.device | str]
 
 
+def _check_arguments(
+    tau: float, gamma: float, exploration_noise: float, gumbel_temperature: float, logit_reg: float,
+    max_grad_norm: float | None, batch_size: int, buffer_size: int, learning_starts: int, discrete_gradient: str,
+    agents_leave: bool | None, replay_buffer_class: type[MultiAgentReplayBuffer] | None,
+) -> None:  # fmt: skip
+    """A ``ValueError`` naming the first of the shared hyperparameters out of its range."""
+    check_range("tau", tau, 0.0, 1.0, low_open=True)
+    check_range("gamma", gamma, 0.0, 1.0)
+    check_range("exploration_noise", exploration_noise, 0.0, float("inf"))
+    check_range("gumbel_temperature", gumbel_temperature, 0.0, float("inf"), low_open=True)
+    check_range("logit_reg", logit_reg, 0.0, float("inf"))
+    if max_grad_norm is not None:
+        check_range("max_grad_norm", max_grad_norm, 0.0, float("inf"), low_open=True)
+    for name, value in (("batch_size", batch_size), ("buffer_size", buffer_size)):
+        if not isinstance(value, int | np.integer) or value < 1:
+            raise ValueError(f"{name} must be a positive int, got {value!r}")
+    if not isinstance(learning_starts, int | np.integer) or learning_starts < 0:
+        raise ValueError(f"learning_starts must be an int >= 0, got {learning_starts!r}")
+    if discrete_gradient not in ("gumbel", "expected"):
+        raise ValueError(f"discrete_gradient must be 'gumbel' or 'expected', got {discrete_gradient!r}")
+    if agents_leave is not None and not isinstance(agents_leave, bool):
+        raise ValueError(f"agents_leave must be None (as the env declares) or a bool, got {agents_leave!r}")
+    if replay_buffer_class is not None and not issubclass(replay_buffer_class, MultiAgentReplayBuffer):
+        raise ValueError(f"replay_buffer_class must be a MultiAgentReplayBuffer subclass, got {replay_buffer_class}")
+
+
 class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     """
     The base of the multi-agent deterministic actor-critics (MADDPG, DE-MADDPG) on joint-view envs.
@@ -181,24 +207,10 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         seed: int | None = None,
         device: th.device | str = "auto",
     ):
-        check_range("tau", tau, 0.0, 1.0, low_open=True)
-        check_range("gamma", gamma, 0.0, 1.0)
-        check_range("exploration_noise", exploration_noise, 0.0, float("inf"))
-        check_range("gumbel_temperature", gumbel_temperature, 0.0, float("inf"), low_open=True)
-        check_range("logit_reg", logit_reg, 0.0, float("inf"))
-        if max_grad_norm is not None:
-            check_range("max_grad_norm", max_grad_norm, 0.0, float("inf"), low_open=True)
-        for name, value in (("batch_size", batch_size), ("buffer_size", buffer_size)):
-            if not isinstance(value, int | np.integer) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-        if not isinstance(learning_starts, int | np.integer) or learning_starts < 0:
-            raise ValueError(f"learning_starts must be an int >= 0, got {learning_starts!r}")
-        if discrete_gradient not in ("gumbel", "expected"):
-            raise ValueError(f"discrete_gradient must be 'gumbel' or 'expected', got {discrete_gradient!r}")
-        if agents_leave is not None and not isinstance(agents_leave, bool):
-            raise ValueError(f"agents_leave must be None (as the env declares) or a bool, got {agents_leave!r}")
-        if replay_buffer_class is not None and not issubclass(replay_buffer_class, MultiAgentReplayBuffer):
-            raise ValueError(f"replay_buffer_class must be a MultiAgentReplayBuffer subclass, got {replay_buffer_class}")
+        _check_arguments(
+            tau, gamma, exploration_noise, gumbel_temperature, logit_reg, max_grad_norm, batch_size, buffer_size,
+            learning_starts, discrete_gradient, agents_leave, replay_buffer_class,
+        )  # fmt: skip
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -224,20 +236,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             supported_action_spaces=None,  # checked in _setup_model, with a ValueError
             support_multi_env=True,
         )
-        if self.env is not None and "action_chart" not in self.policy_kwargs:
-            # An env whose actions are in coordinates with seams declares a chart to learn them in (charts.py)
-            self.policy_kwargs = {**self.policy_kwargs, "action_chart": declared_action_chart(self.env)}
-        if self.policy_kwargs.get("set_encoder") is not None and self.policy_kwargs.get("observation_layout") is None:
-            # A set encoder reads the slots where the env lays them out (uav_cluster's ObservationLayout)
-            layout = env_declaration(self.env, "observation_layout")
-            if layout is not None:
-                self.policy_kwargs = {**self.policy_kwargs, "observation_layout": _layout_dict(layout)}
-        for name in ("observation_dims", "action_dims"):
-            if self.env is not None and name not in self.policy_kwargs:
-                # Agents of different sizes, padded to one width: the env says each agent's real size
-                dims = env_declaration(self.env, name)
-                if dims is not None:
-                    self.policy_kwargs = {**self.policy_kwargs, name: [int(d) for d in dims]}
+        self._add_declared_policy_kwargs()
         self.critic_learning_rate = critic_learning_rate
         self.exploration_noise = exploration_noise
         self.gumbel_temperature = gumbel_temperature
@@ -254,6 +253,23 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.agent_names: list[str] | None = None
         #: (n_envs, n_agents) bool: the agents in the episode at ``_last_obs`` (where agents leave)
         self._last_alive: np.ndarray | None = None
+
+    def _add_declared_policy_kwargs(self) -> None:
+        """The policy keywords the env declares (action chart, observation layout, agents' sizes), where not given."""
+        if self.env is not None and "action_chart" not in self.policy_kwargs:
+            # An env whose actions are in coordinates with seams declares a chart to learn them in (charts.py)
+            self.policy_kwargs = {**self.policy_kwargs, "action_chart": declared_action_chart(self.env)}
+        if self.policy_kwargs.get("set_encoder") is not None and self.policy_kwargs.get("observation_layout") is None:
+            # A set encoder reads the slots where the env lays them out (uav_cluster's ObservationLayout)
+            layout = env_declaration(self.env, "observation_layout")
+            if layout is not None:
+                self.policy_kwargs = {**self.policy_kwargs, "observation_layout": _layout_dict(layout)}
+        for name in ("observation_dims", "action_dims"):
+            if self.env is not None and name not in self.policy_kwargs:
+                # Agents of different sizes, padded to one width: the env says each agent's real size
+                dims = env_declaration(self.env, name)
+                if dims is not None:
+                    self.policy_kwargs = {**self.policy_kwargs, name: [int(d) for d in dims]}
 
     # ------------------------------------------------------------------ set-up
 

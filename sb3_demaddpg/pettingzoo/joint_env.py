@@ -195,27 +195,7 @@ class PettingZooJointEnv(gym.Env):
     def _build_spaces(self, obs_spaces: list[spaces.Space[Any]], act_spaces: list[spaces.Space[Any]]) -> None:
         """The joint spaces of the agents' own ones, padded to the widest; ``ValueError`` naming an agent they refuse."""
         n = self.n_agents
-        for agent, space in zip(self.possible_agents, obs_spaces):
-            if not isinstance(space, spaces.Box) or len(space.shape) != 1:
-                raise ValueError(f"agent {agent!r}'s observation space must be a 1-D Box, got {space}")
-        for agent, space in zip(self.possible_agents, act_spaces):
-            if isinstance(space, spaces.Discrete):
-                if space.start != 0:
-                    raise ValueError(f"agent {agent!r}'s Discrete action space must start at 0, got {space}")
-            elif not (isinstance(space, spaces.Box) and len(space.shape) == 1):
-                raise ValueError(
-                    f"agent {agent!r}'s action space is {space}; the joint view takes Discrete or 1-D Box action spaces"
-                )
-            elif not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
-                raise ValueError(f"agent {agent!r}'s Box action space must be bounded, got {space}")
-        kinds = {isinstance(space, spaces.Discrete) for space in act_spaces}
-        if len(kinds) > 1:
-            is_discrete = [isinstance(space, spaces.Discrete) for space in act_spaces]
-            discrete = [agent for agent, flag in zip(self.possible_agents, is_discrete) if flag]
-            others = [agent for agent, flag in zip(self.possible_agents, is_discrete) if not flag]
-            raise ValueError(
-                f"agents {discrete} have Discrete action spaces and agents {others} Box ones: the joint view takes one kind"
-            )
+        self._check_agent_spaces(obs_spaces, act_spaces)
         boxes = [space for space in obs_spaces if isinstance(space, spaces.Box)]
         #: Each agent's observation size; agent i's row holds its observation in its first observation_dims[i]
         #: entries and zeros after them (the learners read this declaration and mask the padding out)
@@ -243,6 +223,30 @@ class PettingZooJointEnv(gym.Env):
                 act_low[i, :dim], act_high[i, :dim] = box.low, box.high
             self.action_space = spaces.Box(act_low, act_high, dtype=act_dtype)  # type: ignore[arg-type]
         self._agent_action_spaces = act_spaces
+
+    def _check_agent_spaces(self, obs_spaces: list[spaces.Space[Any]], act_spaces: list[spaces.Space[Any]]) -> None:
+        """A ``ValueError`` naming the first agent whose spaces the joint view does not take, or the agents of two kinds."""
+        for agent, space in zip(self.possible_agents, obs_spaces):
+            if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+                raise ValueError(f"agent {agent!r}'s observation space must be a 1-D Box, got {space}")
+        for agent, space in zip(self.possible_agents, act_spaces):
+            if isinstance(space, spaces.Discrete):
+                if space.start != 0:
+                    raise ValueError(f"agent {agent!r}'s Discrete action space must start at 0, got {space}")
+            elif not (isinstance(space, spaces.Box) and len(space.shape) == 1):
+                raise ValueError(
+                    f"agent {agent!r}'s action space is {space}; the joint view takes Discrete or 1-D Box action spaces"
+                )
+            elif not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+                raise ValueError(f"agent {agent!r}'s Box action space must be bounded, got {space}")
+        kinds = {isinstance(space, spaces.Discrete) for space in act_spaces}
+        if len(kinds) > 1:
+            is_discrete = [isinstance(space, spaces.Discrete) for space in act_spaces]
+            discrete = [agent for agent, flag in zip(self.possible_agents, is_discrete) if flag]
+            others = [agent for agent, flag in zip(self.possible_agents, is_discrete) if not flag]
+            raise ValueError(
+                f"agents {discrete} have Discrete action spaces and agents {others} Box ones: the joint view takes one kind"
+            )
 
     def _opponent(self, team: str, policy: Opponent) -> ScriptedPolicy:
         """A fixed team's policy as a function of its agents' observations."""
@@ -351,27 +355,8 @@ class PettingZooJointEnv(gym.Env):
         return actions
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if not self._running:
-            raise RuntimeError("the episode is over (or never started): call reset() before step()")
-        action = np.asarray(action)
-        if action.shape != self._action_shape:
-            raise ValueError(f"action must have shape {self._action_shape}, got {action.shape}")
         live = self._live
-        actions = self._agent_actions(action, live)
-        if self.opponents:
-            actions_sent = {**actions, **self._opponent_actions()}
-        else:
-            actions_sent = actions
-        observations, rewards, terminations, truncations, infos = self.parallel_env.step(actions_sent)
-        joined = (rewards.keys() | terminations.keys()) - actions_sent.keys()
-        if joined:
-            raise RuntimeError(
-                f"agent {sorted(map(str, joined))[0]!r} joined the episode after it started: the joint view takes agents "
-                "that leave, not agents that are added"
-            )
-        for _, agent in live:
-            if agent not in rewards or agent not in terminations or agent not in truncations:
-                raise RuntimeError(f"agent {agent!r} gave no reward, termination or truncation while in the episode")
+        observations, rewards, terminations, truncations, infos = self._parallel_step(action, live)
         if self.opponents:
             self._keep_opponent_obs(observations)
         remaining = [(i, agent) for i, agent in live if not (terminations[agent] or truncations[agent])]
@@ -399,6 +384,44 @@ class PettingZooJointEnv(gym.Env):
         agent_rewards = np.array(reward_list)
         team_rewards, local = self._decompose(agent_rewards, agent_infos, last, len(live) == self.n_agents)
         global_reward = sum(team_rewards.tolist())
+        info = self._step_info(local, team_rewards, global_reward, agent_rewards, agent_infos, rewards, live)
+        if terminated or truncated:
+            self._running = False
+        return obs, global_reward + sum(local.tolist()), terminated, truncated, info
+
+    def _parallel_step(self, action: np.ndarray, live: list[tuple[int, Any]]) -> tuple[dict[Any, Any], ...]:
+        """
+        The wrapped env's step of the joint action (and the fixed teams' actions), its observations, rewards,
+        terminations, truncations and infos; a ``RuntimeError`` where the episode is over or an agent joined it or
+        gave nothing back, a ``ValueError`` for an action of another shape.
+        """
+        if not self._running:
+            raise RuntimeError("the episode is over (or never started): call reset() before step()")
+        action = np.asarray(action)
+        if action.shape != self._action_shape:
+            raise ValueError(f"action must have shape {self._action_shape}, got {action.shape}")
+        actions = self._agent_actions(action, live)
+        if self.opponents:
+            actions_sent = {**actions, **self._opponent_actions()}
+        else:
+            actions_sent = actions
+        observations, rewards, terminations, truncations, infos = self.parallel_env.step(actions_sent)
+        joined = (rewards.keys() | terminations.keys()) - actions_sent.keys()
+        if joined:
+            raise RuntimeError(
+                f"agent {sorted(map(str, joined))[0]!r} joined the episode after it started: the joint view takes agents "
+                "that leave, not agents that are added"
+            )
+        for _, agent in live:
+            if agent not in rewards or agent not in terminations or agent not in truncations:
+                raise RuntimeError(f"agent {agent!r} gave no reward, termination or truncation while in the episode")
+        return observations, rewards, terminations, truncations, infos
+
+    def _step_info(
+        self, local: np.ndarray, team_rewards: np.ndarray, global_reward: float, agent_rewards: np.ndarray,
+        agent_infos: list[dict[str, Any]], rewards: dict[Any, Any], live: list[tuple[int, Any]],
+    ) -> dict[str, Any]:  # fmt: skip
+        """A step's info: the decomposition, every agent's reward and info, who is in the episode, the success."""
         info: dict[str, Any] = {
             "local_rewards": local,
             "team_rewards": team_rewards,
@@ -412,9 +435,7 @@ class PettingZooJointEnv(gym.Env):
         stepped = [agent_infos[i] for i, _ in live]  # the agents of this step
         if all("is_success" in agent_info for agent_info in stepped):
             info["is_success"] = all(bool(agent_info["is_success"]) for agent_info in stepped)
-        if terminated or truncated:
-            self._running = False
-        return obs, global_reward + sum(local.tolist()), terminated, truncated, info
+        return info
 
     def _decompose(
         self, agent_rewards: np.ndarray, agent_infos: list[dict[str, Any]], stepped: np.ndarray, everyone: bool

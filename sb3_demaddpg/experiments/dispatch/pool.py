@@ -61,6 +61,19 @@ def _run_pool(
     return failures
 
 
+def _checked_specs(specs: Sequence[RunSpec], out_dir: str | Path) -> list[RunSpec]:
+    """The specs as a list; a ``TypeError`` for one that is not a spec, a ``ValueError`` for two that share a folder."""
+    folders: dict[Path, RunSpec] = {}
+    for spec in specs:
+        if not isinstance(spec, RunSpec):
+            raise TypeError(f"specs must be RunSpecs, got {type(spec).__name__}")
+        folder = spec.run_dir(out_dir)
+        if folder in folders:
+            raise ValueError(f"two specs share the run folder {folder}: {folders[folder]} and {spec}")
+        folders[folder] = spec
+    return list(specs)
+
+
 def run_grid(
     specs: Sequence[RunSpec],
     out_dir: str | Path,
@@ -91,15 +104,7 @@ def run_grid(
     """
     if not (is_int(workers) and workers >= 1):
         raise ValueError(f"workers must be an int >= 1, got {workers!r}")
-    specs = list(specs)
-    folders: dict[Path, RunSpec] = {}
-    for spec in specs:
-        if not isinstance(spec, RunSpec):
-            raise TypeError(f"specs must be RunSpecs, got {type(spec).__name__}")
-        folder = spec.run_dir(out_dir)
-        if folder in folders:
-            raise ValueError(f"two specs share the run folder {folder}: {folders[folder]} and {spec}")
-        folders[folder] = spec
+    specs = _checked_specs(specs, out_dir)
     keeps = [bool(keep_buffer(spec) if callable(keep_buffer) else keep_buffer) for spec in specs]
     kwargs: dict[str, Any] = {
         "checkpoint_interval": checkpoint_interval,

@@ -78,6 +78,23 @@ class RunSpec:
 
     def __post_init__(self) -> None:
         adapter = get_algorithm(self.algo)
+        hyperparams, env_kwargs = self._checked_settings(adapter)
+        target = self._checked_target(adapter, env_kwargs)
+        n_envs = self._checked_counts(adapter)
+        for name, value in (
+            ("hyperparams", hyperparams),
+            ("env_kwargs", env_kwargs),
+            ("n_envs", int(n_envs)),
+            ("seed", int(self.seed)),
+            ("budget", int(self.budget)),
+            ("eval_interval", int(self.eval_interval)),
+            ("snapshot_steps", tuple(sorted({int(s) for s in self.snapshot_steps}))),
+        ):
+            object.__setattr__(self, name, value)
+        self.__dict__["target"] = target  # the cached_property's value
+
+    def _checked_settings(self, adapter: AlgorithmAdapter) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The label, and the hyperparameters (the adapter's defaults filled in) and env keywords as JSON values."""
         if not (isinstance(self.label, str) and _LABEL.match(self.label)):
             raise ValueError(f"label must be letters, digits and '_.+-' (a folder name), got {self.label!r}")
         if not isinstance(self.hyperparams, Mapping):
@@ -86,7 +103,10 @@ class RunSpec:
             raise TypeError(f"env_kwargs must be a mapping, got {type(self.env_kwargs).__name__}")
         hyperparams = check_json("hyperparams", {**adapter.default_hyperparams, **self.hyperparams})
         adapter.check_hyperparams(hyperparams)
-        env_kwargs = check_json("env_kwargs", dict(self.env_kwargs))
+        return hyperparams, check_json("env_kwargs", dict(self.env_kwargs))
+
+    def _checked_target(self, adapter: AlgorithmAdapter, env_kwargs: dict[str, Any]) -> EnvTarget:
+        """The env target of the run, one the algorithm plays, with the env's check of its keywords."""
         target = env_target(self.env_id, env_kwargs)  # a TypeError / ValueError naming a bad id or keyword
         if target.family not in adapter.families:
             raise ValueError(
@@ -94,6 +114,10 @@ class RunSpec:
                 f"{players_of(target.family, ALGORITHMS)} do"
             )
         target.check()
+        return target
+
+    def _checked_counts(self, adapter: AlgorithmAdapter) -> int:
+        """The checks of ``n_envs``, the seed, the budget, the evaluations and the snapshots; the run's ``n_envs``."""
         n_envs = adapter.default_n_envs if self.n_envs is None else self.n_envs
         if not (is_int(n_envs) and n_envs >= 1):
             raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
@@ -101,33 +125,20 @@ class RunSpec:
             raise ValueError(
                 f"seed must be an int in [0, {EVAL_SEED - n_envs}] (test episodes start at {EVAL_SEED}), got {self.seed!r}"
             )
-        for name in ("budget", "eval_interval"):
+        for name, low in (("budget", 0), ("eval_interval", 1)):
             value = getattr(self, name)
-            low = 0 if name == "budget" else 1
             if not (is_int(value) and value >= low):
                 raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
-            if adapter.trains and name == "budget" and value % n_envs:
-                raise ValueError(
-                    f"{name} must be a multiple of n_envs={n_envs} (one vectorised step moves every cluster once), got {value}"
-                )
+        if adapter.trains and self.budget % n_envs:
+            why = "one vectorised step moves every cluster once"
+            raise ValueError(f"budget must be a multiple of n_envs={n_envs} ({why}), got {self.budget}")
         if adapter.trains and self.budget < 1:
             raise ValueError(f"budget must be >= 1 env step for the trained algorithm {self.algo!r}, got {self.budget}")
         if not (is_int(self.eval_episodes) and self.eval_episodes >= 1):
             raise ValueError(f"eval_episodes must be an int >= 1, got {self.eval_episodes!r}")
-        snapshots = tuple(self.snapshot_steps)
-        if not all(is_int(s) and s >= 1 for s in snapshots):
+        if not all(is_int(s) and s >= 1 for s in tuple(self.snapshot_steps)):
             raise ValueError(f"snapshot_steps must be ints >= 1, got {self.snapshot_steps!r}")
-        for name, value in (
-            ("hyperparams", hyperparams),
-            ("env_kwargs", env_kwargs),
-            ("n_envs", int(n_envs)),
-            ("seed", int(self.seed)),
-            ("budget", int(self.budget)),
-            ("eval_interval", int(self.eval_interval)),
-            ("snapshot_steps", tuple(sorted({int(s) for s in snapshots}))),
-        ):
-            object.__setattr__(self, name, value)
-        self.__dict__["target"] = target  # the cached_property's value
+        return int(n_envs)
 
     @cached_property
     def target(self) -> EnvTarget:
