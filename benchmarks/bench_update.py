@@ -9,7 +9,7 @@ also uses the same first-layer decomposition of the own-action-replaced critic i
 one update of each on a fixed minibatch and a fixed RNG state must give the same parameters (n = 4).
 
 The timed update is the paper's: the actors differentiated through the straight-through Gumbel-softmax
-(``discrete_gradient="gumbel"``) and one local critic per agent (``local_critic="ddpg"``), which the loop variant
+(``discrete_gradient="gumbel"``) and one local critic per agent (``local_critics="single"``), which the loop variant
 writes out; ``--defaults`` times the batched update at the algorithms' defaults instead (``discrete_gradient=
 "expected"``, DEMADDPG's twin local critics), without the loop.
 
@@ -59,7 +59,7 @@ Algo = MultiAgentOffPolicyAlgorithm
 #: The configuration the per-agent loop writes out (the paper's update)
 PAPER_UPDATE: dict[str, dict[str, Any]] = {
     "MADDPG": {"discrete_gradient": "gumbel"},
-    "DEMADDPG": {"discrete_gradient": "gumbel", "local_critic": "ddpg"},
+    "DEMADDPG": {"discrete_gradient": "gumbel", "local_critics": "single"},
 }
 
 
@@ -154,7 +154,7 @@ def loop_update(model: Algo, batch_size: int) -> None:
         model._polyak([(model.critic, model.critic_target), (model.actor, model.actor_target)])
         losses = [critic_loss, actor_loss]
     else:
-        assert isinstance(model, DEMADDPG) and model.local_critic_mode == "ddpg" and model.joint_actions == "replay"
+        assert isinstance(model, DEMADDPG) and model.local_critics == "single" and model.joint_actions == "replay"
         local_q, local_q_target = model.local_critic.q_net, model.local_critic_target.q_net
         with th.no_grad():
             target_global = data.global_rewards + not_done * model.gamma * model.global_critic_target.q_net.forward_net(

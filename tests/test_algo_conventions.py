@@ -55,15 +55,15 @@ def test_save_load_keeps_algorithm_options(tmp_path):
     model = DEMADDPG(
         "MlpPolicy",
         make_gather_vec_env(1, discrete=False),
-        local_critic="td3",
+        local_critics="single",
         local_weight=0.3,
         share_parameters=True,
         **FAST,
     )
     model.save(tmp_path / "m")
     loaded = DEMADDPG.load(tmp_path / "m")
-    assert (loaded.local_critic_mode, loaded.local_weight, loaded.share_parameters) == ("td3", 0.3, True)
-    assert loaded.local_critic.n_critics == 2 and loaded.actor.n_nets == 1
+    assert (loaded.local_critics, loaded.local_weight, loaded.share_parameters) == ("single", 0.3, True)
+    assert loaded.local_critic.n_critics == 1 and loaded.actor.n_nets == 1
     maddpg = MADDPG("MlpPolicy", make_gather_vec_env(1), reward="individual", share_parameters=True, **FAST)
     maddpg.save(tmp_path / "m2")
     loaded2 = MADDPG.load(tmp_path / "m2")
@@ -335,3 +335,33 @@ def test_load_names_the_algorithm_a_file_holds(saver, loader, tmp_path):
     with pytest.raises(ValueError, match=f"holds a {saver.__name__} model .*load it with {saver.__name__}.load, not"):
         loader.load(tmp_path / "model.zip", env=env)
     assert isinstance(saver.load(tmp_path / "model", env=env), saver)  # the suffix may be left out, as in SB3
+
+
+def test_the_former_local_critic_spelling_is_a_deprecated_alias(tmp_path):
+    import json
+    import zipfile
+
+    env = make_gather_vec_env(1, discrete=False)
+    with pytest.warns(DeprecationWarning, match="local_critic='ddpg' is deprecated: use local_critics='single'"):
+        model = DEMADDPG("MlpPolicy", env, local_critic="ddpg", **FAST)
+    assert model.local_critics == "single" and model.local_critic.n_critics == 1
+    with pytest.raises(ValueError, match=r"local_critic \(deprecated: local_critics\) must be 'ddpg' or 'td3', got 'sac'"):
+        DEMADDPG("MlpPolicy", env, local_critic="sac", **FAST)
+    with pytest.raises(ValueError, match="local_critic='td3' and local_critics='single' disagree"):
+        DEMADDPG("MlpPolicy", env, local_critic="td3", local_critics="single", **FAST)
+    with pytest.raises(ValueError, match="local_critics must be 'single' or 'twin', got 'td3'"):
+        DEMADDPG("MlpPolicy", env, local_critics="td3", **FAST)  # type: ignore[arg-type]
+    # A zip written before the rename names the mode local_critic_mode, in the former spelling
+    model.save(tmp_path / "new.zip")
+    with zipfile.ZipFile(tmp_path / "new.zip") as new, zipfile.ZipFile(tmp_path / "old.zip", "w") as old:
+        for item in new.infolist():
+            content = new.read(item)
+            if item.filename == "data":
+                data = json.loads(content)
+                del data["local_critics"]
+                data["local_critic_mode"] = "ddpg"
+                content = json.dumps(data).encode()
+            old.writestr(item, content)
+    loaded = DEMADDPG.load(tmp_path / "old.zip")
+    assert loaded.local_critics == "single" and loaded.local_critic.n_critics == 1
+    assert "local_critic_mode" not in loaded.__dict__

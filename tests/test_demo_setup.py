@@ -12,6 +12,7 @@ import pytest
 
 from sb3_demaddpg import DEMADDPG, demo
 from sb3_demaddpg.common.off_policy import MultiAgentOffPolicyAlgorithm
+from sb3_demaddpg.demaddpg.demaddpg import LEGACY_LOCAL_CRITIC
 from sb3_demaddpg.demaddpg.policies import DEMADDPGPolicy
 from sb3_demaddpg.experiments.run.configs import build_hyperparams
 from sb3_demaddpg.experiments.suites.tasks import suite as tasks_grid
@@ -61,6 +62,8 @@ def test_task_settings_are_the_grids(task):
     assert tasks_grid.GRID_TASKS[task] == demo.TASK_IDS[task]
     hyperparams, changed = demo.task_settings(task)
     built = build_hyperparams(hyperparams)
+    if "local_critic" in built:  # the zoo file's former spelling (a deprecated alias)
+        built["local_critics"] = LEGACY_LOCAL_CRITIC[built.pop("local_critic")]
     tuned = build_hyperparams(tasks_grid.tuned_hyperparams("demaddpg", task))
     assert set(tuned) <= set(built) and set(changed) == set(tuned)
     defaults = _defaults()

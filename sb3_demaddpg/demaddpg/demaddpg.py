@@ -1,6 +1,7 @@
 """DE-MADDPG (Sheikh & Boloni 2020), as the UAV paper's eq. (15)-(17) and Algorithm 1 define it."""
 
 import sys
+import warnings
 from typing import Any, ClassVar, Literal, TypeVar
 
 import torch as th
@@ -22,7 +23,9 @@ else:  # pragma: no cover
 
 SelfDEMADDPG = TypeVar("SelfDEMADDPG", bound="DEMADDPG")
 
-LocalCriticMode = Literal["ddpg", "td3"]
+LocalCritics_ = Literal["single", "twin"]
+LEGACY_LOCAL_CRITIC: dict[str, LocalCritics_] = {"ddpg": "single", "td3": "twin"}
+"""The former ``local_critic`` spellings and the ``local_critics`` each means."""
 JointActionMode = Literal["replay", "policy"]
 
 
@@ -42,12 +45,14 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
     :param env: The environment to learn from (if registered in Gym, can be str); its step infos must carry
         ``info["local_rewards"]`` (n_agents,) and ``info["global_reward"]``
     :param local_weight: Weight of the local critic's term in the actor loss (eq. 15 has 1)
-    :param local_critic: ``"ddpg"`` (eq. 17: one local critic per agent) or ``"td3"`` (twin local critics, clipped
-        double-Q target and target policy smoothing, a Gumbel-max sample for discrete actions)
+    :param local_critics: ``"single"`` (eq. 17: one local critic per agent) or ``"twin"`` (twin local critics, a
+        clipped double-Q target and target policy smoothing, a Gumbel-max sample for discrete actions; no policy delay)
+    :param local_critic: the former spelling of ``local_critics``, deprecated: ``"ddpg"`` is ``"single"`` and
+        ``"td3"`` is ``"twin"``; zips, run specs and zoo files that use it keep working
     :param joint_actions: The other agents' actions in agent i's global term of the actor loss: ``"replay"`` (eq. 15)
         or ``"policy"`` (every agent's current policy action, one cheaper pass)
-    :param target_policy_noise: TD3 target smoothing noise std (continuous actions, ``local_critic="td3"``)
-    :param target_noise_clip: TD3 target smoothing noise clip (continuous actions, ``local_critic="td3"``)
+    :param target_policy_noise: target smoothing noise std (continuous actions, ``local_critics="twin"``)
+    :param target_noise_clip: target smoothing noise clip (continuous actions, ``local_critics="twin"``)
     :param kwargs: The shared hyperparameters of ``MultiAgentOffPolicyAlgorithm``
     """
 
@@ -63,15 +68,18 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         policy: str | type[DEMADDPGPolicy],
         env: GymEnv | str | None,
         local_weight: float = 1.0,
-        local_critic: LocalCriticMode = "td3",
+        local_critics: LocalCritics_ = "twin",
         joint_actions: JointActionMode = "replay",
         target_policy_noise: float = 0.2,
         target_noise_clip: float = 0.5,
+        local_critic: str | None = None,
         _init_setup_model: bool = True,
         **kwargs: Unpack[MultiAgentKwargs],
     ):
-        if local_critic not in ("ddpg", "td3"):
-            raise ValueError(f"local_critic must be 'ddpg' or 'td3', got {local_critic!r}")
+        if local_critic is not None:
+            local_critics = _from_legacy(local_critic, local_critics)
+        if local_critics not in ("single", "twin"):
+            raise ValueError(f"local_critics must be 'single' or 'twin', got {local_critics!r}")
         if joint_actions not in ("replay", "policy"):
             raise ValueError(f"joint_actions must be 'replay' or 'policy', got {joint_actions!r}")
         check_range("local_weight", local_weight, 0.0, float("inf"))
@@ -79,7 +87,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         check_range("target_noise_clip", target_noise_clip, 0.0, float("inf"))
         super().__init__(policy, env, **kwargs)
         self.local_weight = local_weight
-        self.local_critic_mode = local_critic
+        self.local_critics = local_critics
         self.joint_actions = joint_actions
         self.target_policy_noise = target_policy_noise
         self.target_noise_clip = target_noise_clip
@@ -87,7 +95,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             self._setup_model()
 
     def _policy_specific_kwargs(self) -> dict[str, Any]:
-        kwargs = {**super()._policy_specific_kwargs(), "n_local_critics": 2 if self.local_critic_mode == "td3" else 1}
+        kwargs = {**super()._policy_specific_kwargs(), "n_local_critics": 2 if self.local_critics == "twin" else 1}
         if self.n_teams > 1:  # one global critic per team
             kwargs["n_teams"] = self.n_teams
         return kwargs
@@ -96,6 +104,12 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
     def _team_nets(self) -> th.Tensor | None:
         """Which global critic values each agent's action, (n_agents,) int64: its team's; None with one team."""
         return None if self.n_teams == 1 else self._agent_teams_t
+
+    def _setup_model(self) -> None:
+        legacy = self.__dict__.pop("local_critic_mode", None)  # a model saved before local_critics had its name
+        if legacy is not None:
+            self.local_critics = LEGACY_LOCAL_CRITIC[legacy]
+        super()._setup_model()
 
     def _create_aliases(self) -> None:
         super()._create_aliases()
@@ -171,7 +185,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             target_global = data.global_rewards + not_done * self.gamma * next_q_global
             # eq. (17), Alg. 1 l. 16: y_l = r_l^i + gamma * Q_phi'_i(o'_i, pi'_i(o'_i)) (min over twins for td3)
             local_next_actions = next_actions
-            if self.local_critic_mode == "td3":
+            if self.local_critics == "twin":
                 local_next_actions = self._smoothed_target_actions(next_obs, next_actions)
             next_q_local = self.local_critic_target(next_obs, local_next_actions).min(dim=0).values  # (batch, n)
             target_local = data.local_rewards + local_not_done * self.gamma * next_q_local
@@ -250,3 +264,17 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "actor.optimizer", "global_critic.optimizer", "local_critic.optimizer"], []
+
+
+def _from_legacy(local_critic: str, local_critics: str) -> LocalCritics_:
+    """``local_critics`` of the deprecated ``local_critic`` (a ``ValueError`` for an unknown one, or for both given)."""
+    if local_critic not in LEGACY_LOCAL_CRITIC:
+        raise ValueError(f"local_critic (deprecated: local_critics) must be 'ddpg' or 'td3', got {local_critic!r}")
+    if local_critics != "twin" and LEGACY_LOCAL_CRITIC[local_critic] != local_critics:
+        raise ValueError(f"local_critic={local_critic!r} and local_critics={local_critics!r} disagree; give local_critics")
+    warnings.warn(
+        f"local_critic={local_critic!r} is deprecated: use local_critics={LEGACY_LOCAL_CRITIC[local_critic]!r}",
+        DeprecationWarning,
+        stacklevel=3,
+    )
+    return LEGACY_LOCAL_CRITIC[local_critic]

@@ -15,6 +15,7 @@ import yaml
 
 from sb3_demaddpg import DEMADDPG, MADDPG
 from sb3_demaddpg.common.off_policy import MultiAgentOffPolicyAlgorithm
+from sb3_demaddpg.demaddpg.demaddpg import LEGACY_LOCAL_CRITIC
 from sb3_demaddpg.demaddpg.policies import DEMADDPGPolicy
 from sb3_demaddpg.experiments import PAPER_TABLE2, read_zoo_settings
 from sb3_demaddpg.experiments.run.configs import build_hyperparams
@@ -74,6 +75,8 @@ def _effective(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
             if parameter.default is not inspect.Parameter.empty:
                 out[key] = parameter.default
     out.update(build_hyperparams(hyperparams))
+    if out.get("local_critic") is not None:  # the zoo files' former spelling (a deprecated alias)
+        out["local_critics"], out["local_critic"] = LEGACY_LOCAL_CRITIC[out["local_critic"]], None
     kwargs = dict(out.get("policy_kwargs") or {})
     kwargs["net_arch"] = DEMADDPGPolicy._parse_net_arch(kwargs.get("net_arch"))
     out["policy_kwargs"] = kwargs
