@@ -1,6 +1,6 @@
 """Networks shared by MADDPG and DE-MADDPG: the agent-batched actor, critics and the policy base."""
 
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 import torch as th
@@ -432,6 +432,24 @@ def padding_masks(
     obs_dims = th.as_tensor(observation_dims if observation_dims is not None else [obs_dim] * n)
     act_dims = th.as_tensor(action_dims if action_dims is not None else [action_dim] * n)
     return th.arange(obs_dim) < obs_dims[:, None], th.arange(action_dim) < act_dims[:, None]
+
+
+class MultiAgentPolicyKwargs(TypedDict, total=False):
+    """The keywords every multi-agent policy takes (documented in :class:`MultiAgentPolicy`), for the subclasses."""
+
+    net_arch: list[int] | dict[str, list[int]] | None
+    activation_fn: type[nn.Module]
+    optimizer_class: type[th.optim.Optimizer]
+    optimizer_kwargs: dict[str, Any] | None
+    share_parameters: bool
+    action_chart: ActionChart | None
+    alive_input: bool
+    set_encoder: SetEncoderKind | None
+    observation_layout: dict[str, Any] | None
+    critic_encoder: CriticEncoder
+    set_dim: int
+    observation_dims: list[int] | None
+    action_dims: list[int] | None
 
 
 class MultiAgentPolicy(BasePolicy):

@@ -1,15 +1,19 @@
 """DE-MADDPG networks: decentralised actors, a global critic Q_psi_T(s, a) per team, local critics Q_phi_i(o_i, a_i)."""
 
+import sys
 from typing import Any
 
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
-from torch import nn
 
-from sb3_demaddpg.common.charts import ActionChart
-from sb3_demaddpg.common.policies import CentralCritics, LocalCritics, MultiAgentPolicy
-from sb3_demaddpg.common.sets import CriticEncoder, SetCritics, SetEncoderKind
+from sb3_demaddpg.common.policies import CentralCritics, LocalCritics, MultiAgentPolicy, MultiAgentPolicyKwargs
+from sb3_demaddpg.common.sets import SetCritics
+
+if sys.version_info >= (3, 11):
+    from typing import Unpack
+else:  # pragma: no cover
+    from typing_extensions import Unpack
 
 
 class DEMADDPGPolicy(MultiAgentPolicy):
@@ -46,46 +50,17 @@ class DEMADDPGPolicy(MultiAgentPolicy):
         observation_space: spaces.Box,
         action_space: spaces.Space,
         lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: dict[str, Any] | None = None,
-        share_parameters: bool = False,
         n_local_critics: int = 1,
         n_teams: int = 1,
-        action_chart: ActionChart | None = None,
-        alive_input: bool = False,
-        set_encoder: SetEncoderKind | None = None,
-        observation_layout: dict[str, Any] | None = None,
-        critic_encoder: CriticEncoder = "mlp",
-        set_dim: int = 64,
-        observation_dims: list[int] | None = None,
-        action_dims: list[int] | None = None,
+        **kwargs: Unpack[MultiAgentPolicyKwargs],
     ):
         self.n_local_critics = n_local_critics
         if not isinstance(n_teams, int) or n_teams < 1:
             raise ValueError(f"n_teams must be an int >= 1, got {n_teams!r}")
-        if n_teams > 1 and critic_encoder == "set":
+        if n_teams > 1 and kwargs.get("critic_encoder", "mlp") == "set":
             raise ValueError(f"critic_encoder='set' takes one team of agents; these agents are in {n_teams} teams")
         self.n_teams = n_teams
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            optimizer_class,
-            optimizer_kwargs,
-            share_parameters,
-            action_chart,
-            alive_input,
-            set_encoder,
-            observation_layout,
-            critic_encoder,
-            set_dim,
-            observation_dims,
-            action_dims,
-        )
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
     def make_global_critic(self) -> CentralCritics | SetCritics:
         if self.critic_encoder == "set":

@@ -1,15 +1,19 @@
 """MADDPG networks: decentralised actors and per-agent centralised critics Q_i(s, a_1..a_n), agent-batched."""
 
+import sys
 from typing import Any
 
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
-from torch import nn
 
-from sb3_demaddpg.common.charts import ActionChart
-from sb3_demaddpg.common.policies import CentralCritics, MultiAgentPolicy
-from sb3_demaddpg.common.sets import CriticEncoder, SetCritics, SetEncoderKind
+from sb3_demaddpg.common.policies import CentralCritics, MultiAgentPolicy, MultiAgentPolicyKwargs
+from sb3_demaddpg.common.sets import SetCritics
+
+if sys.version_info >= (3, 11):
+    from typing import Unpack
+else:  # pragma: no cover
+    from typing_extensions import Unpack
 
 
 class MADDPGPolicy(MultiAgentPolicy):
@@ -44,40 +48,11 @@ class MADDPGPolicy(MultiAgentPolicy):
         observation_space: spaces.Box,
         action_space: spaces.Space,
         lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: dict[str, Any] | None = None,
-        share_parameters: bool = False,
         critic_agent_id: bool = False,
-        action_chart: ActionChart | None = None,
-        alive_input: bool = False,
-        set_encoder: SetEncoderKind | None = None,
-        observation_layout: dict[str, Any] | None = None,
-        critic_encoder: CriticEncoder = "mlp",
-        set_dim: int = 64,
-        observation_dims: list[int] | None = None,
-        action_dims: list[int] | None = None,
+        **kwargs: Unpack[MultiAgentPolicyKwargs],
     ):
         self.critic_agent_id = critic_agent_id
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            optimizer_class,
-            optimizer_kwargs,
-            share_parameters,
-            action_chart,
-            alive_input,
-            set_encoder,
-            observation_layout,
-            critic_encoder,
-            set_dim,
-            observation_dims,
-            action_dims,
-        )
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
     def make_critic(self) -> CentralCritics | SetCritics:
         if self.critic_encoder == "set":  # agent j's own embedding tells a shared critic whose value it gives
