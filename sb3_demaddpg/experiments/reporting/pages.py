@@ -28,6 +28,24 @@ def write_page(page: Path, generated: str, begin: str, end: str, title: str) -> 
     page.write_text(text)
 
 
+def write_report(out: Path, generated: str, page: Path | None, begin: str, end: str, title: str) -> str:
+    """
+    A suite report's files: ``<out>/tables.md``, and ``page`` between its markers where given (:func:`write_page`).
+
+    :param out: the suite's folder
+    :param generated: the report's text
+    :param page: the results page (None: none)
+    :param begin: the page's opening marker
+    :param end: its closing marker
+    :param title: the first line of a new page
+    :return: ``generated``
+    """
+    (out / "tables.md").write_text(generated + "\n")
+    if page is not None:
+        write_page(page, generated, begin, end, title)
+    return generated
+
+
 def report_main(
     write: Callable[[Path, Path | None, Path | None], str], out: Path, description: str, argv: Sequence[str] | None = None
 ) -> str:

@@ -33,7 +33,7 @@ from optuna.trial import TrialState
 
 from sb3_demaddpg.experiments.reporting import figures
 from sb3_demaddpg.experiments.reporting.figures import Curve, Panel
-from sb3_demaddpg.experiments.reporting.pages import report_main, write_page
+from sb3_demaddpg.experiments.reporting.pages import report_main, write_report
 from sb3_demaddpg.experiments.reporting.stats import Interval, t_interval
 from sb3_demaddpg.experiments.suites.mpe2 import suite as grid
 from sb3_demaddpg.experiments.suites.mpe2.treasure import EVENTS
@@ -203,11 +203,10 @@ def settings_of(out: Path) -> dict[str, dict[str, str]]:
         best = grid.best_candidates(out)
     except RuntimeError:
         best = {}
+    unknown = dict.fromkeys(grid.LEARNERS, "?")
+    chosen = {scenario: best.get(scenario, unknown) for scenario in grid.TUNED_SCENARIOS}
     return {
-        scenario: {
-            algo: grid.candidate_of(scenario, best.get(scenario, dict.fromkeys(grid.LEARNERS, "?")), algo)
-            for algo in grid.LEARNERS
-        }
+        scenario: {algo: grid.SUITE.candidate_of(scenario, algo, chosen) for algo in grid.LEARNERS}
         for scenario in grid.SCENARIOS
     }
 
@@ -457,10 +456,7 @@ def write(out: Path, figure: Path | None = None, page: Path | None = None) -> st
     :return: the generated text
     """
     generated = report(out, figure or out / "curves.png")
-    (out / "tables.md").write_text(generated + "\n")
-    if page is not None:
-        write_page(page, generated, BEGIN, END, TITLE)
-    return generated
+    return write_report(out, generated, page, BEGIN, END, TITLE)
 
 
 def main(argv: Sequence[str] | None = None) -> str:

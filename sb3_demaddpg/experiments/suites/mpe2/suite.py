@@ -184,11 +184,6 @@ SUITE = Suite(
 """The MPE2 suite."""
 
 
-def candidate_of(scenario: str, best: Mapping[str, str], algo: str) -> str:
-    """The candidate the grid runs: the sweep's best on a tuned scenario, the defaults elsewhere."""
-    return best[algo] if scenario in TUNED_SCENARIOS else "defaults"
-
-
 def tuning_label(candidate: str) -> str:
     """The run label of a sweep candidate."""
     return Suite.tuning_label(candidate)

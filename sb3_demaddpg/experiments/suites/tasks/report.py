@@ -37,7 +37,7 @@ from optuna.trial import TrialState
 
 from sb3_demaddpg.experiments.reporting import figures
 from sb3_demaddpg.experiments.reporting.figures import Curve, Panel
-from sb3_demaddpg.experiments.reporting.pages import report_main, write_page
+from sb3_demaddpg.experiments.reporting.pages import report_main, write_report
 from sb3_demaddpg.experiments.reporting.stats import Interval, t_interval, welch_interval, wilson_interval
 from sb3_demaddpg.experiments.run.algorithms import get_algorithm
 from sb3_demaddpg.experiments.run.readers import find_runs, read_evaluations
@@ -618,10 +618,7 @@ def write(out: Path, figure: Path | None = None, page: Path | None = None) -> st
         f"## Tuning on {TARGET_TASKS[tasks_grid.TUNING_TASK]}, seed {tasks_grid.TUNING_SEED}\n\n"
         f"{tuning_table(out)}\n\n## Results per task\n\n{text}"
     )
-    (out / "tables.md").write_text(generated + "\n")
-    if page is not None:
-        write_page(page, generated, BEGIN, END, TITLE)
-    return generated
+    return write_report(out, generated, page, BEGIN, END, TITLE)
 
 
 def main(argv: Sequence[str] | None = None) -> str:
