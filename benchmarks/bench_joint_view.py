@@ -29,7 +29,7 @@ import torch as th
 
 from sb3_demaddpg import PettingZooJointEnv
 from sb3_demaddpg.common.layers import BatchedMLP
-from sb3_demaddpg.common.policies import padding_masks
+from sb3_demaddpg.common.spaces import padding_masks
 from sb3_demaddpg.pettingzoo.ids import mpe2_team_table
 from sb3_demaddpg.pettingzoo.teams import resolve_teams
 

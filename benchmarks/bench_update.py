@@ -50,8 +50,8 @@ from sb3_demaddpg import DEMADDPG, MADDPG, make_cluster_vec_env
 from sb3_demaddpg.common import off_policy
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.layers import BatchedLinear, BatchedMLP
+from sb3_demaddpg.common.networks import CentralCritics
 from sb3_demaddpg.common.off_policy import MultiAgentOffPolicyAlgorithm
-from sb3_demaddpg.common.policies import CentralCritics
 
 Algo = MultiAgentOffPolicyAlgorithm
 

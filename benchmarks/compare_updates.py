@@ -1,9 +1,11 @@
 """The algorithms of two revisions side by side: the first updates on a fixed seed are equal bit for bit.
 
 Each revision trains in its own process with its own ``sb3_demaddpg`` and ``uav_cluster`` (``<tree>`` and
-``<tree>/envs`` first on ``PYTHONPATH``), on the same machine, in one job. Every setting trains on 4 clusters of 4 UAVs
-from seed 0 until 50 updates are done (one per vectorised step after ``learning_starts``), then every parameter of
-every network and optimiser state is compared byte for byte, with the replay buffer's rows.
+``<tree>/envs`` first on ``PYTHONPATH``), on the same machine, in one job. Every setting trains on 4 envs from seed 0
+until 50 updates are done (one per vectorised step after ``learning_starts``), then every parameter of every network
+and optimiser state is compared byte for byte, with the replay buffer's rows. The envs: clusters of 4 UAVs; the hold
+task with 2 UAVs lost per episode (the alive masks of agents that leave); and MPE2's simple_tag in its two teams
+(one global critic per team, agents of different observation sizes padded to one width).
 
 Usage, with the revision before a change checked out beside the working tree::
 
@@ -24,6 +26,11 @@ import sys
 import tempfile
 from pathlib import Path
 
+#: The hold task with UAVs lost mid-episode
+LEAVING = "leaving"
+#: MPE2's simple_tag in its two teams, through the joint view
+TAG = "simple_tag"
+
 SETTINGS = [
     ("MADDPG", "discrete", {}),
     ("MADDPG", "discrete", {"discrete_gradient": "gumbel"}),
@@ -34,6 +41,12 @@ SETTINGS = [
     ("DEMADDPG", "discrete", {"local_critic": "ddpg", "share_parameters": True}),
     ("DEMADDPG", "cartesian", {}),
     ("DEMADDPG", "cartesian", {"joint_actions": "policy"}),
+    ("MADDPG", LEAVING, {}),
+    ("DEMADDPG", LEAVING, {}),
+    ("DEMADDPG", LEAVING, {"discrete_gradient": "gumbel"}),
+    ("MADDPG", TAG, {"reward": "individual"}),
+    ("DEMADDPG", TAG, {}),
+    ("DEMADDPG", TAG, {"discrete_gradient": "gumbel", "joint_actions": "policy"}),
 ]
 
 _WORKER = r"""
@@ -43,9 +56,25 @@ import sb3_demaddpg
 from sb3_demaddpg import DEMADDPG, MADDPG, make_cluster_vec_env
 th.set_num_threads(1)
 settings, updates, out = pickle.loads(bytes.fromhex(sys.argv[1])), int(sys.argv[2]), sys.argv[3]
+
+def make_env(mode):
+    if mode == "leaving":
+        losses = {"cube_size": 60.0, "max_steps": 30, "task": "hold", "losses": 2, "loss_window": (2, 12)}
+        return make_cluster_vec_env(4, n_uavs=4, seed=0, **losses)
+    if mode == "simple_tag":
+        from mpe2 import simple_tag_v4
+        from stable_baselines3.common.env_util import make_vec_env
+        from sb3_demaddpg import PettingZooJointEnv
+        from sb3_demaddpg.teams import scenario_teams
+        def joint():
+            raw = simple_tag_v4.parallel_env(max_cycles=25)
+            return PettingZooJointEnv(raw, teams=scenario_teams("simple_tag_v4", raw.possible_agents))
+        return make_vec_env(joint, n_envs=4, seed=0)
+    return make_cluster_vec_env(4, n_uavs=4, action_mode=mode, seed=0)
+
 results = []
 for algo, mode, kwargs in settings:
-    env = make_cluster_vec_env(4, n_uavs=4, action_mode=mode, seed=0)
+    env = make_env(mode)
     cls = {"MADDPG": MADDPG, "DEMADDPG": DEMADDPG}[algo]
     model = cls("MlpPolicy", env, learning_starts=64, batch_size=32, train_freq=1, gradient_steps=1, seed=0, **kwargs)
     model.learn(64 + 4 * updates)
@@ -84,7 +113,7 @@ def main() -> None:
         old = _run(args.old, args.updates, Path(tmp) / "old.pkl")
         new = _run(args.new, args.updates, Path(tmp) / "new.pkl")
     print(f"old: {old['file']}\nnew: {new['file']}\n")
-    print("| algorithm | action mode | settings | updates | parameters | optimiser states | replay buffer |")
+    print("| algorithm | env or action mode | settings | updates | parameters | optimiser states | replay buffer |")
     print("|---|---|---|---|---|---|---|")
     failures = 0
     for (algo, mode, kwargs), a, b in zip(SETTINGS, old["results"], new["results"]):

@@ -70,7 +70,7 @@ from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv, VecFrameStac
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED, ClusterEvalCallback
 from sb3_demaddpg.cluster.vec_env import ClusterVecEnv, make_cluster_vec_env
-from sb3_demaddpg.common.policies import check_joint_spaces
+from sb3_demaddpg.common.spaces import check_joint_spaces
 from sb3_demaddpg.experiments.run.algorithms import joint_algorithms
 from sb3_demaddpg.experiments.run.configs import eval_config_string, parse_schedule
 from sb3_demaddpg.experiments.tuning.studies import open_study, optuna_storage

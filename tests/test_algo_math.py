@@ -326,7 +326,7 @@ def test_expected_gradient_is_refused_by_name():
 
 
 def test_one_joint_action_for_every_critic_equals_the_expanded_input():
-    from sb3_demaddpg.common.policies import CentralCritics
+    from sb3_demaddpg.common.networks import CentralCritics
 
     critics = CentralCritics(4, 4, 2, 3, [16, 16], th.nn.ReLU)
     obs, actions = th.randn(1, 10, 4, 2), th.randn(1, 10, 4, 3)

@@ -8,6 +8,8 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_demaddpg.common.spaces import action_dim_per_agent
+
 LOCAL_REWARDS_KEY = "local_rewards"
 GLOBAL_REWARD_KEY = "global_reward"
 TEAM_REWARDS_KEY = "team_rewards"
@@ -46,18 +48,6 @@ def alive_from_infos(infos: list[dict[str, Any]], n_agents: int) -> np.ndarray:
             raise ValueError(f"env {i}'s info[{ALIVE_KEY!r}] has shape {row.shape}, expected ({n_agents},)")
         alive[i] = row
     return alive
-
-
-def action_dim_per_agent(action_space: spaces.Space) -> int:
-    """
-    Width of one agent's action row in the buffer: the largest k (one-hot, padded with zeros for agents with fewer
-    moves) for ``MultiDiscrete(nvec)``, act_dim for a Box.
-    """
-    if isinstance(action_space, spaces.MultiDiscrete):
-        return int(np.max(action_space.nvec))
-    if isinstance(action_space, spaces.Box):
-        return int(action_space.shape[-1])
-    raise ValueError(f"Unsupported action space {action_space}")
 
 
 class MultiAgentReplayBuffer(ReplayBuffer):

@@ -25,8 +25,11 @@ from torch import nn
 from sb3_demaddpg.common.buffers import ALIVE_KEY, MultiAgentReplayBuffer, alive_from_infos
 from sb3_demaddpg.common.charts import chart_actions, declared_action_chart
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
-from sb3_demaddpg.common.policies import MultiAgentActor, MultiAgentPolicy, agent_dims, check_joint_spaces, padding_masks
+from sb3_demaddpg.common.losses import agent_total, expected_objective, logit_penalty
+from sb3_demaddpg.common.networks import MultiAgentActor
+from sb3_demaddpg.common.policies import MultiAgentPolicy
 from sb3_demaddpg.common.sets import SetLayout
+from sb3_demaddpg.common.spaces import agent_dims, check_joint_spaces, other_n_agents, padding_masks
 from sb3_demaddpg.common.utils import check_range, declared_episode_flags, env_declaration
 
 if sys.version_info >= (3, 11):
@@ -472,7 +475,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             if not mismatch or not isinstance(path, str | pathlib.Path):
                 raise
             saved = super().load(path, None, device, custom_objects, **kwargs)
-            other_n = _other_n(saved.observation_space, env.observation_space)  # type: ignore[union-attr]
+            other_n = other_n_agents(saved.observation_space, env.observation_space)  # type: ignore[union-attr]
             if other_n is None:
                 raise
             saved.policy.check_other_n(other_n)  # type: ignore[attr-defined]
@@ -636,7 +639,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def _agent_reduce(self, per_agent: th.Tensor) -> th.Tensor:
         """Sum of per-agent losses (independent networks), or their mean when the agents share one network."""
-        return per_agent.mean() if self.share_parameters else per_agent.sum()
+        return agent_total(per_agent, self.share_parameters)
 
     def _optimize(self, loss: th.Tensor, module: nn.Module, n_nets: int) -> None:
         """
@@ -667,22 +670,6 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             return obs, actions
         bit = alive.unsqueeze(-1)
         return th.cat([obs * bit, bit], dim=-1), actions * bit
-
-    @staticmethod
-    def _batch_mean(values: th.Tensor, alive: th.Tensor | None, dim: int = 0) -> th.Tensor:
-        """
-        Each agent's mean over the minibatch: over the samples in which it is in the episode where agents leave (0 for
-        an agent in none of them), over all of them otherwise.
-
-        :param values: (batch, n_agents) with ``dim=0``; (n_agents, batch) or (k, batch, n_agents) with ``dim=1``
-        :param alive: (batch, n_agents) alive mask at s, or None
-        :param dim: The batch dimension of ``values``
-        :return: ``values`` without its batch dimension
-        """
-        if alive is None:
-            return values.mean(dim=dim)
-        weight = alive.T if values.dim() == 2 and dim == 1 else alive
-        return (values * weight).sum(dim=dim) / alive.sum(dim=0).clamp(min=1.0)
 
     def _relaxed_policy_actions(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """
@@ -719,34 +706,12 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         return self.discrete and self.discrete_gradient == "expected"
 
     def _expected_objective(self, raw: th.Tensor, values: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
-        """
-        Per-agent objective E_{a_i ~ softmax(raw_i / T)}[values_i(a_i)]: the actor's side of ``"expected"``.
-
-        :param raw: Actor logits, (batch, n_agents, k)
-        :param values: Critic values of each category, (batch, n_agents, k), without gradient
-        :param alive: (batch, n_agents) alive mask at s where agents leave, else None
-        :return: (n_agents,) mean over the batch (over the samples in which the agent is in the episode)
-        """
-        # softmax written out: sum_k e_k v_k / sum_k e_k, with e = exp(raw / T - max); cheaper than F.softmax on k = 6
-        scaled = raw / self.gumbel_temperature
-        weights = (scaled - scaled.detach().amax(dim=-1, keepdim=True)).exp()
-        return self._batch_mean((weights * values).sum(dim=-1) / weights.sum(dim=-1), alive)
+        """(n_agents,) E_{a_i ~ softmax(raw_i / T)}[values_i(a_i)] at the Gumbel temperature (``"expected"``)."""
+        return expected_objective(raw, values, self.gumbel_temperature, alive)
 
     def _logit_regulariser(self, raw: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
-        """
-        (n_agents,) ``logit_reg`` * mean square of each agent's raw actor output (where it is in the episode), over
-        its own outputs where agents are padded to one width.
-        """
-        mask = self.actor.action_mask
-        if mask is None and alive is None:
-            return self.logit_reg * raw.pow(2).mean(dim=(0, 2))
-        if mask is None:
-            square = raw.pow(2).mean(dim=2)  # (batch, n)
-        else:  # the mean over agent i's real outputs only
-            square = (raw.pow(2) * mask).sum(dim=2) / mask.sum(dim=1)
-        if alive is None:
-            return self.logit_reg * square.mean(dim=0)
-        return self.logit_reg * self._batch_mean(square, alive)
+        """(n_agents,) ``logit_reg`` * mean square of each agent's raw actor output (see :func:`.losses.logit_penalty`)."""
+        return logit_penalty(raw, self.logit_reg, self.actor.action_mask, alive)
 
     @th.no_grad()
     def _polyak(self, pairs: list[tuple[nn.Module, nn.Module]]) -> None:
@@ -759,15 +724,6 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         if len(online_params) != len(target_params):
             raise ValueError("polyak: the online and target networks have different numbers of parameters")
         th._foreach_lerp_(target_params, online_params, self.tau)
-
-
-def _other_n(saved: spaces.Space, given: spaces.Space) -> int | None:
-    """The env's number of agents where two joint observation spaces differ in that number only."""
-    if not (isinstance(saved, spaces.Box) and isinstance(given, spaces.Box)):
-        return None
-    if len(saved.shape) != 2 or len(given.shape) != 2 or saved.shape[1] != given.shape[1] or saved.shape == given.shape:
-        return None
-    return int(given.shape[0])
 
 
 def _check_saved_algorithm(cls: type[MultiAgentOffPolicyAlgorithm], path: str | pathlib.Path | io.BufferedIOBase) -> None:

@@ -10,8 +10,9 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.distributions import gumbel_max_onehot
+from sb3_demaddpg.common.losses import agent_td_errors, masked_mean, td_target, team_td_loss
+from sb3_demaddpg.common.networks import CentralCritics, LocalCritics
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm
-from sb3_demaddpg.common.policies import CentralCritics, LocalCritics
 from sb3_demaddpg.common.sets import SetCritics
 from sb3_demaddpg.common.utils import check_range
 from sb3_demaddpg.demaddpg.policies import DEMADDPGPolicy, MlpPolicy
@@ -182,20 +183,19 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             critic_next_obs, critic_next_actions = self._critic_view(next_obs, next_actions, data.next_alive)
             # (batch, n_teams): team T's critic on team T's global reward
             next_q_global = self.global_critic_target(critic_next_obs[None], critic_next_actions[None]).T
-            target_global = data.global_rewards + not_done * self.gamma * next_q_global
+            target_global = td_target(data.global_rewards, not_done, self.gamma, next_q_global)
             # eq. (17), Alg. 1 l. 16: y_l = r_l^i + gamma * Q_phi'_i(o'_i, pi'_i(o'_i)) (min over twins for td3)
             local_next_actions = next_actions
             if self.local_critics == "twin":
                 local_next_actions = self._smoothed_target_actions(next_obs, next_actions)
             next_q_local = self.local_critic_target(next_obs, local_next_actions).min(dim=0).values  # (batch, n)
-            target_local = data.local_rewards + local_not_done * self.gamma * next_q_local
+            target_local = td_target(data.local_rewards, local_not_done, self.gamma, next_q_local)
 
         critic_obs, critic_actions = self._critic_view(obs, actions, data.alive)
         q_global = self.global_critic(critic_obs[None], critic_actions[None]).T  # (batch, n_teams)
-        global_error = (q_global - target_global).pow(2)
-        global_loss = global_error.mean() if self.n_teams == 1 else global_error.mean(dim=0).sum()  # summed over teams
+        global_loss = team_td_loss(q_global, target_global)  # summed over teams
         q_local = self.local_critic(obs, actions)  # (n_critics, batch, n)
-        local_loss = self._agent_reduce(self._batch_mean((q_local - target_local).pow(2), data.alive, dim=1).sum(dim=0))
+        local_loss = self._agent_reduce(agent_td_errors(q_local, target_local, data.alive))
         return global_loss, local_loss
 
     def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
@@ -203,14 +203,14 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         n = self.n_agents
         raw, policy_actions = self._relaxed_policy_actions(obs)  # (batch, n, act_dim)
         q_local_pi = self.local_critic(obs, policy_actions)[0]  # (batch, n), first critic as TD3
-        per_agent = -self.local_weight * self._batch_mean(q_local_pi, alive) + self._logit_regulariser(raw, alive)  # (n,)
+        per_agent = -self.local_weight * masked_mean(q_local_pi, alive) + self._logit_regulariser(raw, alive)  # (n,)
         critic_obs, actions = self._critic_view(obs, actions, alive)
         if alive is not None:
             policy_actions = policy_actions * alive.unsqueeze(-1)  # a departed agent's action is zeros, as replayed
         if self.joint_actions == "replay":
             # (n, batch): row i at (a_1..pi_i(o_i)..a_n), by the global critic of agent i's team
             q_global_pi = self.global_critic.forward_own_action_replaced(critic_obs, actions, policy_actions, self._team_nets)
-            return self._agent_reduce(per_agent - self._batch_mean(q_global_pi, alive, dim=1))
+            return self._agent_reduce(per_agent - masked_mean(q_global_pi, alive, dim=1))
         scale = 1.0 if not self.share_parameters else 1.0 / n  # same per-agent weight as "replay"
         if self.n_teams == 1:
             q_global_pi = self.global_critic(critic_obs[None], policy_actions[None])  # (1, batch)

@@ -8,8 +8,9 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
+from sb3_demaddpg.common.losses import agent_td_errors, masked_mean, td_target
+from sb3_demaddpg.common.networks import CentralCritics
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm
-from sb3_demaddpg.common.policies import CentralCritics
 from sb3_demaddpg.common.sets import SetCritics
 from sb3_demaddpg.maddpg.policies import MADDPGPolicy, MlpPolicy
 
@@ -124,11 +125,11 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
             next_obs, next_actions = self._critic_view(next_obs, next_actions, data.next_alive)
             # eq. (14): y_i = r_i + gamma * Q'_i(s', a'_1..a'_n)
             next_q = self.critic_target(next_obs[None], self._for_every_critic(next_actions)).T  # (batch, n)
-            target_q = rewards + not_done * self.gamma * next_q
+            target_q = td_target(rewards, not_done, self.gamma, next_q)
 
         obs, actions = self._critic_view(obs, actions, data.alive)
         current_q = self.critic(obs[None], self._for_every_critic(actions)).T  # (batch, n)
-        return self._agent_reduce(self._batch_mean((current_q - target_q).pow(2), data.alive))
+        return self._agent_reduce(agent_td_errors(current_q, target_q, data.alive))
 
     def _for_every_critic(self, actions: th.Tensor) -> th.Tensor:
         """
@@ -147,7 +148,7 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         if alive is not None:
             policy_actions = policy_actions * alive.unsqueeze(-1)
         q_pi = self.critic.forward_own_action_replaced(critic_obs, actions, policy_actions)  # (n, batch): row i by critic i
-        return self._agent_reduce(-self._batch_mean(q_pi, alive, dim=1) + self._logit_regulariser(raw, alive))
+        return self._agent_reduce(-masked_mean(q_pi, alive, dim=1) + self._logit_regulariser(raw, alive))
 
     def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """Eq. (13) in expectation over agent i's categories (``discrete_gradient="expected"``): sum_k p_ik Q_i(..e_k..)."""

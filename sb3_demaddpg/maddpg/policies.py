@@ -7,7 +7,8 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
 
-from sb3_demaddpg.common.policies import CentralCritics, MultiAgentPolicy, MultiAgentPolicyKwargs
+from sb3_demaddpg.common.networks import CentralCritics
+from sb3_demaddpg.common.policies import MultiAgentPolicy, MultiAgentPolicyKwargs
 from sb3_demaddpg.common.sets import SetCritics
 
 if sys.version_info >= (3, 11):
