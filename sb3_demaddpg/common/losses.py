@@ -112,3 +112,50 @@ def logit_penalty(
     if alive is None:
         return coefficient * square.mean(dim=0)
     return coefficient * masked_mean(square, alive)
+
+
+def own_move_spread(values: th.Tensor, action_mask: th.Tensor | None = None, alive: th.Tensor | None = None) -> th.Tensor:
+    """
+    Each agent's own-move spread: max - min over its own categories of a critic's values, averaged over the
+    minibatch (the samples in which it is in the episode). How strongly that critic ranks the agent's moves.
+
+    :param values: (batch, n_agents, k) a critic's value of each of agent i's categories, the others held
+    :param action_mask: (n_agents, k) bool, False on agent i's padded categories, or None
+    :param alive: (batch, n_agents) alive mask, or None
+    :return: (n_agents,)
+    """
+    if action_mask is None:
+        spread = values.amax(dim=-1) - values.amin(dim=-1)
+    else:
+        spread = values.masked_fill(~action_mask, -th.inf).amax(dim=-1) - values.masked_fill(~action_mask, th.inf).amin(dim=-1)
+    return masked_mean(spread, alive)
+
+
+def running_spread(spreads: th.Tensor, batch: th.Tensor, momentum: float) -> th.Tensor:
+    """
+    The exponential moving average of spreads: ``(1 - momentum) * spreads + momentum * batch``, and ``batch`` itself
+    where no estimate is there yet (a spread of 0).
+
+    :param spreads: the running estimates, any shape
+    :param batch: this minibatch's spreads, the same shape
+    :param momentum: weight of the minibatch, in (0, 1]
+    """
+    return th.where(spreads > 0, spreads.lerp(batch, momentum), batch)
+
+
+def scaled_decomposition(
+    global_values: th.Tensor, local_values: th.Tensor, local_weight: float, spreads: th.Tensor, floor: float
+) -> th.Tensor:
+    """
+    DE-MADDPG's two critics in units of their own-move spreads: ``Q_g / s_g + local_weight * Q_l / s_l``, per agent.
+    Which critic ranks an agent's moves then does not depend on which reward is larger.
+
+    :param global_values: (batch, n_agents, k) the global critic's value of each own category
+    :param local_values: (batch, n_agents, k) the local critic's
+    :param local_weight: weight of the local term
+    :param spreads: (2, n_agents) the global and the local critic's own-move spreads
+    :param floor: the smallest spread divided by (a critic that ranks no move yet)
+    :return: (batch, n_agents, k)
+    """
+    scale = spreads.clamp(min=floor)
+    return global_values / scale[0, None, :, None] + local_weight * local_values / scale[1, None, :, None]

@@ -10,7 +10,15 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.distributions import gumbel_max_onehot
-from sb3_demaddpg.common.losses import agent_td_errors, masked_mean, td_target, team_td_loss
+from sb3_demaddpg.common.losses import (
+    agent_td_errors,
+    masked_mean,
+    own_move_spread,
+    running_spread,
+    scaled_decomposition,
+    td_target,
+    team_td_loss,
+)
 from sb3_demaddpg.common.networks import CentralCritics, LocalCritics
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs, MultiAgentOffPolicyAlgorithm
 from sb3_demaddpg.common.sets import SetCritics
@@ -28,6 +36,12 @@ LocalCritics_ = Literal["single", "twin"]
 LEGACY_LOCAL_CRITIC: dict[str, LocalCritics_] = {"ddpg": "single", "td3": "twin"}
 """The former ``local_critic`` spellings and the ``local_critics`` each means."""
 JointActionMode = Literal["replay", "policy"]
+Decomposition = Literal["sum", "scaled"]
+DECOMPOSITIONS: tuple[Decomposition, ...] = ("sum", "scaled")
+SPREAD_MOMENTUM = 0.01
+"""Weight of each minibatch in the running own-move spreads of ``decomposition="scaled"``."""
+SPREAD_FLOOR = 1e-6
+"""The smallest own-move spread ``decomposition="scaled"`` divides by."""
 
 
 class DEMADDPG(MultiAgentOffPolicyAlgorithm):
@@ -54,6 +68,12 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         or ``"policy"`` (every agent's current policy action, one cheaper pass)
     :param target_policy_noise: target smoothing noise std (continuous actions, ``local_critics="twin"``)
     :param target_noise_clip: target smoothing noise clip (continuous actions, ``local_critics="twin"``)
+    :param decomposition: How agent i's actor adds its two critics: ``"sum"`` (eq. 15, the paper's:
+        ``Q_g + local_weight * Q_i``) or ``"scaled"`` (each critic in units of its own-move spread, a running mean of
+        max - min of its values over agent i's own moves: ``Q_g / s_g,i + local_weight * Q_i / s_l,i``, so that which
+        critic ranks the moves does not depend on which reward is larger). ``"scaled"`` needs discrete actions with
+        ``discrete_gradient="expected"`` and ``local_weight > 0``; the spreads are logged as
+        ``train/global_spread`` and ``train/local_spread``
     :param kwargs: The shared hyperparameters of ``MultiAgentOffPolicyAlgorithm``
     """
 
@@ -73,6 +93,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         joint_actions: JointActionMode = "replay",
         target_policy_noise: float = 0.2,
         target_noise_clip: float = 0.5,
+        decomposition: Decomposition = "sum",
         local_critic: str | None = None,
         _init_setup_model: bool = True,
         **kwargs: Unpack[MultiAgentKwargs],
@@ -84,6 +105,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         if joint_actions not in ("replay", "policy"):
             raise ValueError(f"joint_actions must be 'replay' or 'policy', got {joint_actions!r}")
         check_range("local_weight", local_weight, 0.0, float("inf"))
+        _check_decomposition(decomposition, local_weight)
         check_range("target_policy_noise", target_policy_noise, 0.0, float("inf"))
         check_range("target_noise_clip", target_noise_clip, 0.0, float("inf"))
         super().__init__(policy, env, **kwargs)
@@ -92,6 +114,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         self.joint_actions = joint_actions
         self.target_policy_noise = target_policy_noise
         self.target_noise_clip = target_noise_clip
+        self.decomposition = decomposition
         if _init_setup_model:
             self._setup_model()
 
@@ -99,6 +122,8 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         kwargs = {**super()._policy_specific_kwargs(), "n_local_critics": 2 if self.local_critics == "twin" else 1}
         if self.n_teams > 1:  # one global critic per team
             kwargs["n_teams"] = self.n_teams
+        if self.decomposition == "scaled":  # the running own-move spreads live with the networks
+            kwargs["critic_spreads"] = True
         return kwargs
 
     @property
@@ -111,6 +136,12 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         if legacy is not None:
             self.local_critics = LEGACY_LOCAL_CRITIC[legacy]
         super()._setup_model()
+        if self.decomposition == "scaled" and not self._expected_gradient:
+            raise ValueError(
+                "decomposition='scaled' measures each critic's spread over an agent's own moves, so it needs discrete "
+                f"actions with discrete_gradient='expected'; this model has {type(self.action_space).__name__} actions "
+                f"and discrete_gradient={self.discrete_gradient!r}"
+            )
 
     def _create_aliases(self) -> None:
         super()._create_aliases()
@@ -164,6 +195,10 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self.logger.record("train/global_critic_loss", th.stack(global_losses).mean().item())
         self.logger.record("train/local_critic_loss", th.stack(local_losses).mean().item())
+        if self.decomposition == "scaled":
+            global_spread, local_spread = self.policy.critic_spreads.mean(dim=1).tolist()
+            self.logger.record("train/global_spread", global_spread)
+            self.logger.record("train/local_spread", local_spread)
 
     def _critic_losses(self, data: MultiAgentReplayBufferSamples) -> tuple[th.Tensor, th.Tensor]:
         """
@@ -232,8 +267,21 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             critic_view = self._critic_view(obs, others, alive)
             q_global = self.global_critic.forward_own_categories(*critic_view, self._team_nets)  # (batch, n, k)
             q_local = self.local_critic.forward_categories(obs, self.n_actions)  # (batch, n, k), first critic as TD3
-            values = q_global + self.local_weight * q_local
+            values = self._decomposed_values(q_global, q_local, alive)
         return self._agent_reduce(self._logit_regulariser(raw, alive) - self._expected_objective(raw, values, alive))
+
+    def _decomposed_values(self, q_global: th.Tensor, q_local: th.Tensor, alive: th.Tensor | None) -> th.Tensor:
+        """
+        The value of each of agent i's own categories that its actor follows, (batch, n, k): eq. (15)'s sum, or with
+        ``decomposition="scaled"`` each critic over its running own-move spread (updated with this minibatch's).
+        """
+        if self.decomposition == "sum":
+            return q_global + self.local_weight * q_local
+        mask = self.actor.action_mask
+        batch = th.stack([own_move_spread(q_global, mask, alive), own_move_spread(q_local, mask, alive)])  # (2, n)
+        spreads = self.policy.critic_spreads
+        spreads.copy_(running_spread(spreads, batch, SPREAD_MOMENTUM))
+        return scaled_decomposition(q_global, q_local, self.local_weight, spreads, SPREAD_FLOOR)
 
     def learn(
         self: SelfDEMADDPG,
@@ -264,6 +312,16 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "actor.optimizer", "global_critic.optimizer", "local_critic.optimizer"], []
+
+
+def _check_decomposition(decomposition: str, local_weight: float) -> None:
+    if decomposition not in DECOMPOSITIONS:
+        raise ValueError(f"decomposition must be one of {DECOMPOSITIONS}, got {decomposition!r}")
+    if decomposition == "scaled" and local_weight == 0:
+        raise ValueError(
+            "decomposition='scaled' weighs the local critic's scaled term by local_weight, and local_weight=0 leaves the "
+            "global critic alone: give local_weight > 0, or decomposition='sum'"
+        )
 
 
 def _from_legacy(local_critic: str, local_critics: str) -> LocalCritics_:

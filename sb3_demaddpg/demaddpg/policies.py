@@ -31,6 +31,8 @@ class DEMADDPGPolicy(MultiAgentPolicy):
     :param share_parameters: One actor and one local critic for all agents (the global critic is one network anyway)
     :param n_local_critics: Local critics per agent (2 for TD3's clipped double-Q)
     :param n_teams: Global critics, one per team of agents, stacked (the algorithm sets it from the env's teams)
+    :param critic_spreads: Keep the running own-move spreads of the global and the local critics, a (2, n_agents)
+        buffer ``critic_spreads`` saved with the networks (the algorithm sets it for ``decomposition="scaled"``)
     :param action_chart: See ``MultiAgentPolicy`` (None or ``"spherical"``)
     :param alive_input: See ``MultiAgentPolicy``
     :param set_encoder: See ``MultiAgentPolicy`` (the actors' slot encoder)
@@ -45,6 +47,7 @@ class DEMADDPGPolicy(MultiAgentPolicy):
     global_critic_target: CentralCritics | SetCritics
     local_critic: LocalCritics
     local_critic_target: LocalCritics
+    critic_spreads: th.Tensor
 
     def __init__(
         self,
@@ -53,6 +56,7 @@ class DEMADDPGPolicy(MultiAgentPolicy):
         lr_schedule: Schedule,
         n_local_critics: int = 1,
         n_teams: int = 1,
+        critic_spreads: bool = False,
         **kwargs: Unpack[MultiAgentPolicyKwargs],
     ):
         self.n_local_critics = n_local_critics
@@ -62,6 +66,9 @@ class DEMADDPGPolicy(MultiAgentPolicy):
             raise ValueError(f"critic_encoder='set' takes one team of agents; these agents are in {n_teams} teams")
         self.n_teams = n_teams
         super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+        self.keeps_spreads = critic_spreads
+        if critic_spreads:  # 0: no estimate yet
+            self.register_buffer("critic_spreads", th.zeros(2, self.n_agents))
 
     def make_global_critic(self) -> CentralCritics | SetCritics:
         if self.critic_encoder == "set":
@@ -105,6 +112,8 @@ class DEMADDPGPolicy(MultiAgentPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(n_local_critics=self.n_local_critics, n_teams=self.n_teams)
+        if self.keeps_spreads:
+            data["critic_spreads"] = True
         return data
 
 

@@ -18,6 +18,10 @@ SUITES = {
     "tasks": ("sb3_demaddpg.experiments.suites.tasks.suite", "sb3_demaddpg.experiments.suites.tasks.report"),
     "mpe2": ("sb3_demaddpg.experiments.suites.mpe2.suite", "sb3_demaddpg.experiments.suites.mpe2.report"),
     "sweep": ("sb3_demaddpg.experiments.suites.sweep.suite", "sb3_demaddpg.experiments.suites.sweep.report"),
+    "coordination": (
+        "sb3_demaddpg.experiments.suites.coordination.suite",
+        "sb3_demaddpg.experiments.suites.coordination.report",
+    ),
 }
 """Each suite's module, whose ``SUITE`` is its definition, and its report's module, whose ``write(out, figure, page)``
 is its report stage (the report reads the suite, so the suite does not import it)."""

@@ -104,6 +104,8 @@ class Suite:
     :param grid: the grid's runs of some tasks, for a suite whose grid is not every (task, seed, learner) with the
         tuned candidates (the paper's variants)
     :param keep_all_buffers: every finished grid run keeps its replay buffer (not only those of ``keep_buffer`` tasks)
+    :param task_in_tuning_label: the tuning runs' labels name their task (``tune-<task>-<candidate>``), for tuning
+        tasks that share an env and a number of agents, whose run folders would otherwise be one
     """
 
     name: str
@@ -127,6 +129,7 @@ class Suite:
     report: Callable[[Path, Path | None, Path | None], str] | None = None
     grid: Callable[[Sequence[str]], list[RunSpec]] | None = None
     keep_all_buffers: bool = False
+    task_in_tuning_label: bool = False
 
     def __post_init__(self) -> None:
         if self.tuning_seed in self.seeds:
@@ -194,6 +197,17 @@ class Suite:
         """
         return "tune-" + candidate.replace(",", "+")
 
+    def tuning_label_of(self, task: str, candidate: str) -> str:
+        """
+        The run label of a tuning candidate on ``task``: :meth:`tuning_label`, with the task's name after ``tune-``
+        where the suite's ``task_in_tuning_label`` says so.
+
+        :param task: a tuning task
+        :param candidate: its name
+        """
+        label = self.tuning_label(candidate)
+        return label.replace("tune-", f"tune-{task}-", 1) if self.task_in_tuning_label else label
+
     def tuning_specs(self, budget: int | None = None) -> list[RunSpec]:
         """
         The tuning runs: every candidate of every learner on each tuning task, with the tuning seed.
@@ -203,7 +217,7 @@ class Suite:
         if self.tuning_seed is None:
             return []
         return [
-            self.spec(algo, task, self.tuning_seed, self.tuning_label(name), overrides, budget or self.budget)
+            self.spec(algo, task, self.tuning_seed, self.tuning_label_of(task, name), overrides, budget or self.budget)
             for task in self.tuning_tasks
             for algo in self.learners
             for name, overrides in self.candidates[algo].items()
@@ -343,7 +357,7 @@ class Suite:
             for algo in self.learners:
 
                 def score(name: str, algo: str = algo, task: str = task) -> tuple[float, dict[str, Any]]:
-                    return self.score(folders[(algo, self.tuning_label(name), task)])
+                    return self.score(folders[(algo, self.tuning_label_of(task, name), task)])
 
                 storage, study_name = self.storage(out, algo, task), self.study(algo, task)[1]
                 best[task][algo] = record_candidates(storage, study_name, list(self.candidates[algo]), score)

@@ -1,0 +1,99 @@
+"""
+DE-MADDPG's coordination on the UAV tasks: the options that should let it hold the network and close the gap to the
+planner, each chosen on the tuning seed, then trained on fresh seeds.
+
+Tasks: ``UAVClusterHold-v0``, ``UAVClusterJam-v0`` and ``UAVCluster-v0`` at n = 8, as the tasks suite trains them
+(:mod:`~sb3_demaddpg.experiments.suites.tasks.suite`). Every run starts from DE-MADDPG's settings there, the
+candidate the tasks suite chose on the jamming task (``sets,tf1``: one network for every UAV, the neighbour slots
+read as a set, order-free critics, one update per 16 env steps), on every task: no per-task weight.
+
+Candidates (:data:`CANDIDATES`), each trained on every tuning task with the tuning seed 105:
+
+- ``defaults``: eq. (15)'s plain sum of the two critics (``decomposition="sum"``), the paper's;
+- ``scaled``: each critic in units of its running own-move spread (``decomposition="scaled"``).
+
+One option is chosen for every task: the candidate with the best mean score over the three tuning tasks
+(:func:`chosen_candidate`). The grid trains it on :data:`GRID_SEEDS` (700-704), which no tuning used.
+
+Usage::
+
+    python -m sb3_demaddpg.experiments.suites coordination tune --workers 2
+    python -m sb3_demaddpg.experiments.suites coordination report
+
+Every training run is counted against :data:`MAX_TRAINING_RUNS`, under its own folder :data:`OUT`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from sb3_demaddpg.experiments.suites.suite import Suite, SuiteTask
+from sb3_demaddpg.experiments.suites.tasks.suite import CANDIDATES as TASKS_CANDIDATES
+from sb3_demaddpg.experiments.suites.tasks.suite import GRID_TASKS, success_trial, task_env_kwargs
+
+TASKS = ("hold", "jam", "v0")
+"""The suite's tasks, short names of the tasks suite's (:data:`~.tasks.suite.GRID_TASKS`)."""
+TUNING_SEED = 105
+GRID_SEEDS = (700, 701, 702, 703, 704)
+BUDGET = 200_000
+EVAL_INTERVAL = 5_000
+EVAL_EPISODES = 100
+MAX_TRAINING_RUNS = 80
+OUT = Path("results/coordination")
+
+BASE: dict[str, Any] = dict(TASKS_CANDIDATES["demaddpg"]["sets,tf1"])
+"""DE-MADDPG's settings on every task: the tasks suite's choice on the jamming task."""
+CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
+    "demaddpg": {
+        "defaults": {},
+        "scaled": {"decomposition": "scaled"},
+    },
+}
+"""The candidates, over :data:`BASE`."""
+
+
+def _base(algo: str, task: str) -> tuple[dict[str, Any], int | None]:
+    return dict(BASE), None
+
+
+def _study(algo: str, task: str) -> tuple[str, str]:
+    return f"{algo}-{task}.log", f"{algo}-{task}"
+
+
+def make_suite() -> Suite:
+    """The suite of the module's constants."""
+    return Suite(
+        name="coordination",
+        out=OUT,
+        learners=("demaddpg",),
+        tasks={task: SuiteTask(env_kwargs=task_env_kwargs(task), title=GRID_TASKS[task]) for task in TASKS},
+        seeds=GRID_SEEDS,
+        tuning_seed=TUNING_SEED,
+        tuning_tasks=TASKS,
+        candidates=CANDIDATES,
+        budget=BUDGET,
+        eval_interval=EVAL_INTERVAL,
+        eval_episodes=EVAL_EPISODES,
+        max_training_runs=MAX_TRAINING_RUNS,
+        score=success_trial,
+        study=_study,
+        base=_base,
+        task_in_tuning_label=True,
+    )
+
+
+SUITE = make_suite()
+"""The coordination suite."""
+
+
+def chosen_candidate(scores: dict[str, dict[str, float]]) -> str:
+    """
+    The one candidate of every task: the best mean score over the tuning tasks, among the candidates finished on all.
+
+    :param scores: ``scores[candidate][task]``, the zoo's score of each finished tuning run
+    """
+    complete = {name: by_task for name, by_task in scores.items() if set(by_task) >= set(TASKS)}
+    if not complete:
+        raise ValueError(f"no candidate has finished on every tuning task {TASKS}")
+    return max(complete, key=lambda name: sum(complete[name][task] for task in TASKS) / len(TASKS))

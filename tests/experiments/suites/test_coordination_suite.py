@@ -1,0 +1,65 @@
+"""The coordination suite: its own folder and cap, one tuning run per candidate and task, one choice for every task."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+
+from sb3_demaddpg.experiments.suites.__main__ import suite_of
+from sb3_demaddpg.experiments.suites.coordination import report
+from sb3_demaddpg.experiments.suites.coordination import suite as coordination
+from sb3_demaddpg.experiments.suites.suite import SuiteTask
+from sb3_demaddpg.experiments.suites.tasks import suite as tasks
+
+
+def test_its_runs_its_folder_and_its_cap(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    suite = suite_of("coordination")
+    assert suite.out == Path("results/coordination") and suite.max_training_runs == 80
+    assert suite.out != tasks.SUITE.out and suite.tuning_seed == 105 and set(suite.seeds) == {700, 701, 702, 703, 704}
+    specs = suite.tuning_specs()
+    # one folder per candidate and task: the three tasks share the UAV cluster's n = 8
+    assert len({spec.run_dir(tmp_path) for spec in specs}) == len(specs) == 6
+    for spec in specs:  # every run starts from the tasks suite's choice on the jamming task, the same on every task
+        base = tasks.CANDIDATES["demaddpg"]["sets,tf1"]
+        assert {k: spec.hyperparams[k] for k in base} == base
+        assert spec.hyperparams.get("decomposition", "sum") == ("scaled" if spec.label.endswith("-scaled") else "sum")
+    suite.main(["tune", "--dry-run", "--out", str(tmp_path)])
+    assert capsys.readouterr().out.splitlines()[-1] == "6 runs in this stage, 6 to make; 21 training runs in the experiment"
+    capped = dataclasses.replace(suite, max_training_runs=20)
+    with pytest.raises(SystemExit):
+        capped.main(["tune", "--dry-run", "--out", str(tmp_path)])
+
+
+def test_the_choice_is_the_best_mean_over_the_tuning_tasks() -> None:
+    scores = {"defaults": {"hold": 0.1, "jam": 0.9, "v0": 1.0}, "scaled": {"hold": 0.8, "jam": 0.8, "v0": 0.9}}
+    assert coordination.chosen_candidate(scores) == "scaled"
+    scores["scaled"]["hold"] = 0.3
+    assert coordination.chosen_candidate(scores) == "defaults"
+    del scores["scaled"]["v0"]  # a candidate not finished everywhere is not chosen
+    assert coordination.chosen_candidate({"scaled": scores["scaled"]} | {"defaults": scores["defaults"]}) == "defaults"
+    with pytest.raises(ValueError, match="no candidate has finished on every tuning task"):
+        coordination.chosen_candidate({"scaled": scores["scaled"]})
+
+
+def test_tuning_runs_and_the_table(tmp_path: Path) -> None:
+    suite = suite_of("coordination")
+    tiny_tasks = {
+        task: SuiteTask(env_kwargs={**the.env_kwargs, "n_uavs": 6, "max_steps": 60, "loss_window": [5, 30]}, title=the.title)
+        for task, the in suite.tasks.items()
+    }
+    small = {"learning_starts": 16, "policy_kwargs": {}, "share_parameters": False}
+    tiny = dataclasses.replace(
+        suite, tasks=tiny_tasks, budget=64, eval_interval=32, eval_episodes=2,
+        candidates={"demaddpg": {name: {**c, **small} for name, c in suite.candidates["demaddpg"].items()}},
+    )  # fmt: skip
+    best = tiny.tune(tmp_path, workers=1, verbose=0)
+    assert set(best) == {"hold", "jam", "v0"}
+    spec = json.loads((tmp_path / "runs/demaddpg/tune-hold-scaled/n6/seed105/spec.json").read_text())
+    assert spec["hyperparams"]["decomposition"] == "scaled" and spec["env_kwargs"]["task"] == "hold"
+    text = report.table(tmp_path, tiny)
+    assert text.count("| defaults | (the base) |") == 3 and text.count("| scaled | decomposition=scaled |") == 3
+    assert "not finished" not in text and "Chosen for every task" in text
+    assert "| hold | not finished |" in report.table(tmp_path / "empty", tiny)
