@@ -28,6 +28,8 @@ class MultiAgentReplayBufferSamples(NamedTuple):
     global_rewards: th.Tensor  # (batch, n_teams): each team's global reward; (batch, 1) with one team
     alive: th.Tensor | None = None  # (batch, n_agents) 1.0 where agent i is in the episode at s; None: agents never leave
     next_alive: th.Tensor | None = None  # (batch, n_agents) the same at s'
+    # (batch, 1) gamma ** m of each sample's m-step return (n_steps > 1); None: the one-step return, gamma
+    discounts: th.Tensor | None = None
 
 
 def alive_from_infos(infos: list[dict[str, Any]], n_agents: int) -> np.ndarray:
@@ -75,6 +77,12 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         (n_teams,) is stored and sampled as ``global_rewards`` (batch, n_teams)
     :param observation_dims: Agents padded to one observation width: agent i's real entries are its first
         ``observation_dims[i]``; the rest are stored as zeros, whatever the env wrote. None: no padding
+    :param n_steps: Sample n-step returns, as SB3's ``NStepReplayBuffer``: each reward field (the team reward, each
+        team's global reward, each agent's local reward) summed over up to ``n_steps`` transitions with discount
+        ``gamma``, cut after the episode's end (a truncation bootstraps, as in SB3), and for an agent's local return
+        after the transition in which it leaves; ``next_observations``, ``dones`` and ``next_alive`` are those of the
+        last transition summed, and ``discounts`` is gamma ** (transitions summed). 1: one-step transitions
+    :param gamma: The discount of the n-step sums (the algorithm's)
     """
 
     local_rewards: np.ndarray
@@ -93,7 +101,15 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         agents_leave: bool = False,
         n_teams: int = 1,
         observation_dims: list[int] | None = None,
+        n_steps: int = 1,
+        gamma: float = 0.99,
     ):
+        if not isinstance(n_steps, int | np.integer) or isinstance(n_steps, bool) or n_steps < 1:
+            raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+        self.n_steps = int(n_steps)
+        self.gamma = float(gamma)
         if optimize_memory_usage:
             raise ValueError("MultiAgentReplayBuffer does not support optimize_memory_usage=True")
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 2:
@@ -167,6 +183,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         state.setdefault("observation_dims", None)
         state.setdefault("_obs_mask", None)
         state.setdefault("n_teams", 1)
+        state.setdefault("n_steps", 1)
+        state.setdefault("gamma", 0.99)
         if not state["full"]:
             rows = state["buffer_size"]
             for name in self._storage(state):
@@ -258,7 +276,54 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> MultiAgentReplayBufferSamples:  # type: ignore[override]
         upper_bound = self.buffer_size if self.full else self.pos
         batch_inds = np.random.randint(0, upper_bound, size=batch_size)
+        if self.n_steps > 1:
+            return self._n_step_samples(batch_inds, np.random.randint(0, high=self.n_envs, size=batch_size), env)
         return self._get_samples(batch_inds, env=env)
+
+    def _n_step_samples(
+        self, batch_inds: np.ndarray, env_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> MultiAgentReplayBufferSamples:
+        """
+        The n-step minibatch of the transitions at (``batch_inds``, ``env_inds``) (the class docstring's ``n_steps``).
+
+        :param batch_inds: (batch,) rows of the first transitions
+        :param env_inds: (batch,) their envs
+        :param env: VecNormalize whose observation statistics normalise the observations, or None
+        """
+        # the newest row ends every sum: the rows after it are older transitions (or none), as in SB3
+        newest = (self.pos - 1) % self.buffer_size
+        saved = self.timeouts[newest].copy()
+        self.timeouts[newest] = np.maximum(saved, 1.0 - self.dones[newest])
+        try:
+            steps = np.arange(self.n_steps)
+            rows, envs = (batch_inds[:, None] + steps) % self.buffer_size, env_inds[:, None]  # (batch, n_steps)
+            ends = (self.dones[rows, envs] + self.timeouts[rows, envs]) > 0
+            last = np.where(ends.any(axis=1), ends.argmax(axis=1), self.n_steps - 1)  # (batch,) the last one summed
+            discount = (self.gamma**steps).astype(np.float32)  # (n_steps,)
+            weights = discount * (steps <= last[:, None])  # (batch, n_steps)
+            local_weights = np.broadcast_to(weights[..., None], (*weights.shape, self.n_agents))
+            if self.agents_leave:  # agent i's local return ends with the transition it leaves in
+                left = self.next_alive[rows, envs] == 0  # (batch, n_steps, n_agents)
+                leaves = np.where(left.any(axis=1), left.argmax(axis=1), self.n_steps - 1)  # (batch, n_agents)
+                local_weights = local_weights * (steps[None, :, None] <= leaves[:, None, :])
+            final_rows = rows[np.arange(len(batch_inds)), last]
+            final_dones = self.dones[final_rows, env_inds] * (1.0 - self.timeouts[final_rows, env_inds])
+        finally:
+            self.timeouts[newest] = saved
+        global_rewards = self.global_rewards[rows, envs].reshape(len(batch_inds), self.n_steps, self.n_teams)
+        data: dict[str, Any] = {
+            "observations": self._normalize_obs(self.observations[batch_inds, env_inds], env),
+            "actions": self.actions[batch_inds, env_inds],
+            "next_observations": self._normalize_obs(self.next_observations[final_rows, env_inds], env),
+            "dones": final_dones.reshape(-1, 1),
+            "rewards": (self.rewards[rows, envs] * weights).sum(axis=1).reshape(-1, 1),
+            "local_rewards": (self.local_rewards[rows, envs] * local_weights).sum(axis=1),
+            "global_rewards": (global_rewards * weights[..., None]).sum(axis=1),
+            "discounts": (self.gamma ** (last + 1.0)).reshape(-1, 1),
+        }
+        if self.agents_leave:
+            data |= {"alive": self.alive[batch_inds, env_inds], "next_alive": self.next_alive[final_rows, env_inds]}
+        return MultiAgentReplayBufferSamples(**{k: self.to_torch(np.asarray(v, dtype=np.float32)) for k, v in data.items()})
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: VecNormalize | None = None

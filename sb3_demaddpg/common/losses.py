@@ -9,13 +9,13 @@ mask of the agents in the episode where agents can leave, and None where none ev
 import torch as th
 
 
-def td_target(rewards: th.Tensor, not_done: th.Tensor, gamma: float, next_values: th.Tensor) -> th.Tensor:
+def td_target(rewards: th.Tensor, not_done: th.Tensor, gamma: float | th.Tensor, next_values: th.Tensor) -> th.Tensor:
     """
-    The one-step TD target y = r + gamma * (1 - done) * Q'(s', a').
+    The TD target y = r + gamma * (1 - done) * Q'(s', a'): one-step, or n-step with the sampled discounts.
 
-    :param rewards: (batch, m) rewards, one column per critic
+    :param rewards: (batch, m) rewards (n-step: their discounted sums), one column per critic
     :param not_done: (batch, 1) or (batch, m) 1 - done (0 where the critic does not bootstrap)
-    :param gamma: Discount factor
+    :param gamma: Discount factor, or (batch, 1) each sample's gamma ** (transitions summed)
     :param next_values: (batch, m) target critics' values at s'
     :return: (batch, m)
     """

@@ -6,6 +6,7 @@ import json
 import pathlib
 import re
 import sys
+import warnings
 import zipfile
 from collections import deque
 from typing import Any, ClassVar, Literal, TypedDict, TypeVar
@@ -22,7 +23,7 @@ from stable_baselines3.common.utils import FloatSchedule, safe_mean, update_lear
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
 
-from sb3_demaddpg.common.buffers import ALIVE_KEY, MultiAgentReplayBuffer, alive_from_infos
+from sb3_demaddpg.common.buffers import ALIVE_KEY, MultiAgentReplayBuffer, MultiAgentReplayBufferSamples, alive_from_infos
 from sb3_demaddpg.common.charts import chart_actions, declared_action_chart
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
 from sb3_demaddpg.common.losses import agent_total, expected_objective, logit_penalty
@@ -54,6 +55,7 @@ class MultiAgentKwargs(TypedDict):
     gamma: NotRequired[float]
     train_freq: NotRequired[int | tuple[int, str]]
     gradient_steps: NotRequired[int]
+    n_steps: NotRequired[int]
     exploration_noise: NotRequired[float]
     action_noise: NotRequired[ActionNoise | None]
     gumbel_temperature: NotRequired[float]
@@ -76,7 +78,7 @@ class MultiAgentKwargs(TypedDict):
 def _check_arguments(
     tau: float, gamma: float, exploration_noise: float, gumbel_temperature: float, logit_reg: float,
     max_grad_norm: float | None, batch_size: int, buffer_size: int, learning_starts: int, discrete_gradient: str,
-    agents_leave: bool | None, replay_buffer_class: type[MultiAgentReplayBuffer] | None,
+    agents_leave: bool | None, replay_buffer_class: type[MultiAgentReplayBuffer] | None, n_steps: int = 1,
 ) -> None:  # fmt: skip
     """A ``ValueError`` naming the first of the shared hyperparameters out of its range."""
     check_range("tau", tau, 0.0, 1.0, low_open=True)
@@ -89,6 +91,8 @@ def _check_arguments(
     for name, value in (("batch_size", batch_size), ("buffer_size", buffer_size)):
         if not isinstance(value, int | np.integer) or value < 1:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
+    if not isinstance(n_steps, int | np.integer) or isinstance(n_steps, bool) or n_steps < 1:
+        raise ValueError(f"n_steps must be an int >= 1 (1: one-step returns), got {n_steps!r}")
     if not isinstance(learning_starts, int | np.integer) or learning_starts < 0:
         raise ValueError(f"learning_starts must be an int >= 0, got {learning_starts!r}")
     if discrete_gradient not in ("gumbel", "expected"):
@@ -143,6 +147,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     :param gamma: Discount factor
     :param train_freq: Update the model every ``train_freq`` vectorised steps (or ``(n, "episode")`` with one env)
     :param gradient_steps: Gradient steps per update round (-1: as many as vectorised steps collected)
+    :param n_steps: n-step returns, as SB3's ``n_steps``: every critic's target sums up to ``n_steps`` rewards of
+        its reward field and bootstraps ``gamma ** m`` after the m it summed, cut at the episode's end and, for an agent's
+        local return, at the transition it leaves in (``MultiAgentReplayBuffer``). 1: one-step returns
     :param exploration_noise: Discrete: epsilon of epsilon-greedy. Continuous: std of the Gaussian exploration
         noise (ignored when ``action_noise`` is given)
     :param action_noise: SB3 action noise of shape (n_agents, act_dim), Box action spaces only
@@ -192,6 +199,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         gamma: float = 0.95,
         train_freq: int | tuple[int, str] = 2,
         gradient_steps: int = 1,
+        n_steps: int = 1,
         exploration_noise: float = 0.1,
         action_noise: ActionNoise | None = None,
         gumbel_temperature: float = 1.0,
@@ -212,7 +220,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
     ):
         _check_arguments(
             tau, gamma, exploration_noise, gumbel_temperature, logit_reg, max_grad_norm, batch_size, buffer_size,
-            learning_starts, discrete_gradient, agents_leave, replay_buffer_class,
+            learning_starts, discrete_gradient, agents_leave, replay_buffer_class, n_steps,
         )  # fmt: skip
         super().__init__(
             policy,
@@ -240,6 +248,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             support_multi_env=True,
         )
         self._add_declared_policy_kwargs()
+        self.n_steps = int(n_steps)
         self.critic_learning_rate = critic_learning_rate
         self.exploration_noise = exploration_noise
         self.gumbel_temperature = gumbel_temperature
@@ -319,13 +328,29 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             self.agents_leave = bool(env_declaration(self.env, "agents_can_leave") or False)
         self.replay_buffer_kwargs.setdefault("require_decomposed_rewards", self.requires_decomposed_rewards)
         self.replay_buffer_kwargs["agents_leave"] = self.agents_leave
+        if self.n_steps > 1:
+            self._add_n_step_kwargs()
         self.policy_kwargs = {**self.policy_kwargs, **self._policy_specific_kwargs()}  # the user's dict stays as given
-        super()._setup_model()
+        with warnings.catch_warnings():  # SB3 sets n-step returns up for its own buffers only; ours takes n_steps itself
+            warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
+            super()._setup_model()
         _check_vec_normalize(self._vec_normalize_env, self.policy.any_n)
         self.critic_lr_schedule = FloatSchedule(self.critic_learning_rate)
         for optimizer in self.policy.critic_optimizers():
             update_learning_rate(optimizer, self.critic_lr_schedule(1.0))
         self._create_aliases()
+
+    def _add_n_step_kwargs(self) -> None:
+        """The buffer's n-step keywords; a ``ValueError`` where ``replay_buffer_kwargs`` say otherwise."""
+        for name, value in (("n_steps", self.n_steps), ("gamma", self.gamma)):
+            given = self.replay_buffer_kwargs.get(name, value)
+            if given != value:
+                raise ValueError(f"replay_buffer_kwargs[{name!r}] = {given!r} differs from the algorithm's {name}={value!r}")
+            self.replay_buffer_kwargs[name] = value
+
+    def _discounts(self, data: MultiAgentReplayBufferSamples) -> float | th.Tensor:
+        """The discount of a minibatch's bootstrap: gamma, or each n-step sample's gamma ** (transitions summed)."""
+        return self.gamma if data.discounts is None else data.discounts
 
     def _create_aliases(self) -> None:
         self.actor = self.policy.actor

@@ -218,13 +218,13 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             critic_next_obs, critic_next_actions = self._critic_view(next_obs, next_actions, data.next_alive)
             # (batch, n_teams): team T's critic on team T's global reward
             next_q_global = self.global_critic_target(critic_next_obs[None], critic_next_actions[None]).T
-            target_global = td_target(data.global_rewards, not_done, self.gamma, next_q_global)
+            target_global = td_target(data.global_rewards, not_done, self._discounts(data), next_q_global)
             # eq. (17), Alg. 1 l. 16: y_l = r_l^i + gamma * Q_phi'_i(o'_i, pi'_i(o'_i)) (min over twins for td3)
             local_next_actions = next_actions
             if self.local_critics == "twin":
                 local_next_actions = self._smoothed_target_actions(next_obs, next_actions)
             next_q_local = self.local_critic_target(next_obs, local_next_actions).min(dim=0).values  # (batch, n)
-            target_local = td_target(data.local_rewards, local_not_done, self.gamma, next_q_local)
+            target_local = td_target(data.local_rewards, local_not_done, self._discounts(data), next_q_local)
 
         critic_obs, critic_actions = self._critic_view(obs, actions, data.alive)
         q_global = self.global_critic(critic_obs[None], critic_actions[None]).T  # (batch, n_teams)

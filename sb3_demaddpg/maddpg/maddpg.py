@@ -125,7 +125,7 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
             next_obs, next_actions = self._critic_view(next_obs, next_actions, data.next_alive)
             # eq. (14): y_i = r_i + gamma * Q'_i(s', a'_1..a'_n)
             next_q = self.critic_target(next_obs[None], self._for_every_critic(next_actions)).T  # (batch, n)
-            target_q = td_target(rewards, not_done, self.gamma, next_q)
+            target_q = td_target(rewards, not_done, self._discounts(data), next_q)
 
         obs, actions = self._critic_view(obs, actions, data.alive)
         current_q = self.critic(obs[None], self._for_every_critic(actions)).T  # (batch, n)
