@@ -69,11 +69,16 @@ The jamming task adds a jammer that crosses the cluster where it gathers (SINR l
 certified solvable by a rally formation, :mod:`uav_cluster.formations`), a 5 m separation and
 neighbour sensing. The hold task runs to the horizon while two UAVs are lost, with the same
 separation and sensing; its success is the survivors connected at the horizon.
+``UAVClusterAll-v0`` / ``UAVClusterAllTest-v0`` are UAVCluster-v0's geometry with
+``observation="all"``: rows of ``5 + 4 (n - 1)`` values, every other UAV of the episode in a slot,
+nearest first (:class:`uav_cluster.scenario.AllUAVs`). There a UAV sees what the planner sees, so
+the gap to the planner measures the learner, not missing information.
 
 ## Version history
 
 - v0: initial release (paper Table 1 defaults).
 - ``UAVClusterJam-v0``, ``UAVClusterHold-v0`` (and their test ids): initial release.
+- ``UAVClusterAll-v0`` (and its test id): initial release.
 """
 
 import gymnasium as gym
@@ -84,6 +89,7 @@ from uav_cluster.evaluation import ClusterEvaluation, PrivilegedController, eval
 from uav_cluster.gym_env import UAVClusterEnv
 from uav_cluster.planner import CentralPlanner
 from uav_cluster.scenario import (
+    AllUAVs,
     ConnectOnce,
     Disturbance,
     HoldNetwork,
@@ -101,6 +107,7 @@ from uav_cluster.tasks import TASKS, task_config
 
 __all__ = [
     "TASKS",
+    "AllUAVs",
     "CentralPlanner",
     "ClusterConfig",
     "ClusterEvaluation",

@@ -22,7 +22,9 @@ ConnectivityTarget = Literal["connected", "biconnected"]
 ObservationUnits = Literal["normalized", "metres"]
 ShapingMode = Literal["progress", "paper"]
 TaskKind = Literal["connect", "hold"]
-ObservationKind = Literal["own", "neighbours"]
+ObservationKind = Literal["own", "neighbours", "all"]
+#: The default K of ``observation="neighbours"``
+NEIGHBOUR_SLOTS = 4
 
 #: Number of discrete moves: +x, -x, +y, -y, +z, -z of the cluster frame at v_max.
 N_DISCRETE_ACTIONS = 6
@@ -102,10 +104,12 @@ class ClusterConfig:
     :param observation: ``"own"``: the paper's, a UAV's own position; ``"neighbours"``: also its
         received interference, its alive flag and up to ``neighbour_slots`` neighbours it has a
         link to, nearest first, as relative positions with a presence mask
-        (:class:`uav_cluster.scenario.NeighbourSensing`)
+        (:class:`uav_cluster.scenario.NeighbourSensing`); ``"all"``: the same with every other UAV of the episode,
+        linked or not, in ``n_uavs - 1`` slots (:class:`uav_cluster.scenario.AllUAVs`)
     :param neighbour_slots: K, the neighbour slots of ``observation="neighbours"`` (an int >= 0). With K = 0 a UAV
         observes its own position, its received interference and its alive flag, and no neighbour (the jamming task's
-        sensing without the links); with ``observation="own"`` it is unused
+        sensing without the links); with ``observation="own"`` it is unused; with ``observation="all"`` it must stay at
+        its default
     :param separation: minimum separation in metres (0: none), below the link range. Two alive
         UAVs closer than it after a step collide: ``r_sep`` each in the training env
         (``boundary="rebound"``), the end of the episode as a failure in the test env
@@ -149,7 +153,7 @@ class ClusterConfig:
     observation_units: ObservationUnits = "normalized"
     task: TaskKind = "connect"
     observation: ObservationKind = "own"
-    neighbour_slots: int = 4
+    neighbour_slots: int = NEIGHBOUR_SLOTS
     separation: float = 0.0
     r_sep: float = -10.0
     r_hold: float = 1.0
@@ -260,6 +264,12 @@ class ClusterConfig:
         """Neighbour slots, separation, the jammer and the losses."""
         if not (_is_int(self.neighbour_slots) and self.neighbour_slots >= 0):
             self._fail("neighbour_slots", "an int >= 0 (K, the neighbour slots of observation='neighbours')")
+        if self.observation == "all" and self.neighbour_slots != NEIGHBOUR_SLOTS:
+            self._fail(
+                "neighbour_slots",
+                f"left at its default {NEIGHBOUR_SLOTS} with observation='all', whose slots are every other UAV "
+                f"(n_uavs - 1 = {self.n_uavs - 1})",
+            )
         if not (_is_number(self.separation) and 0.0 <= self.separation < self.link_range):
             self._fail("separation", f"a finite number in [0, {self.link_range:.6g}) m, below the link range")
         if not (_is_number(self.jammer_power_w) and self.jammer_power_w >= 0):

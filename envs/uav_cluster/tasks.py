@@ -13,7 +13,7 @@ from typing import Any
 from uav_cluster.config import ClusterConfig, make_config
 from uav_cluster.radio import RadioModel
 
-__all__ = ["HOLDING", "JAMMING", "TASKS", "task_config", "task_fields"]
+__all__ = ["ALL_UAVS", "HOLDING", "JAMMING", "TASKS", "task_config", "task_fields"]
 
 #: UAVCluster-v0's geometry with a jammer that crosses the cluster where it gathers, a 5 m separation and neighbour
 #: sensing. The noise power makes the radio's range 30 m, as ``comm_range`` is on UAVCluster-v0.
@@ -38,6 +38,9 @@ HOLDING: dict[str, Any] = {
     "neighbour_slots": 4,
 }
 
+#: UAVCluster-v0's geometry, each UAV seeing every UAV's relative position (the planner's whole input there).
+ALL_UAVS: dict[str, Any] = {"observation": "all"}
+
 #: Every registered id and its fields (over the ClusterConfig defaults).
 TASKS: dict[str, dict[str, Any]] = {
     "UAVCluster-v0": {"boundary": "rebound"},
@@ -46,6 +49,8 @@ TASKS: dict[str, dict[str, Any]] = {
     "UAVClusterJamTest-v0": {**JAMMING, "boundary": "fail"},
     "UAVClusterHold-v0": {**HOLDING, "boundary": "rebound"},
     "UAVClusterHoldTest-v0": {**HOLDING, "boundary": "fail"},
+    "UAVClusterAll-v0": {**ALL_UAVS, "boundary": "rebound"},
+    "UAVClusterAllTest-v0": {**ALL_UAVS, "boundary": "fail"},
 }
 
 

@@ -10,7 +10,8 @@ scenario does through ``BaseScenario`` and an MPE2 scenario through its ``Scenar
   :class:`UAVLoss` (``losses``) and :class:`Jammer` (``jammer_power_w``) are the ones there are.
 - :class:`Observation`: what a UAV observes, with its published :class:`ObservationLayout` (own part, neighbour
   slots, masks), so that an algorithm can tell a set observation from a flat one. :class:`OwnPosition` is the
-  paper's; :class:`NeighbourSensing` adds the interference, the alive flag and the linked neighbours.
+  paper's; :class:`NeighbourSensing` adds the interference, the alive flag and the linked neighbours;
+  :class:`AllUAVs` the same with every other UAV of the episode in place of the linked neighbours.
 - :class:`Task`: the reward, termination and success of a step. :class:`ConnectOnce` is the paper's (eq. 18-20, the
   episode ends at the first connection); :class:`HoldNetwork` runs to the horizon, terminates only on failure, and
   the simulator truncates it at ``max_steps``.
@@ -44,7 +45,7 @@ from uav_cluster.scenario.hooks import (
     TaskOutcome,
 )
 from uav_cluster.scenario.objectives import ConnectOnce, HoldNetwork
-from uav_cluster.scenario.observations import INTERFERENCE_DB_MAX, NeighbourSensing, OwnPosition
+from uav_cluster.scenario.observations import INTERFERENCE_DB_MAX, AllUAVs, NeighbourSensing, OwnPosition
 
 if TYPE_CHECKING:
     from uav_cluster.config import ClusterConfig
@@ -54,6 +55,7 @@ __all__ = [
     "INTERFERENCE_DB_MAX",
     "JAMMER_DRAW_CHUNK",
     "MAX_JAMMER_DRAWS",
+    "AllUAVs",
     "ConnectOnce",
     "Disturbance",
     "HoldNetwork",
@@ -82,6 +84,8 @@ def build_scenario(config: ClusterConfig, num_clusters: int) -> Scenario:
     observation: Observation
     if config.observation == "neighbours":
         observation = NeighbourSensing(config.half_extent, config.link_range, config.neighbour_slots, normalized)
+    elif config.observation == "all":
+        observation = AllUAVs(config.half_extent, config.n_uavs, normalized)
     else:
         observation = OwnPosition(config.half_extent, normalized)
     task = HoldNetwork(config) if config.task == "hold" else ConnectOnce(config)

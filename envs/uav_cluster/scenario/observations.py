@@ -1,4 +1,4 @@
-"""What a UAV observes: its own position (the paper's), or that with the interference, its alive flag and its neighbours."""
+"""What a UAV observes: its own position (the paper's), or that with the interference, its alive flag and other UAVs."""
 
 from __future__ import annotations
 
@@ -109,3 +109,29 @@ class NeighbourSensing(Observation):
         if alive is not None:
             obs *= alive[:, :, None]
         return obs
+
+
+class AllUAVs(NeighbourSensing):
+    """
+    A UAV's own position, the interference it receives, its alive flag, and every other UAV in the episode, nearest
+    first, as MPE's agents see each other: the layout of :class:`NeighbourSensing` with ``n_uavs - 1`` slots, each
+    other UAV's position relative to the UAV (/ 2 h where normalized, so in [-1, 1]) with a presence flag (0 for a UAV
+    lost or absent). On UAVCluster-v0's geometry every UAV sees all the planner's input, so no central planner is needed
+    to fly its plan.
+
+    :param half_extent: h
+    :param n_uavs: n, the most UAVs of an episode
+    :param normalized: features scaled to [-1, 1] / [0, 1] rather than metres and dB
+    """
+
+    needs_links = False
+
+    def __init__(self, half_extent: float, n_uavs: int, normalized: bool) -> None:
+        super().__init__(half_extent, 2.0 * half_extent, n_uavs - 1, normalized)
+
+    def observe(self, inputs: ObservationInputs) -> np.ndarray:
+        b, n, _ = inputs.positions.shape
+        seen = ~np.eye(n, dtype=bool)[None]  # every pair but a UAV and itself
+        if inputs.alive is not None:
+            seen = seen & inputs.alive[:, :, None] & inputs.alive[:, None, :]
+        return super().observe(inputs._replace(links=np.broadcast_to(seen, (b, n, n))))
