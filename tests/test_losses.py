@@ -129,3 +129,23 @@ def test_algorithms_critic_losses_are_these_functions(share_parameters):
         q = model.critic(data.observations[None], expand(data.actions)).T
         expected = agent_total(agent_td_errors(q, target), share_parameters)
         th.testing.assert_close(model._critic_loss(data), expected, rtol=0, atol=0)
+
+
+def test_q_filtered_cloning_keeps_the_moves_worth_more_than_the_policy():
+    from sb3_demaddpg.common.losses import q_filtered_cloning
+
+    # one sample, two agents, two moves; uniform policies (logits 0): E_p[values] = the mean of the two values
+    logits = th.zeros(1, 2, 2, requires_grad=True)
+    values = t([[[1.0, 3.0], [5.0, 1.0]]])  # agent 0: E = 2, agent 1: E = 3
+    demonstrated = t([[[0.0, 1.0], [0.0, 1.0]]])  # agent 0's move is worth 3 > 2 (kept), agent 1's 1 < 3 (filtered)
+    loss = q_filtered_cloning(logits, values, demonstrated, temperature=1.0)
+    th.testing.assert_close(loss, t([math.log(2.0), 0.0]))  # -log 1/2 for agent 0; none kept for agent 1
+    loss.sum().backward()
+    # d(-log p_1)/dlogits = p - onehot = (1/2, -1/2) for the kept agent, 0 for the other
+    th.testing.assert_close(logits.grad, t([[[0.5, -0.5], [0.0, 0.0]]]))
+    # the filter compares under the temperature: logits (0, ln 3) at T = 1 make E = 1/4 * 1 + 3/4 * 3 = 2.5 < 3: kept
+    kept = q_filtered_cloning(t([[[0.0, math.log(3.0)]]]), values[:, :1], demonstrated[:, :1], temperature=1.0)
+    th.testing.assert_close(kept, t([math.log(4.0 / 3.0)]))
+    # an agent not in the episode is never cloned
+    alive = t([[0.0, 1.0]])
+    th.testing.assert_close(q_filtered_cloning(th.zeros(1, 2, 2), values, demonstrated, 1.0, alive), t([0.0, 0.0]))

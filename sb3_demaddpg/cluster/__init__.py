@@ -6,6 +6,14 @@ on the task's own metrics live here. The zoo and the experiments build on them.
 """
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED, ClusterEvalCallback, success_score
+from sb3_demaddpg.cluster.demonstrations import record_demonstrations
 from sb3_demaddpg.cluster.vec_env import ClusterVecEnv, make_cluster_vec_env
 
-__all__ = ["EVAL_SEED", "ClusterEvalCallback", "ClusterVecEnv", "make_cluster_vec_env", "success_score"]
+__all__ = [
+    "EVAL_SEED",
+    "ClusterEvalCallback",
+    "ClusterVecEnv",
+    "make_cluster_vec_env",
+    "record_demonstrations",
+    "success_score",
+]

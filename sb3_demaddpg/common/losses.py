@@ -159,3 +159,28 @@ def scaled_decomposition(
     """
     scale = spreads.clamp(min=floor)
     return global_values / scale[0, None, :, None] + local_weight * local_values / scale[1, None, :, None]
+
+
+def q_filtered_cloning(
+    logits: th.Tensor, values: th.Tensor, demonstrated: th.Tensor, temperature: float, alive: th.Tensor | None = None
+) -> th.Tensor:
+    """
+    Behaviour cloning filtered by the critic (Nair et al. 2018, "Overcoming Exploration in Reinforcement Learning with
+    Demonstrations"): each agent's cross-entropy of its softmax policy to the demonstrated move, averaged over the
+    samples where the demonstrated move is worth more than the policy under the objective the actor ascends,
+    ``values[a_demo] > E_{a ~ softmax(logits / T)}[values[a]]`` (0 for an agent with no such sample).
+
+    :param logits: (batch, n_agents, k) actor logits, with gradient
+    :param values: (batch, n_agents, k) each own category's value under the actor's objective, without gradient
+    :param demonstrated: (batch, n_agents, k) the demonstrated moves, one-hot (zeros for an agent not in the episode)
+    :param temperature: the softmax temperature T > 0 of the actor's objective
+    :param alive: (batch, n_agents) alive mask, or None
+    :return: (n_agents,)
+    """
+    log_p = th.log_softmax(logits / temperature, dim=-1)
+    with th.no_grad():
+        policy_value = (log_p.exp() * values).sum(dim=-1)
+        keep = ((demonstrated * values).sum(dim=-1) > policy_value).to(values.dtype)  # (batch, n)
+        if alive is not None:
+            keep = keep * alive
+    return masked_mean(-(demonstrated * log_p).sum(dim=-1), keep)

@@ -26,7 +26,7 @@ from torch import nn
 from sb3_demaddpg.common.buffers import ALIVE_KEY, MultiAgentReplayBuffer, MultiAgentReplayBufferSamples, alive_from_infos
 from sb3_demaddpg.common.charts import chart_actions, declared_action_chart
 from sb3_demaddpg.common.layers import clip_grad_norm_per_net
-from sb3_demaddpg.common.losses import agent_total, expected_objective, logit_penalty
+from sb3_demaddpg.common.losses import agent_total, expected_objective, logit_penalty, q_filtered_cloning
 from sb3_demaddpg.common.networks import MultiAgentActor
 from sb3_demaddpg.common.policies import MultiAgentPolicy
 from sb3_demaddpg.common.sets import SetLayout
@@ -67,6 +67,8 @@ class MultiAgentKwargs(TypedDict):
     agents_leave: NotRequired[bool | None]
     replay_buffer_class: NotRequired[type[MultiAgentReplayBuffer] | None]
     replay_buffer_kwargs: NotRequired[dict[str, Any] | None]
+    demonstrations: NotRequired[MultiAgentReplayBuffer | None]
+    bc_weight: NotRequired[float]
     policy_kwargs: NotRequired[dict[str, Any] | None]
     stats_window_size: NotRequired[int]
     tensorboard_log: NotRequired[str | None]
@@ -169,6 +171,15 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         without masks (their rows are fed as they come), e.g. as an ablation
     :param replay_buffer_class: A ``MultiAgentReplayBuffer`` subclass (default: ``MultiAgentReplayBuffer``)
     :param replay_buffer_kwargs: Keyword arguments of the replay buffer
+    :param demonstrations: Transitions to start the replay buffer with, a ``MultiAgentReplayBuffer`` recorded on the
+        same spaces with as many envs (for the UAV tasks, the planner's: ``sb3_demaddpg.cluster.record_demonstrations``).
+        They are copied in when the model is built and are never saved with it; each env's last demonstration counts
+        as truncated, so that no n-step return runs into the model's own first transition
+    :param bc_weight: Weight of a behaviour-cloning term in the actors' loss, filtered by the critics (Nair et al.
+        2018): every update also samples ``batch_size`` demonstrations and adds ``bc_weight`` times each agent's
+        cross-entropy to the demonstrated move over the samples where that move is worth more than the policy under the
+        objective the actor ascends (:func:`~sb3_demaddpg.common.losses.q_filtered_cloning`); logged as
+        ``train/bc_loss``. 0: off. It needs ``demonstrations`` and discrete actions with ``discrete_gradient="expected"``
     :param policy_kwargs: Keyword arguments of the policy (``net_arch``, ``activation_fn``, ``optimizer_class``...)
     :param stats_window_size: Episodes averaged in the rollout logs
     :param tensorboard_log: The log location for TensorBoard (if None, no logging)
@@ -211,6 +222,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         agents_leave: bool | None = None,
         replay_buffer_class: type[MultiAgentReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
+        demonstrations: MultiAgentReplayBuffer | None = None,
+        bc_weight: float = 0.0,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -249,6 +262,14 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         )
         self._add_declared_policy_kwargs()
         self.n_steps = int(n_steps)
+        if demonstrations is not None and not isinstance(demonstrations, MultiAgentReplayBuffer):
+            raise ValueError(f"demonstrations must be a MultiAgentReplayBuffer or None, got {type(demonstrations).__name__}")
+        self.demonstrations = demonstrations
+        check_range("bc_weight", bc_weight, 0.0, float("inf"))
+        if bc_weight > 0 and demonstrations is None:
+            raise ValueError("bc_weight > 0 clones demonstrations: give demonstrations= as well")
+        self.bc_weight = bc_weight
+        self._bc_losses: list[th.Tensor] = []
         self.critic_learning_rate = critic_learning_rate
         self.exploration_noise = exploration_noise
         self.gumbel_temperature = gumbel_temperature
@@ -335,10 +356,47 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
             super()._setup_model()
         _check_vec_normalize(self._vec_normalize_env, self.policy.any_n)
+        self._setup_demonstrations()
         self.critic_lr_schedule = FloatSchedule(self.critic_learning_rate)
         for optimizer in self.policy.critic_optimizers():
             update_learning_rate(optimizer, self.critic_lr_schedule(1.0))
         self._create_aliases()
+
+    def _setup_demonstrations(self) -> None:
+        """The demonstrations into the replay buffer, and the cloning term's check."""
+        if self.demonstrations is not None:
+            self._prefill(self.demonstrations)
+        if self.bc_weight > 0 and not self._expected_gradient:
+            raise ValueError(
+                "bc_weight > 0 filters the cloned moves by the critics' values of every own move, so it needs discrete "
+                f"actions with discrete_gradient='expected'; this model has {type(self.action_space).__name__} actions and "
+                f"discrete_gradient={self.discrete_gradient!r}"
+            )
+
+    def _prefill(self, demonstrations: MultiAgentReplayBuffer) -> None:
+        """Copy ``demonstrations`` into the empty replay buffer; a ``ValueError`` naming what does not match."""
+        buffer = self.replay_buffer
+        for name, theirs, ours in (
+            ("observation space", demonstrations.observation_space, buffer.observation_space),
+            ("action space (action mode)", demonstrations.action_space, buffer.action_space),
+            ("number of envs", demonstrations.n_envs, buffer.n_envs),
+            ("agents_leave", demonstrations.agents_leave, buffer.agents_leave),
+            ("number of teams", demonstrations.n_teams, buffer.n_teams),
+        ):
+            if theirs != ours:
+                raise ValueError(f"demonstrations were recorded with {name} {theirs}, this model has {ours}")
+        rows = demonstrations.size()
+        if rows * buffer.n_envs > self.buffer_size:
+            raise ValueError(
+                f"demonstrations hold {rows * buffer.n_envs} transitions, more than buffer_size={self.buffer_size}"
+            )
+        if rows == 0:
+            return
+        for name in buffer._storage(buffer.__dict__):
+            getattr(buffer, name)[:rows] = getattr(demonstrations, name)[:rows]
+        last = rows - 1  # each env's last demonstration did not end its episode: a truncation, which bootstraps
+        buffer.timeouts[last] = np.maximum(buffer.timeouts[last], 1.0 - buffer.dones[last])
+        buffer.pos, buffer.full = rows % buffer.buffer_size, rows == buffer.buffer_size
 
     def _add_n_step_kwargs(self) -> None:
         """The buffer's n-step keywords; a ``ValueError`` where ``replay_buffer_kwargs`` say otherwise."""
@@ -475,6 +533,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             "_agent_teams_t",
             "_logs_dumped_at",
             "_step_episodes",
+            "demonstrations",
+            "_bc_losses",
         ]
 
     @classmethod
@@ -716,8 +776,37 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         :param alive: (batch, n_agents) alive mask at s where agents leave, else None
         """
         if self._expected_gradient:
-            return self._expected_actor_loss(obs, actions, alive)
-        return self._relaxed_actor_loss(obs, actions, alive)
+            loss = self._expected_actor_loss(obs, actions, alive)
+        else:
+            loss = self._relaxed_actor_loss(obs, actions, alive)
+        if self.bc_weight > 0:
+            loss = loss + self._cloning_loss()
+        return loss
+
+    def _cloning_loss(self) -> th.Tensor:
+        """``bc_weight`` times the Q-filtered cloning loss of a minibatch of demonstrations, over agents as every loss."""
+        assert self.demonstrations is not None
+        data = self.demonstrations.sample(self.batch_size, env=self._vec_normalize_env)
+        obs, actions = data.observations.to(self.device), data.actions.to(self.device)
+        alive = None if data.alive is None else data.alive.to(self.device)
+        raw = self.actor.raw(obs)
+        values = self._category_values(obs, actions, alive, update_spreads=False)
+        per_agent = q_filtered_cloning(raw, values, actions, self.gumbel_temperature, alive)
+        loss = self.bc_weight * self._agent_reduce(per_agent)
+        self._bc_losses.append(loss.detach())
+        return loss
+
+    def _category_values(
+        self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None, update_spreads: bool = True
+    ) -> th.Tensor:
+        """Each agent's value of each of its own categories under its actor's objective, (batch, n, k), no gradient."""
+        raise NotImplementedError
+
+    def _record_cloning(self) -> None:
+        """Log the mean cloning loss of the updates since the last call (one host sync)."""
+        if self._bc_losses:
+            self.logger.record("train/bc_loss", th.stack(self._bc_losses).mean().item())
+            self._bc_losses = []
 
     def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         raise NotImplementedError

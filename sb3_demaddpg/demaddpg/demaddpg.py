@@ -193,6 +193,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         # One host sync per call, not one per loss and step
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
+        self._record_cloning()
         self.logger.record("train/global_critic_loss", th.stack(global_losses).mean().item())
         self.logger.record("train/local_critic_loss", th.stack(local_losses).mean().item())
         if self.decomposition == "scaled":
@@ -262,25 +263,29 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         -sum_k p_ik (Q_psi(s, a_1..e_k..a_n) + local_weight * Q_phi_i(o_i, e_k)), p_i = softmax(logits_i / T).
         """
         raw = self.actor.raw(obs)  # (batch, n, k)
-        with th.no_grad():
-            others = actions if self.joint_actions == "replay" else self.actor(obs)  # replayed or greedy one-hot
-            critic_view = self._critic_view(obs, others, alive)
-            q_global = self.global_critic.forward_own_categories(*critic_view, self._team_nets)  # (batch, n, k)
-            q_local = self.local_critic.forward_categories(obs, self.n_actions)  # (batch, n, k), first critic as TD3
-            values = self._decomposed_values(q_global, q_local, alive)
+        values = self._category_values(obs, actions, alive)
         return self._agent_reduce(self._logit_regulariser(raw, alive) - self._expected_objective(raw, values, alive))
 
-    def _decomposed_values(self, q_global: th.Tensor, q_local: th.Tensor, alive: th.Tensor | None) -> th.Tensor:
+    @th.no_grad()
+    def _category_values(
+        self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None, update_spreads: bool = True
+    ) -> th.Tensor:
         """
         The value of each of agent i's own categories that its actor follows, (batch, n, k): eq. (15)'s sum, or with
-        ``decomposition="scaled"`` each critic over its running own-move spread (updated with this minibatch's).
+        ``decomposition="scaled"`` each critic over its running own-move spread (updated with this minibatch's unless
+        ``update_spreads`` is False). The other agents' actions are the replayed ones or their greedy policy actions.
         """
+        others = actions if self.joint_actions == "replay" else self.actor(obs)  # replayed or greedy one-hot
+        critic_view = self._critic_view(obs, others, alive)
+        q_global = self.global_critic.forward_own_categories(*critic_view, self._team_nets)  # (batch, n, k)
+        q_local = self.local_critic.forward_categories(obs, self.n_actions)  # (batch, n, k), first critic as TD3
         if self.decomposition == "sum":
             return q_global + self.local_weight * q_local
-        mask = self.actor.action_mask
-        batch = th.stack([own_move_spread(q_global, mask, alive), own_move_spread(q_local, mask, alive)])  # (2, n)
         spreads = self.policy.critic_spreads
-        spreads.copy_(running_spread(spreads, batch, SPREAD_MOMENTUM))
+        if update_spreads:
+            mask = self.actor.action_mask
+            batch = th.stack([own_move_spread(q_global, mask, alive), own_move_spread(q_local, mask, alive)])  # (2, n)
+            spreads.copy_(running_spread(spreads, batch, SPREAD_MOMENTUM))
         return scaled_decomposition(q_global, q_local, self.local_weight, spreads, SPREAD_FLOOR)
 
     def learn(

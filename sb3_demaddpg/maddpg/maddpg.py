@@ -100,6 +100,7 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         # One host sync per call, not one per loss and step
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
+        self._record_cloning()
         self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
 
     def _critic_loss(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
@@ -153,9 +154,15 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
     def _expected_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """Eq. (13) in expectation over agent i's categories (``discrete_gradient="expected"``): sum_k p_ik Q_i(..e_k..)."""
         raw = self.actor.raw(obs)  # (batch, n, k)
-        with th.no_grad():
-            values = self.critic.forward_own_categories(*self._critic_view(obs, actions, alive))  # (batch, n, k)
+        values = self._category_values(obs, actions, alive)
         return self._agent_reduce(self._logit_regulariser(raw, alive) - self._expected_objective(raw, values, alive))
+
+    @th.no_grad()
+    def _category_values(
+        self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None, update_spreads: bool = True
+    ) -> th.Tensor:
+        """Q_i(s, a_1..e_k..a_n) of each of agent i's own categories, the others replayed: (batch, n, k)."""
+        return self.critic.forward_own_categories(*self._critic_view(obs, actions, alive))
 
     def learn(
         self: SelfMADDPG,
