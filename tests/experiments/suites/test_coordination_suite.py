@@ -20,14 +20,15 @@ def test_its_runs_its_folder_and_its_cap(capsys: pytest.CaptureFixture[str], tmp
     assert suite.out == Path("results/coordination") and suite.max_training_runs == 80
     assert suite.out != tasks.SUITE.out and suite.tuning_seed == 105 and set(suite.seeds) == {700, 701, 702, 703, 704}
     specs = suite.tuning_specs()
-    # one folder per candidate and task: the three tasks share the UAV cluster's n = 8
-    assert len({spec.run_dir(tmp_path) for spec in specs}) == len(specs) == 6
+    # one folder per candidate and task: the four tasks share the UAV cluster's n = 8
+    assert len({spec.run_dir(tmp_path) for spec in specs}) == len(specs) == 12
     for spec in specs:  # every run starts from the tasks suite's choice on the jamming task, the same on every task
         base = tasks.CANDIDATES["demaddpg"]["sets,tf1"]
         assert {k: spec.hyperparams[k] for k in base} == base
-        assert spec.hyperparams.get("decomposition", "sum") == ("scaled" if spec.label.endswith("-scaled") else "sum")
+        assert spec.hyperparams.get("decomposition", "sum") == ("sum" if spec.label.endswith("-defaults") else "scaled")
+        assert spec.hyperparams.get("n_steps", 1) == (3 if spec.label.endswith("-scaled+n3") else 1)
     suite.main(["tune", "--dry-run", "--out", str(tmp_path)])
-    assert capsys.readouterr().out.splitlines()[-1] == "6 runs in this stage, 6 to make; 21 training runs in the experiment"
+    assert capsys.readouterr().out.splitlines()[-1] == "12 runs in this stage, 12 to make; 32 training runs in the experiment"
     capped = dataclasses.replace(suite, max_training_runs=20)
     with pytest.raises(SystemExit):
         capped.main(["tune", "--dry-run", "--out", str(tmp_path)])
@@ -56,10 +57,11 @@ def test_tuning_runs_and_the_table(tmp_path: Path) -> None:
         candidates={"demaddpg": {name: {**c, **small} for name, c in suite.candidates["demaddpg"].items()}},
     )  # fmt: skip
     best = tiny.tune(tmp_path, workers=1, verbose=0)
-    assert set(best) == {"hold", "jam", "v0"}
+    assert set(best) == {"hold", "jam", "v0", "all"}
     spec = json.loads((tmp_path / "runs/demaddpg/tune-hold-scaled/n6/seed105/spec.json").read_text())
     assert spec["hyperparams"]["decomposition"] == "scaled" and spec["env_kwargs"]["task"] == "hold"
     text = report.table(tmp_path, tiny)
-    assert text.count("| defaults | (the base) |") == 3 and text.count("| scaled | decomposition=scaled |") == 3
+    rows = [line.split(" | ")[0].removeprefix("| ") for line in text.splitlines() if line.startswith("| ")]
+    assert rows[1:] == [name for name in ("defaults", "scaled", "scaled,n3") for _ in range(4)]
     assert "not finished" not in text and "Chosen for every task" in text
     assert "| hold | not finished |" in report.table(tmp_path / "empty", tiny)

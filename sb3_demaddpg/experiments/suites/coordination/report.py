@@ -6,7 +6,7 @@ import json
 import math
 from pathlib import Path
 
-from sb3_demaddpg.experiments.suites.coordination.suite import CANDIDATES, SUITE, TASKS, chosen_candidate
+from sb3_demaddpg.experiments.suites.coordination.suite import SUITE, TASKS, chosen_candidate
 from sb3_demaddpg.experiments.suites.suite import Suite
 
 
@@ -41,9 +41,10 @@ def table(out: Path, suite: Suite = SUITE) -> str:
         "| candidate | changes from the base | task | success | steps to connect | score | wall (s) |",
         "|---|---|---|---:|---:|---:|---:|",
     ]
-    for name in CANDIDATES["demaddpg"]:
-        changes = ", ".join(f"{k}={v}" for k, v in CANDIDATES["demaddpg"][name].items()) or "(the base)"
-        for task in TASKS:
+    candidates = suite.candidates["demaddpg"]
+    for name in candidates:
+        changes = ", ".join(f"{k}={v}" for k, v in candidates[name].items()) or "(the base)"
+        for task in suite.tuning_tasks:
             if task not in scores.get(name, {}):
                 rows.append(f"| {name} | {changes} | {task} | not finished | | | |")
                 continue
@@ -54,7 +55,7 @@ def table(out: Path, suite: Suite = SUITE) -> str:
                 f"| {value:.3f} | {last.get('wall_time_s', math.nan):.0f} |"
             )
     values = {name: {task: v for task, (v, _) in by_task.items()} for name, by_task in scores.items()}
-    if all(set(values.get(name, {})) >= set(TASKS) for name in CANDIDATES["demaddpg"]):
+    if all(set(values.get(name, {})) >= set(TASKS) for name in candidates):
         rows.append(f"\nChosen for every task (best mean score over {', '.join(TASKS)}): `{chosen_candidate(values)}`")
     return "\n".join(rows)
 

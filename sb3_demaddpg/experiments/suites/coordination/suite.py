@@ -3,17 +3,20 @@ DE-MADDPG's coordination on the UAV tasks: the options that should let it hold t
 planner, each chosen on the tuning seed, then trained on fresh seeds.
 
 Tasks: ``UAVClusterHold-v0``, ``UAVClusterJam-v0`` and ``UAVCluster-v0`` at n = 8, as the tasks suite trains them
-(:mod:`~sb3_demaddpg.experiments.suites.tasks.suite`). Every run starts from DE-MADDPG's settings there, the
+(:mod:`~sb3_demaddpg.experiments.suites.tasks.suite`), and ``UAVClusterAll-v0`` (``all``: UAVCluster-v0's geometry,
+every UAV seeing every other, the planner's whole input). Every run starts from DE-MADDPG's settings there, the
 candidate the tasks suite chose on the jamming task (``sets,tf1``: one network for every UAV, the neighbour slots
 read as a set, order-free critics, one update per 16 env steps), on every task: no per-task weight.
 
 Candidates (:data:`CANDIDATES`), each trained on every tuning task with the tuning seed 105:
 
 - ``defaults``: eq. (15)'s plain sum of the two critics (``decomposition="sum"``), the paper's;
-- ``scaled``: each critic in units of its running own-move spread (``decomposition="scaled"``).
+- ``scaled``: each critic in units of its running own-move spread (``decomposition="scaled"``);
+- ``scaled,n3``: that with 3-step returns (``n_steps=3``).
 
-One option is chosen for every task: the candidate with the best mean score over the three tuning tasks
-(:func:`chosen_candidate`). The grid trains it on :data:`GRID_SEEDS` (700-704), which no tuning used.
+One option is chosen for every task: the candidate with the best mean score over hold, jam and v0
+(:func:`chosen_candidate`); ``all`` is tuned on too, and measures each candidate there, but does not choose. The
+grid trains the chosen one on :data:`GRID_SEEDS` (700-704), which no tuning used.
 
 Usage::
 
@@ -30,10 +33,12 @@ from typing import Any
 
 from sb3_demaddpg.experiments.suites.suite import Suite, SuiteTask
 from sb3_demaddpg.experiments.suites.tasks.suite import CANDIDATES as TASKS_CANDIDATES
-from sb3_demaddpg.experiments.suites.tasks.suite import GRID_TASKS, success_trial, task_env_kwargs
+from sb3_demaddpg.experiments.suites.tasks.suite import GRID_TASKS, N_UAVS, success_trial, task_env_kwargs
+from uav_cluster.tasks import task_fields
 
 TASKS = ("hold", "jam", "v0")
-"""The suite's tasks, short names of the tasks suite's (:data:`~.tasks.suite.GRID_TASKS`)."""
+"""The tasks that choose the candidate, short names of the tasks suite's (:data:`~.tasks.suite.GRID_TASKS`)."""
+ALL_UAVS_ID = "UAVClusterAll-v0"
 TUNING_SEED = 105
 GRID_SEEDS = (700, 701, 702, 703, 704)
 BUDGET = 200_000
@@ -48,9 +53,16 @@ CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
     "demaddpg": {
         "defaults": {},
         "scaled": {"decomposition": "scaled"},
+        "scaled,n3": {"decomposition": "scaled", "n_steps": 3},
     },
 }
 """The candidates, over :data:`BASE`."""
+
+
+def _tasks() -> dict[str, SuiteTask]:
+    tasks = {task: SuiteTask(env_kwargs=task_env_kwargs(task), title=GRID_TASKS[task]) for task in TASKS}
+    tasks["all"] = SuiteTask(env_kwargs={**task_fields(ALL_UAVS_ID), "n_uavs": N_UAVS}, title=ALL_UAVS_ID)
+    return tasks
 
 
 def _base(algo: str, task: str) -> tuple[dict[str, Any], int | None]:
@@ -67,10 +79,10 @@ def make_suite() -> Suite:
         name="coordination",
         out=OUT,
         learners=("demaddpg",),
-        tasks={task: SuiteTask(env_kwargs=task_env_kwargs(task), title=GRID_TASKS[task]) for task in TASKS},
+        tasks=_tasks(),
         seeds=GRID_SEEDS,
         tuning_seed=TUNING_SEED,
-        tuning_tasks=TASKS,
+        tuning_tasks=(*TASKS, "all"),
         candidates=CANDIDATES,
         budget=BUDGET,
         eval_interval=EVAL_INTERVAL,
