@@ -48,3 +48,9 @@ UAVClusterJamTest-v0: *jam_task
 UAVClusterHold-v0: &hold_task
   <<: *jam_task
 UAVClusterHoldTest-v0: *hold_task
+
+# Every UAV sees every other UAV (observation="all", UAVCluster-v0's geometry): the jamming task's settings, whose set
+# encoders read the n - 1 slots in any order.
+UAVClusterAll-v0: &all_task
+  <<: *jam_task
+UAVClusterAllTest-v0: *all_task
