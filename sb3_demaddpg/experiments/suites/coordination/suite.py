@@ -4,15 +4,17 @@ planner, each chosen on the tuning seed, then trained on fresh seeds.
 
 Tasks: ``UAVClusterHold-v0``, ``UAVClusterJam-v0`` and ``UAVCluster-v0`` at n = 8, as the tasks suite trains them
 (:mod:`~sb3_demaddpg.experiments.suites.tasks.suite`), and ``UAVClusterAll-v0`` (``all``: UAVCluster-v0's geometry,
-every UAV seeing every other, the planner's whole input). Every run starts from DE-MADDPG's settings there, the
-candidate the tasks suite chose on the jamming task (``sets,tf1``: one network for every UAV, the neighbour slots
-read as a set, order-free critics, one update per 16 env steps), on every task: no per-task weight.
+every UAV seeing every other, the planner's whole input). Every run starts from DE-MADDPG's settings there: on the
+tasks whose observations hold slots, the candidate the tasks suite chose on the jamming task (``sets,tf1``: one
+network for every UAV, the neighbour slots read as a set, order-free critics, one update per 16 env steps); on
+UAVCluster-v0, whose UAVs see only their own position, the defaults, as the tasks suite trains it. The candidates
+change the same hyperparameters on every task: no per-task weight.
 
 Candidates (:data:`CANDIDATES`), each trained on every tuning task with the tuning seed 105:
 
 - ``defaults``: eq. (15)'s plain sum of the two critics (``decomposition="sum"``), the paper's;
-- ``scaled``: each critic in units of its running own-move spread (``decomposition="scaled"``);
-- ``scaled,n3``: that with 3-step returns (``n_steps=3``).
+- ``scaled``: each critic in units of its running own-move spread (``decomposition="scaled"``), one vote each;
+- ``scaled,lw3``: the same with the local critic's vote three times the global one's (``local_weight=3``).
 
 One option is chosen for every task: the candidate with the best mean score over hold, jam and v0
 (:func:`chosen_candidate`); ``all`` is tuned on too, and measures each candidate there, but does not choose. The
@@ -48,12 +50,14 @@ MAX_TRAINING_RUNS = 80
 OUT = Path("results/coordination")
 
 BASE: dict[str, Any] = dict(TASKS_CANDIDATES["demaddpg"]["sets,tf1"])
-"""DE-MADDPG's settings on every task: the tasks suite's choice on the jamming task."""
+"""DE-MADDPG's settings on the tasks with neighbour or all-UAV slots: the tasks suite's choice on the jamming task."""
+FLAT_TASKS = ("v0",)
+"""The tasks whose UAVs see their own position only (no slots for a set encoder): the defaults are their base."""
 CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
     "demaddpg": {
         "defaults": {},
         "scaled": {"decomposition": "scaled"},
-        "scaled,n3": {"decomposition": "scaled", "n_steps": 3},
+        "scaled,lw3": {"decomposition": "scaled", "local_weight": 3.0},
     },
 }
 """The candidates, over :data:`BASE`."""
@@ -66,7 +70,7 @@ def _tasks() -> dict[str, SuiteTask]:
 
 
 def _base(algo: str, task: str) -> tuple[dict[str, Any], int | None]:
-    return dict(BASE), None
+    return ({} if task in FLAT_TASKS else dict(BASE)), None
 
 
 def _study(algo: str, task: str) -> tuple[str, str]:
