@@ -21,7 +21,7 @@ def test_its_runs_its_folder_and_its_cap(capsys: pytest.CaptureFixture[str], tmp
     assert suite.out != tasks.SUITE.out and suite.tuning_seed == 105 and set(suite.seeds) == {700, 701, 702, 703, 704}
     specs = suite.tuning_specs()
     # one folder per candidate and task: the four tasks share the UAV cluster's n = 8
-    assert len({spec.run_dir(tmp_path) for spec in specs}) == len(specs) == 12
+    assert len({spec.run_dir(tmp_path) for spec in specs}) == len(specs) == 16
     base = tasks.CANDIDATES["demaddpg"]["sets,tf1"]
     for spec in specs:  # the tasks suite's choice on the jamming task where UAVs see slots, its defaults on v0
         if spec.env_kwargs.get("observation", "own") == "own":
@@ -29,9 +29,10 @@ def test_its_runs_its_folder_and_its_cap(capsys: pytest.CaptureFixture[str], tmp
         else:
             assert {k: spec.hyperparams[k] for k in base} == base
         assert spec.hyperparams.get("decomposition", "sum") == ("sum" if spec.label.endswith("-defaults") else "scaled")
-        assert spec.hyperparams.get("local_weight", 1.0) == (3.0 if spec.label.endswith("-scaled+lw3") else 1.0)
+        assert spec.hyperparams.get("local_weight", 1.0) == (3.0 if "-scaled+lw3" in spec.label else 1.0)
+        assert spec.hyperparams.get("n_steps", 1) == (3 if spec.label.endswith("+n3") else 1)
     suite.main(["tune", "--dry-run", "--out", str(tmp_path)])
-    assert capsys.readouterr().out.splitlines()[-1] == "12 runs in this stage, 12 to make; 32 training runs in the experiment"
+    assert capsys.readouterr().out.splitlines()[-1] == "16 runs in this stage, 16 to make; 36 training runs in the experiment"
     capped = dataclasses.replace(suite, max_training_runs=20)
     with pytest.raises(SystemExit):
         capped.main(["tune", "--dry-run", "--out", str(tmp_path)])
@@ -65,6 +66,6 @@ def test_tuning_runs_and_the_table(tmp_path: Path) -> None:
     assert spec["hyperparams"]["decomposition"] == "scaled" and spec["env_kwargs"]["task"] == "hold"
     text = report.table(tmp_path, tiny)
     rows = [line.split(" | ")[0].removeprefix("| ") for line in text.splitlines() if line.startswith("| ")]
-    assert rows[1:] == [name for name in ("defaults", "scaled", "scaled,lw3") for _ in range(4)]
+    assert rows[1:] == [name for name in ("defaults", "scaled", "scaled,lw3", "scaled,lw3,n3") for _ in range(4)]
     assert "not finished" not in text and "Chosen for every task" in text
     assert "| hold | not finished |" in report.table(tmp_path / "empty", tiny)

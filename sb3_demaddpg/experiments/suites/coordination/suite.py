@@ -14,7 +14,8 @@ Candidates (:data:`CANDIDATES`), each trained on every tuning task with the tuni
 
 - ``defaults``: eq. (15)'s plain sum of the two critics (``decomposition="sum"``), the paper's;
 - ``scaled``: each critic in units of its running own-move spread (``decomposition="scaled"``), one vote each;
-- ``scaled,lw3``: the same with the local critic's vote three times the global one's (``local_weight=3``).
+- ``scaled,lw3``: the same with the local critic's vote three times the global one's (``local_weight=3``);
+- ``scaled,lw3,n3``: step 2, the step-1 choice with 3-step returns (``n_steps=3``).
 
 One option is chosen for every task: the candidate with the best mean score over hold, jam and v0
 (:func:`chosen_candidate`); ``all`` is tuned on too, and measures each candidate there, but does not choose. The
@@ -58,6 +59,7 @@ CANDIDATES: dict[str, dict[str, dict[str, Any]]] = {
         "defaults": {},
         "scaled": {"decomposition": "scaled"},
         "scaled,lw3": {"decomposition": "scaled", "local_weight": 3.0},
+        "scaled,lw3,n3": {"decomposition": "scaled", "local_weight": 3.0, "n_steps": 3},
     },
 }
 """The candidates, over :data:`BASE`."""
