@@ -4,8 +4,9 @@ Each revision trains in its own process with its own ``sb3_demaddpg`` and ``uav_
 ``<tree>/envs`` first on ``PYTHONPATH``), on the same machine, in one job. Every setting trains on 4 envs from seed 0
 until 50 updates are done (one per vectorised step after ``learning_starts``), then every parameter of every network
 and optimiser state is compared byte for byte, with the replay buffer's rows. The envs: clusters of 4 UAVs; the hold
-task with 2 UAVs lost per episode (the alive masks of agents that leave); and MPE2's simple_tag in its two teams
-(one global critic per team, agents of different observation sizes padded to one width).
+task with 2 UAVs lost per episode (the alive masks of agents that leave); both with neighbour sensing (slots that
+the set encoders and set critics read); and MPE2's simple_tag in its two teams (one global critic per team, agents
+of different observation sizes padded to one width).
 
 Usage, with the revision before a change checked out beside the working tree::
 
@@ -30,6 +31,11 @@ from pathlib import Path
 LEAVING = "leaving"
 #: MPE2's simple_tag in its two teams, through the joint view
 TAG = "simple_tag"
+#: Clusters of 4 UAVs that sense their neighbours (K = 4 slots), and the hold task's lost UAVs with them
+NEIGHBOURS = "neighbours"
+NEIGHBOURS_LEAVING = "neighbours_leaving"
+#: One network for every UAV reading the slots as a set, with order-free critics (the tasks grid's ``sets``)
+SETS = {"share_parameters": True, "policy_kwargs": {"set_encoder": "deepsets", "critic_encoder": "set"}}
 
 SETTINGS = [
     ("MADDPG", "discrete", {}),
@@ -47,6 +53,11 @@ SETTINGS = [
     ("MADDPG", TAG, {"reward": "individual"}),
     ("DEMADDPG", TAG, {}),
     ("DEMADDPG", TAG, {"discrete_gradient": "gumbel", "joint_actions": "policy"}),
+    ("MADDPG", NEIGHBOURS, SETS),
+    ("DEMADDPG", NEIGHBOURS, SETS),
+    ("DEMADDPG", NEIGHBOURS, {**SETS, "discrete_gradient": "gumbel", "local_critics": "single"}),
+    ("DEMADDPG", NEIGHBOURS, {"share_parameters": True, "policy_kwargs": {"set_encoder": "attention"}}),
+    ("DEMADDPG", NEIGHBOURS_LEAVING, SETS),
 ]
 
 _WORKER = r"""
@@ -58,9 +69,13 @@ th.set_num_threads(1)
 settings, updates, out = pickle.loads(bytes.fromhex(sys.argv[1])), int(sys.argv[2]), sys.argv[3]
 
 def make_env(mode):
+    losses = {"cube_size": 60.0, "max_steps": 30, "task": "hold", "losses": 2, "loss_window": (2, 12)}
     if mode == "leaving":
-        losses = {"cube_size": 60.0, "max_steps": 30, "task": "hold", "losses": 2, "loss_window": (2, 12)}
         return make_cluster_vec_env(4, n_uavs=4, seed=0, **losses)
+    if mode == "neighbours":
+        return make_cluster_vec_env(4, n_uavs=4, seed=0, observation="neighbours")
+    if mode == "neighbours_leaving":
+        return make_cluster_vec_env(4, n_uavs=4, seed=0, observation="neighbours", **losses)
     if mode == "simple_tag":
         from mpe2 import simple_tag_v4
         from stable_baselines3.common.env_util import make_vec_env

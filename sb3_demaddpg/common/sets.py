@@ -91,7 +91,9 @@ def pool_slots(own: th.Tensor, embedded: th.Tensor, present: th.Tensor, query: t
     lowest = -1e9  # below any embedding; a finite value keeps the softmax and the max free of NaN in every gradient
     if query is None:
         mean = (present.unsqueeze(-1) * embedded).sum(dim=-2) / count.clamp(min=1.0)
-        top = embedded.masked_fill(absent, lowest).amax(dim=-2)
+        # an absent slot pushed below every embedding by one broadcast add: a present slot's value is unchanged, and
+        # neither the forward nor the backward pass copies the embeddings into a filled tensor first
+        top = (embedded + absent.to(embedded.dtype) * lowest).amax(dim=-2)
         pooled = th.cat([mean, th.where(some, top, th.zeros_like(top))], dim=-1)
     else:
         scores = (embedded * query.unsqueeze(-2)).sum(dim=-1) / math.sqrt(embedded.shape[-1])

@@ -150,10 +150,15 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         self.local_critic = self.policy.local_critic
         self.local_critic_target = self.policy.local_critic_target
 
-    def _smoothed_target_actions(self, next_obs: th.Tensor, next_actions: th.Tensor) -> th.Tensor:
-        """TD3's target policy smoothing for the local critics; (batch, n, act_dim)."""
+    def _smoothed_target_actions(self, next_raw: th.Tensor, next_actions: th.Tensor) -> th.Tensor:
+        """
+        TD3's target policy smoothing for the local critics; (batch, n, act_dim).
+
+        :param next_raw: The target actor's logits (or pre-tanh outputs) at s'
+        :param next_actions: Its actions at s' (``to_action(next_raw)``)
+        """
         if self.discrete:
-            return gumbel_max_onehot(self.actor_target.raw(next_obs))
+            return gumbel_max_onehot(next_raw)
         noise = (
             th.randn_like(next_actions).mul_(self.target_policy_noise).clamp_(-self.target_noise_clip, self.target_noise_clip)
         )
@@ -214,7 +219,9 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
 
         with th.no_grad():
             # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions
-            next_actions = self.actor_target(next_obs)  # (batch, n, act_dim)
+            # the target actor runs once: its logits serve both the actions and the twins' smoothed actions
+            next_raw = self.actor_target.raw(next_obs)
+            next_actions = self.actor_target.to_action(next_raw)  # (batch, n, act_dim)
             # eq. (16), Alg. 1 l. 10: y_g = r_g + gamma * Q_psi'(s', a'_1..a'_n)
             critic_next_obs, critic_next_actions = self._critic_view(next_obs, next_actions, data.next_alive)
             # (batch, n_teams): team T's critic on team T's global reward
@@ -223,7 +230,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             # eq. (17), Alg. 1 l. 16: y_l = r_l^i + gamma * Q_phi'_i(o'_i, pi'_i(o'_i)) (min over twins for td3)
             local_next_actions = next_actions
             if self.local_critics == "twin":
-                local_next_actions = self._smoothed_target_actions(next_obs, next_actions)
+                local_next_actions = self._smoothed_target_actions(next_raw, next_actions)
             next_q_local = self.local_critic_target(next_obs, local_next_actions).min(dim=0).values  # (batch, n)
             target_local = td_target(data.local_rewards, local_not_done, self._discounts(data), next_q_local)
 

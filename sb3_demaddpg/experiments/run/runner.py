@@ -46,6 +46,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED  # the first test episode's seed; training seeds stay below it
+from sb3_demaddpg.common.memory import retain_freed_memory
 from sb3_demaddpg.experiments.run.files import float_row, read_json, read_rows, truncate_rows, write_json, write_rows
 from sb3_demaddpg.experiments.run.spec import EPISODE_COLUMNS, MUTABLE_FIELDS, RunResult, RunSpec, is_int
 from sb3_demaddpg.experiments.run.targets import EpisodeRecord
@@ -344,6 +345,7 @@ def run(
     verbose: int = 0,
     on_checkpoint: Callable[[Path], None] | None = None,
     callback: BaseCallback | None = None,
+    retain_memory: bool = True,
 ) -> RunResult:
     """
     Train and evaluate one run, resume it from its checkpoint, or skip it if it is finished (module docstring).
@@ -359,6 +361,8 @@ def run(
         one included (the Ray runner sends them to the driver's results folder)
     :param callback: an SB3 callback run after the runner's own on every step of training (e.g. the soak's
         memory and loss records, :mod:`~sb3_demaddpg.experiments.diagnostics.soak`)
+    :param retain_memory: keep freed memory in this process for the next tensors
+        (:func:`~sb3_demaddpg.common.memory.retain_freed_memory`; same results, less time in page faults)
     :return: what was done, and the last evaluation
     """
     if not isinstance(spec, RunSpec):
@@ -367,6 +371,8 @@ def run(
         raise ValueError(f"checkpoint_interval must be None or an int >= 1, got {checkpoint_interval!r}")
     if torch_threads is not None:
         th.set_num_threads(torch_threads)
+    if retain_memory:
+        retain_freed_memory()
     run_dir = spec.run_dir(out_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     with _Lock(run_dir / "lock"):
