@@ -6,7 +6,7 @@ on the task's own metrics live here. The zoo and the experiments build on them.
 """
 
 from sb3_demaddpg.cluster.callbacks import EVAL_SEED, ClusterEvalCallback, success_score
-from sb3_demaddpg.cluster.demonstrations import record_demonstrations
+from sb3_demaddpg.cluster.demonstrations import planner_demonstrations, record_demonstrations
 from sb3_demaddpg.cluster.vec_env import ClusterVecEnv, make_cluster_vec_env
 
 __all__ = [
@@ -14,6 +14,7 @@ __all__ = [
     "ClusterEvalCallback",
     "ClusterVecEnv",
     "make_cluster_vec_env",
+    "planner_demonstrations",
     "record_demonstrations",
     "success_score",
 ]

@@ -7,6 +7,9 @@ transition into a :class:`~sb3_demaddpg.common.buffers.MultiAgentReplayBuffer`: 
 next observation (the terminal one where an episode ended), the action one-hot, the team reward, the done flag, the
 local and global rewards from the step infos, and the alive masks at s and s' where UAVs can leave. A model built
 with ``demonstrations=`` that buffer starts learning with them in its replay buffer.
+
+:func:`planner_demonstrations` records them for a model on a copy of its training env, in env steps: what the
+experiments' runner does for a run whose hyperparameters hold ``demonstrations: <env steps>``.
 """
 
 from __future__ import annotations
@@ -75,6 +78,34 @@ def record_demonstrations(
             controller.begin(env.sim, done)
         obs = new_obs
     return buffer
+
+
+def planner_demonstrations(env: Any, env_steps: Any, seed: int) -> MultiAgentReplayBuffer:
+    """
+    The planner's demonstrations for a model that trains on ``env``: ``env_steps`` transitions, flown in a fresh copy
+    of ``env`` (same config and number of clusters) so that ``env`` itself is not stepped.
+
+    :param env: the model's training env, a :class:`~sb3_demaddpg.cluster.ClusterVecEnv`
+    :param env_steps: transitions to record (env steps: one step of one cluster), a multiple of ``env.num_envs``
+    :param seed: seeds the copy's clusters (cluster i starts from ``seed + i``)
+    """
+    if not isinstance(env, ClusterVecEnv):
+        raise ValueError(
+            "demonstrations are flown by the planner in a UAV task: the training env must be a ClusterVecEnv, "
+            f"got {type(env).__name__}"
+        )
+    if not isinstance(env_steps, int | np.integer) or isinstance(env_steps, bool) or env_steps < env.num_envs:
+        raise ValueError(f"demonstrations must be an int of env steps >= the {env.num_envs} clusters, got {env_steps!r}")
+    if env_steps % env.num_envs:
+        raise ValueError(
+            f"demonstrations must be a multiple of the {env.num_envs} clusters (every cluster flies as many steps), "
+            f"got {env_steps}"
+        )
+    copy = ClusterVecEnv(env.num_envs, config=env.config)
+    try:
+        return record_demonstrations(copy, int(env_steps) // env.num_envs, seed=seed)
+    finally:
+        copy.close()
 
 
 def _next_observations(new_obs: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:

@@ -28,6 +28,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_demaddpg.cluster.demonstrations import planner_demonstrations
 from sb3_demaddpg.common.off_policy import MultiAgentKwargs
 from sb3_demaddpg.demaddpg import DEMADDPG
 from sb3_demaddpg.experiments.run.configs import build_hyperparams
@@ -70,13 +71,16 @@ class AlgorithmAdapter(ABC):
         """
         raise NotImplementedError(f"{self.name} does not train")
 
-    def load_model(self, path: Path, env: VecEnv | None, hyperparams: Mapping[str, Any]) -> BaseAlgorithm:
+    def load_model(
+        self, path: Path, env: VecEnv | None, hyperparams: Mapping[str, Any], seed: int | None = None
+    ) -> BaseAlgorithm:
         """
         A saved model, attached to ``env``.
 
         :param path: the ``.zip``
         :param env: the training env (None: for prediction only)
         :param hyperparams: the run's JSON hyperparameters (for the device)
+        :param seed: the run's seed (what a resumed run needs to rebuild what its zip does not hold)
         """
         raise NotImplementedError(f"{self.name} does not train")
 
@@ -132,18 +136,45 @@ class SB3Adapter(AlgorithmAdapter):
         kwargs = build_hyperparams({**self.default_hyperparams, **hyperparams})
         return self.algorithm_class("MlpPolicy", env, seed=seed, **kwargs)
 
-    def load_model(self, path: Path, env: VecEnv | None, hyperparams: Mapping[str, Any]) -> BaseAlgorithm:
+    def load_model(
+        self, path: Path, env: VecEnv | None, hyperparams: Mapping[str, Any], seed: int | None = None
+    ) -> BaseAlgorithm:
         device = hyperparams.get("device", "auto")
         return self.algorithm_class.load(path, env=env, device=device)
 
 
 class JointAdapter(SB3Adapter):
-    """A multi-agent off-policy algorithm of this package on the joint view (:class:`~sb3_demaddpg.ClusterVecEnv`)."""
+    """
+    A multi-agent off-policy algorithm of this package on the joint view (:class:`~sb3_demaddpg.ClusterVecEnv`).
+
+    A run's ``demonstrations`` hyperparameter is a number of env steps: the planner flies them in a copy of the
+    training env (:func:`~sb3_demaddpg.cluster.planner_demonstrations`, seeded with the run's seed) and the model
+    starts with them in its replay buffer. They are recorded again, the same, when the run resumes, since a saved
+    model holds none (its replay buffer does).
+    """
 
     has_replay_buffer = True
     view = "joint"
     families = frozenset({"cluster", "pettingzoo"})
     extra_keywords = MultiAgentKwargs.__required_keys__ | MultiAgentKwargs.__optional_keys__
+
+    def make_model(self, env: VecEnv, hyperparams: Mapping[str, Any], seed: int) -> BaseAlgorithm:
+        kwargs = build_hyperparams({**self.default_hyperparams, **hyperparams})
+        if kwargs.get("demonstrations") is not None:
+            kwargs["demonstrations"] = planner_demonstrations(env, kwargs["demonstrations"], seed)
+        return self.algorithm_class("MlpPolicy", env, seed=seed, **kwargs)
+
+    def load_model(
+        self, path: Path, env: VecEnv | None, hyperparams: Mapping[str, Any], seed: int | None = None
+    ) -> BaseAlgorithm:
+        device = hyperparams.get("device", "auto")
+        steps = hyperparams.get("demonstrations")
+        if env is None or steps is None:
+            return self.algorithm_class.load(path, env=env, device=device)
+        if seed is None:
+            raise ValueError("a run with demonstrations resumes with its seed, which records them again: give seed=")
+        demonstrations = planner_demonstrations(env, steps, seed)
+        return self.algorithm_class.load(path, env=env, device=device, demonstrations=demonstrations)
 
 
 class DEMADDPGAdapter(JointAdapter):

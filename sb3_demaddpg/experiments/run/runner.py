@@ -185,7 +185,7 @@ class _Session:
         else:
             if not model_path.is_file():
                 raise RuntimeError(f"{self.run_dir}: state.json says {self.steps} steps but model.zip is missing")
-            model = adapter.load_model(model_path, env, spec.hyperparams)
+            model = adapter.load_model(model_path, env, spec.hyperparams, spec.seed)
             if adapter.has_replay_buffer:
                 buffer_path = self.run_dir / "replay_buffer.pkl"
                 if not buffer_path.is_file():

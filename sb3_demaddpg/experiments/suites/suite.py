@@ -38,7 +38,7 @@ from sb3_demaddpg.experiments.dispatch.pool import add_dispatch_arguments, dispa
 from sb3_demaddpg.experiments.run.configs import parse_overrides
 from sb3_demaddpg.experiments.run.runner import run_state
 from sb3_demaddpg.experiments.run.spec import RunSpec
-from sb3_demaddpg.experiments.tuning.candidates import journal_storage, record_candidates, recorded_best
+from sb3_demaddpg.experiments.tuning.candidates import journal_storage, record_candidates, recorded_best, recorded_values
 
 STAGES = ("tune", "grid", "probe", "finished", "report")
 
@@ -101,11 +101,14 @@ class Suite:
     :param grid_label: the grid runs' label (None: the task's short name)
     :param extra_training_runs: training runs of the suite made outside its stages (counted against the cap)
     :param report: the report stage: ``report(out, figure, page)`` writes the tables, figure and page; the tables
-    :param grid: the grid's runs of some tasks, for a suite whose grid is not every (task, seed, learner) with the
-        tuned candidates (the paper's variants)
+    :param grid: the grid's runs of some tasks with the best candidates, ``grid(tasks, best)``, for a suite whose grid
+        is not every (task, seed, learner) with the tuned candidates (the paper's variants, the coordination suite's
+        rows with demonstrations)
     :param keep_all_buffers: every finished grid run keeps its replay buffer (not only those of ``keep_buffer`` tasks)
     :param task_in_tuning_label: the tuning runs' labels name their task (``tune-<task>-<candidate>``), for tuning
         tasks that share an env and a number of agents, whose run folders would otherwise be one
+    :param shared_choice: one candidate of each learner for every task, chosen from its values on every tuning task
+        (``shared_choice(values)``, ``values[candidate][task]``); None: each tuning task's best candidate
     """
 
     name: str
@@ -127,9 +130,10 @@ class Suite:
     grid_label: str | None = None
     extra_training_runs: Callable[[Path], int] = _no_extra_runs
     report: Callable[[Path, Path | None, Path | None], str] | None = None
-    grid: Callable[[Sequence[str]], list[RunSpec]] | None = None
+    grid: Callable[[Sequence[str], Mapping[str, Mapping[str, str]]], list[RunSpec]] | None = None
     keep_all_buffers: bool = False
     task_in_tuning_label: bool = False
+    shared_choice: Callable[[Mapping[str, Mapping[str, float]]], str] | None = None
 
     def __post_init__(self) -> None:
         if self.tuning_seed in self.seeds:
@@ -248,7 +252,7 @@ class Suite:
         :param budgets: env steps per trained run of some tasks
         """
         if self.grid is not None:
-            return self.grid(tuple(self.tasks) if tasks is None else tasks)
+            return self.grid(tuple(self.tasks) if tasks is None else tasks, best)
         seeds = self.seeds if seeds is None else tuple(seeds)
         if self.tuning_seed in seeds:
             raise ValueError(f"the grid's seeds must not include the tuning seed {self.tuning_seed}")
@@ -361,7 +365,7 @@ class Suite:
 
                 storage, study_name = self.storage(out, algo, task), self.study(algo, task)[1]
                 best[task][algo] = record_candidates(storage, study_name, list(self.candidates[algo]), score)
-        return best
+        return best if self.shared_choice is None else self.best_candidates(out)
 
     def best_candidates(self, out: Path, tasks: Sequence[str] | None = None) -> Best:
         """
@@ -370,6 +374,10 @@ class Suite:
         :param out: the suite's folder
         :param tasks: the tuning tasks to read (None: all)
         """
+        tasks = self.tuning_tasks if tasks is None else tasks
+        if self.shared_choice is not None:
+            choice = {algo: self.shared_choice(self.recorded_values(out, algo)) for algo in self.learners}
+            return {task: dict(choice) for task in tasks}
         return {
             task: {
                 algo: recorded_best(
@@ -377,8 +385,23 @@ class Suite:
                 )
                 for algo in self.learners
             }
-            for task in (self.tuning_tasks if tasks is None else tasks)
+            for task in tasks
         }
+
+    def recorded_values(self, out: Path, algo: str) -> dict[str, dict[str, float]]:
+        """
+        The value of each of ``algo``'s candidates on each tuning task, ``values[candidate][task]``, from the studies
+        of a finished tuning stage.
+
+        :param out: the suite's folder
+        :param algo: a learner
+        """
+        values: dict[str, dict[str, float]] = {}
+        for task in self.tuning_tasks:
+            study = self.storage(out, algo, task), self.study(algo, task)[1]
+            for name, value in recorded_values(*study, len(self.candidates[algo]), f"{algo} on {task}").items():
+                values.setdefault(name, {})[task] = value
+        return values
 
     def needed_best(self, out: Path, tasks: Sequence[str]) -> Best:
         """

@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 import optuna
 from optuna.distributions import IntDistribution
-from optuna.trial import TrialState
+from optuna.trial import FrozenTrial, TrialState
 
 from sb3_demaddpg.experiments.tuning.studies import optuna_storage
 
@@ -64,6 +64,30 @@ def record_candidates(
     return str(study.best_trial.user_attrs["candidate"])
 
 
+def recorded_values(storage: optuna.storages.BaseStorage, study_name: str, n_candidates: int, what: str) -> dict[str, float]:
+    """
+    Each candidate's value in a study that holds a trial for every one of its ``n_candidates`` candidates.
+
+    :param storage: the study's storage
+    :param study_name: the study
+    :param n_candidates: how many candidates it must hold
+    :param what: the sweep's learner, in words, for the error of an unfinished one
+    """
+    trials = _complete(storage, study_name, n_candidates, what)
+    return {str(trial.user_attrs["candidate"]): float(trial.value) for trial in trials if trial.value is not None}
+
+
+def _complete(storage: optuna.storages.BaseStorage, study_name: str, n_candidates: int, what: str) -> list[FrozenTrial]:
+    """The complete trials of a study that must hold ``n_candidates``."""
+    try:
+        trials = optuna.load_study(study_name=study_name, storage=storage).get_trials(states=[TrialState.COMPLETE])
+    except KeyError:
+        trials = []
+    if len(trials) < n_candidates:
+        raise RuntimeError(f"the tuning of {what} is not finished ({len(trials)} of {n_candidates} trials): run it first")
+    return trials
+
+
 def recorded_best(storage: optuna.storages.BaseStorage, study_name: str, n_candidates: int, what: str) -> str:
     """
     The best candidate of a study that holds a trial for every one of its ``n_candidates`` candidates.
@@ -73,11 +97,5 @@ def recorded_best(storage: optuna.storages.BaseStorage, study_name: str, n_candi
     :param n_candidates: how many candidates it must hold
     :param what: the sweep's learner, in words, for the error of an unfinished one
     """
-    try:
-        study = optuna.load_study(study_name=study_name, storage=storage)
-        trials = study.get_trials(states=[TrialState.COMPLETE])
-    except KeyError:
-        trials = []
-    if len(trials) < n_candidates:
-        raise RuntimeError(f"the tuning of {what} is not finished ({len(trials)} of {n_candidates} trials): run it first")
-    return str(study.best_trial.user_attrs["candidate"])
+    _complete(storage, study_name, n_candidates, what)
+    return str(optuna.load_study(study_name=study_name, storage=storage).best_trial.user_attrs["candidate"])

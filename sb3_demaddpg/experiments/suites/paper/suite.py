@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -155,8 +155,8 @@ MAX_TRAINING_RUNS = 65
 """The paper suite's cap: its grid's trained runs (3 learners at 3 n, and 2 variants of 2 algorithms, over 5 seeds)."""
 
 
-def _grid(variants: Sequence[str]) -> list[RunSpec]:
-    return PaperGrid(variants=tuple(variants)).specs()
+def _grid(variants: Sequence[str], best: Mapping[str, Mapping[str, str]]) -> list[RunSpec]:
+    return PaperGrid(variants=tuple(variants)).specs()  # no tuning: every run has its zoo settings
 
 
 def _no_score(run_dir: Path) -> tuple[float, dict[str, Any]]:
