@@ -141,3 +141,18 @@ def test_the_cloning_term_needs_demonstrations_and_the_expected_gradient():
         )
     with pytest.raises(ValueError, match=r"bc_weight"):
         DEMADDPG("MlpPolicy", make_cluster_vec_env(1, n_uavs=3), bc_weight=-1.0, demonstrations=demos)
+
+
+def test_a_loaded_model_clones_again_only_with_its_demonstrations(tmp_path):
+    demos = record_demonstrations(make_cluster_vec_env(2, n_uavs=3), 30, controller=FixedMoves(), seed=0)
+    kwargs = {"learning_starts": 16, "batch_size": 8, "seed": 0}
+    model = DEMADDPG("MlpPolicy", make_cluster_vec_env(2, n_uavs=3), demonstrations=demos, bc_weight=0.5, **kwargs)
+    model.learn(40)
+    model.save(tmp_path / "model.zip")
+    loaded = DEMADDPG.load(tmp_path / "model.zip", env=make_cluster_vec_env(2, n_uavs=3))
+    assert loaded.bc_weight == 0.5 and loaded.demonstrations is None  # the zip holds the weight, not the buffer
+    with pytest.raises(ValueError, match=r"load it with demonstrations="):
+        loaded.learn(20, reset_num_timesteps=False)
+    again = DEMADDPG.load(tmp_path / "model.zip", env=make_cluster_vec_env(2, n_uavs=3), demonstrations=demos)
+    again.learn(20, reset_num_timesteps=False)
+    assert again.num_timesteps == 60

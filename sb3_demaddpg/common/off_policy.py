@@ -785,7 +785,11 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def _cloning_loss(self) -> th.Tensor:
         """``bc_weight`` times the Q-filtered cloning loss of a minibatch of demonstrations, over agents as every loss."""
-        assert self.demonstrations is not None
+        if self.demonstrations is None:
+            raise ValueError(
+                "bc_weight > 0 clones demonstrations, and this model holds none: a saved model keeps bc_weight but not "
+                "its demonstrations; load it with demonstrations=<the same buffer> to train on with the cloning term"
+            )
         data = self.demonstrations.sample(self.batch_size, env=self._vec_normalize_env)
         obs, actions = data.observations.to(self.device), data.actions.to(self.device)
         alive = None if data.alive is None else data.alive.to(self.device)
