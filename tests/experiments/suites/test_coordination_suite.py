@@ -39,6 +39,10 @@ def test_its_runs_its_folder_and_its_cap(capsys: pytest.CaptureFixture[str], tmp
     suite.main(["tune", "--dry-run", "--out", str(tmp_path)])
     # 20 tuning runs; the grid: 4 tasks x 5 seeds, with demonstrations on 2 tasks, and shared PPO on the hold task
     assert capsys.readouterr().out.splitlines()[-1] == "20 runs in this stage, 20 to make; 55 training runs in the experiment"
+    # the any-n models count one run per seed, trained (a seed folder) or summarised
+    (tmp_path / "any_n/hold/seed700").mkdir(parents=True)
+    (tmp_path / "any_n/hold/summary.json").write_text(json.dumps({"seeds": [700, 701]}))
+    assert coordination.any_n_runs(tmp_path) == 2 and suite.training_runs(tmp_path) == 57
     capped = dataclasses.replace(suite, max_training_runs=20)
     with pytest.raises(SystemExit):
         capped.main(["tune", "--dry-run", "--out", str(tmp_path)])

@@ -26,10 +26,15 @@ candidate on every task; the same with :data:`DEMONSTRATIONS` on :data:`DEMONSTR
 (label ``<task>-demo``); and shared PPO on the hold task at the tasks suite's settings there
 (:data:`PPO_CANDIDATE`), the method DE-MADDPG is measured against.
 
+The any-n hold model (one network for 4 to 64 UAVs, ``benchmarks/any_n.py``) trains the choice on
+:data:`ANY_N_SEEDS`, each seed one training run of the suite.
+
 Usage::
 
     python -m sb3_demaddpg.experiments.suites coordination tune --workers 2
     python -m sb3_demaddpg.experiments.suites coordination grid --workers 2
+    python benchmarks/any_n.py --task hold --seeds 700 701 702 --budget 200000 --workers 2 \
+        --hyperparams '{"train_freq": 1, "decomposition": "scaled", "local_weight": 3.0}' --out results/coordination/any_n/hold
     python -m sb3_demaddpg.experiments.suites coordination report
 
 Every training run is counted against :data:`MAX_TRAINING_RUNS`, under its own folder :data:`OUT`.
@@ -37,6 +42,7 @@ Every training run is counted against :data:`MAX_TRAINING_RUNS`, under its own f
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -82,6 +88,8 @@ cooperate, and the view in which the planner's plan can be flown (its target has
 PPO_CANDIDATE = "defaults"
 """Shared PPO's candidate on the hold task: the tasks suite's choice (its committed study; a test reads it)."""
 PPO_TASKS = ("hold",)
+ANY_N_SEEDS = (700, 701, 702)
+"""The any-n hold model's training seeds (``<out>/any_n/hold``)."""
 
 
 def _tasks() -> dict[str, SuiteTask]:
@@ -137,6 +145,22 @@ def grid(tasks: Sequence[str], best: Mapping[str, Mapping[str, str]]) -> list[Ru
     return specs
 
 
+def any_n_runs(out: Path) -> int:
+    """
+    The any-n models' training runs under ``<out>/any_n``: every seed a summary names or a seed folder holds.
+
+    :param out: the suite's folder
+    """
+    runs = 0
+    for folder in (out / "any_n").glob("*"):
+        seeds = {path.name.removeprefix("seed") for path in folder.glob("seed*") if path.is_dir()}
+        summary = folder / "summary.json"
+        if summary.is_file():
+            seeds |= {str(seed) for seed in json.loads(summary.read_text())["seeds"]}
+        runs += len(seeds)
+    return runs
+
+
 def _study(algo: str, task: str) -> tuple[str, str]:
     return f"{algo}-{task}.log", f"{algo}-{task}"
 
@@ -162,6 +186,7 @@ def make_suite() -> Suite:
         task_in_tuning_label=True,
         grid=grid,
         shared_choice=chosen_candidate,
+        extra_training_runs=any_n_runs,
     )
 
 
