@@ -101,9 +101,9 @@ class Suite:
     :param grid_label: the grid runs' label (None: the task's short name)
     :param extra_training_runs: training runs of the suite made outside its stages (counted against the cap)
     :param report: the report stage: ``report(out, figure, page)`` writes the tables, figure and page; the tables
-    :param grid: the grid's runs of some tasks with the best candidates, ``grid(tasks, best)``, for a suite whose grid
-        is not every (task, seed, learner) with the tuned candidates (the paper's variants, the coordination suite's
-        rows with demonstrations)
+    :param grid: the grid's runs of some tasks with the best candidates, ``grid(suite, tasks, best)``, for a suite whose
+        grid is not every (task, seed, learner) with the tuned candidates (the paper's variants, the coordination
+        suite's rows with demonstrations)
     :param keep_all_buffers: every finished grid run keeps its replay buffer (not only those of ``keep_buffer`` tasks)
     :param task_in_tuning_label: the tuning runs' labels name their task (``tune-<task>-<candidate>``), for tuning
         tasks that share an env and a number of agents, whose run folders would otherwise be one
@@ -130,7 +130,7 @@ class Suite:
     grid_label: str | None = None
     extra_training_runs: Callable[[Path], int] = _no_extra_runs
     report: Callable[[Path, Path | None, Path | None], str] | None = None
-    grid: Callable[[Sequence[str], Mapping[str, Mapping[str, str]]], list[RunSpec]] | None = None
+    grid: Callable[[Suite, Sequence[str], Mapping[str, Mapping[str, str]]], list[RunSpec]] | None = None
     keep_all_buffers: bool = False
     task_in_tuning_label: bool = False
     shared_choice: Callable[[Mapping[str, Mapping[str, float]]], str] | None = None
@@ -252,7 +252,7 @@ class Suite:
         :param budgets: env steps per trained run of some tasks
         """
         if self.grid is not None:
-            return self.grid(tuple(self.tasks) if tasks is None else tasks, best)
+            return self.grid(self, tuple(self.tasks) if tasks is None else tasks, best)
         seeds = self.seeds if seeds is None else tuple(seeds)
         if self.tuning_seed in seeds:
             raise ValueError(f"the grid's seeds must not include the tuning seed {self.tuning_seed}")

@@ -113,3 +113,37 @@ def test_tuning_runs_and_the_table(tmp_path: Path) -> None:
     assert rows[1:] == [name for name in candidates for _ in range(4)]
     assert "not finished" not in text and "Chosen for every task" in text
     assert "| hold | not finished |" in report.table(tmp_path / "empty", tiny)
+
+
+def test_the_grid_and_its_tables_beside_the_published_grid(tmp_path: Path) -> None:
+    suite = suite_of("coordination")
+    fields = {"n_uavs": 6, "max_steps": 60, "loss_window": [5, 30]}
+    tiny_tasks = {
+        task: SuiteTask(env_kwargs={**the.env_kwargs, **fields}, title=the.title, tuned_on=the.tuned_on)
+        for task, the in suite.tasks.items()
+    }
+    small = {"learning_starts": 16, "policy_kwargs": {}, "share_parameters": False}
+    candidates = {name: {**c, **small} for name, c in suite.candidates["demaddpg"].items()}
+    candidates["scaled,lw3,demo"]["demonstrations"] = 32
+    tiny = dataclasses.replace(
+        suite, tasks=tiny_tasks, budget=48, eval_interval=48, eval_episodes=2, candidates={"demaddpg": candidates},
+        seeds=(700, 701),
+    )  # fmt: skip
+    tiny.tune(tmp_path, workers=1, verbose=0)
+    tiny.main(["grid", "--out", str(tmp_path)])
+    text, rows = report.grid_tables(tmp_path, tiny, ROOT / report.PUBLISHED)
+    assert set(rows) == {"hold", "jam", "v0", "all"}
+    # the published grid's DE-MADDPG beside the new rows where it ran, the planner's demonstrations and PPO on hold
+    learners = {"published", "demaddpg", "demo", "ppo"}
+    assert learners <= set(rows["hold"])
+    assert "published" not in rows["all"] and "demo" in rows["all"] and "ppo" not in rows["jam"]
+    assert rows["hold"]["published"]["n"] == "5 seeds" and rows["hold"]["demaddpg"]["n"] == "2 seeds"
+    assert "### UAVClusterAll-v0" in text and "| planner | 2 episodes |" in text
+    assert (tmp_path / "final_episodes.csv").is_file() and (tmp_path / "reference_episodes.csv").is_file()
+    lines = report.targets(rows, None).splitlines()
+    assert len(lines) == 2 + 8 and lines[-1].endswith("| not measured |")
+    assert all(line.endswith(("**met** |", "**not met** |", "not measured |")) for line in lines[2:])
+    summary = {"seeds": [700, 701, 702], "n": {"4": {"success": 0.97}, "64": {"success": 0.9}}}
+    assert report.targets(rows, summary).splitlines()[-1] == (
+        "| any-n hold model (n = 4 to 64): >= 0.95 at every n, 3 seeds | lowest 0.900 (n = 64, 3 seeds) | **not met** |"
+    )

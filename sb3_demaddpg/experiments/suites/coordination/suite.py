@@ -126,23 +126,36 @@ def chosen_candidate(scores: Mapping[str, Mapping[str, float]]) -> str:
     return max(complete, key=lambda name: sum(complete[name][task] for task in TASKS) / len(TASKS))
 
 
-def grid(tasks: Sequence[str], best: Mapping[str, Mapping[str, str]]) -> list[RunSpec]:
+def grid(suite: Suite, tasks: Sequence[str], best: Mapping[str, Mapping[str, str]]) -> list[RunSpec]:
     """
     The grid's runs (module docstring), task by task, seed by seed.
 
+    :param suite: the coordination suite (or one with its tasks made smaller)
     :param tasks: the tasks, in this order
     :param best: the chosen candidate (the same on every task: the suite's ``shared_choice``)
     """
     specs = []
     for task in tasks:
-        overrides = CANDIDATES["demaddpg"][best[task]["demaddpg"]]
-        for seed in GRID_SEEDS:
-            specs.append(SUITE.spec("demaddpg", task, seed, task, overrides))
+        overrides = suite.candidates["demaddpg"][best[task]["demaddpg"]]
+        for seed in suite.seeds:
+            specs.append(suite.spec("demaddpg", task, seed, task, overrides))
             if task in DEMONSTRATION_TASKS:
-                specs.append(SUITE.spec("demaddpg", task, seed, f"{task}-demo", {**overrides, **DEMONSTRATIONS}))
+                demonstrations = demonstration_overrides(suite)
+                specs.append(suite.spec("demaddpg", task, seed, f"{task}-demo", {**overrides, **demonstrations}))
             if task in PPO_TASKS:
-                specs.append(SUITE.spec("ppo", task, seed, task, TASKS_CANDIDATES["ppo"][PPO_CANDIDATE]))
+                specs.append(suite.spec("ppo", task, seed, task, TASKS_CANDIDATES["ppo"][PPO_CANDIDATE]))
     return specs
+
+
+def demonstration_overrides(suite: Suite) -> dict[str, Any]:
+    """
+    The demonstration settings of ``suite``'s demonstration candidate (:data:`DEMONSTRATIONS` in the coordination
+    suite; fewer where a test's suite records fewer).
+
+    :param suite: the coordination suite (or one with its candidates made smaller)
+    """
+    candidate = next(c for c in suite.candidates["demaddpg"].values() if "demonstrations" in c)
+    return {key: candidate[key] for key in DEMONSTRATIONS}
 
 
 def any_n_runs(out: Path) -> int:

@@ -155,7 +155,7 @@ MAX_TRAINING_RUNS = 65
 """The paper suite's cap: its grid's trained runs (3 learners at 3 n, and 2 variants of 2 algorithms, over 5 seeds)."""
 
 
-def _grid(variants: Sequence[str], best: Mapping[str, Mapping[str, str]]) -> list[RunSpec]:
+def _grid(suite: Suite, variants: Sequence[str], best: Mapping[str, Mapping[str, str]]) -> list[RunSpec]:
     return PaperGrid(variants=tuple(variants)).specs()  # no tuning: every run has its zoo settings
 
 

@@ -120,11 +120,20 @@ def _cached(
     return frame
 
 
-def reference_episodes(out: Path, tasks: Sequence[str], episodes: int) -> pd.DataFrame:
-    """The planner, FlyToNavigator and random on every task's test episodes (cached in ``reference_episodes.csv``)."""
+def reference_episodes(
+    out: Path, tasks: Sequence[str], episodes: int, test_kwargs: Callable[[str], dict[str, Any]] | None = None
+) -> pd.DataFrame:
+    """
+    The planner, FlyToNavigator and random on every task's test episodes (cached in ``reference_episodes.csv``).
+
+    :param out: the suite's folder
+    :param tasks: the tasks
+    :param episodes: test episodes per reference
+    :param test_kwargs: a task's test env fields (None: the tasks suite's test env of a task of its grid)
+    """
 
     def compute(task: str, method: str, seed: int) -> pd.DataFrame:
-        kwargs = _test_kwargs(task)
+        kwargs = (test_kwargs or _test_kwargs)(task)
         space = action_space(make_config(**kwargs))
         policy: Predictor | PrivilegedController
         if method == "planner":
@@ -275,35 +284,40 @@ def seed_figures(task: str, algo: str, evaluations: pd.DataFrame, finals: pd.Dat
     return pd.DataFrame(per_seed)
 
 
+def learner_row(method: str, algo: str, seeds: pd.DataFrame, episodes: pd.DataFrame) -> dict[str, Any]:
+    """
+    One learner's table row: its figures per seed as means with t-intervals over the seeds.
+
+    :param method: the row's name
+    :param algo: the learner (the row's ``_algo``)
+    :param seeds: :func:`seed_figures` of its runs
+    :param episodes: its final models' test episodes
+    """
+    reached = f"{int(seeds['to_target'].notna().sum())}/{len(seeds)}"
+    return {
+        "method": method,
+        "n": f"{len(seeds)} seeds",
+        **{key: _fmt(t_interval(seeds[key]), 3 if key == "success" else 2) for key in ("success", "held", "collisions")},
+        **{key: _fmt(t_interval(seeds[key]), 1) for key in ("steps", "energy")},
+        "gap": _fmt(t_interval(seeds["gap"]), 2),
+        "to_target": f"{reached}: {_fmt(t_interval(seeds['to_target']), 0)}",
+        "wall_to_target": _fmt(t_interval(seeds["wall_to_target"]), 0),
+        "wall": _fmt(t_interval(seeds["wall"]), 0),
+        "budget": f"{int(seeds['budget'].max()):,}",
+        "_algo": algo,
+        "_success": float(seeds["success"].mean()),
+        "_success_interval": t_interval(seeds["success"]),
+        "_first_connection": _first_connection(episodes),
+    }
+
+
 def learner_rows(task: str, evaluations: pd.DataFrame, finals: pd.DataFrame, planner: pd.DataFrame) -> list[dict[str, Any]]:
     """The table rows of the learners on ``task``: one value per seed, then a t-interval over seeds."""
     rows = []
     for algo in tasks_grid.LEARNERS:
         seeds = seed_figures(task, algo, evaluations, finals, planner)
-        if seeds.empty:
-            continue
-        episodes = episodes_of(finals, task, algo)
-        reached = f"{int(seeds['to_target'].notna().sum())}/{len(seeds)}"
-        rows.append(
-            {
-                "method": NAMES[algo],
-                "n": f"{len(seeds)} seeds",
-                **{
-                    key: _fmt(t_interval(seeds[key]), 3 if key == "success" else 2)
-                    for key in ("success", "held", "collisions")
-                },
-                **{key: _fmt(t_interval(seeds[key]), 1) for key in ("steps", "energy")},
-                "gap": _fmt(t_interval(seeds["gap"]), 2),
-                "to_target": f"{reached}: {_fmt(t_interval(seeds['to_target']), 0)}",
-                "wall_to_target": _fmt(t_interval(seeds["wall_to_target"]), 0),
-                "wall": _fmt(t_interval(seeds["wall"]), 0),
-                "budget": f"{int(seeds['budget'].max()):,}",
-                "_algo": algo,
-                "_success": float(seeds["success"].mean()),
-                "_success_interval": t_interval(seeds["success"]),
-                "_first_connection": _first_connection(episodes),
-            }
-        )
+        if not seeds.empty:
+            rows.append(learner_row(NAMES[algo], algo, seeds, episodes_of(finals, task, algo)))
     return rows
 
 
