@@ -93,6 +93,19 @@ def test_the_tasks_suite_trains_what_the_zoo_files_hold(algo: str, task: str) ->
     assert zoo.env_kwargs == {"n_uavs": tasks.N_UAVS}
 
 
+@pytest.mark.parametrize("task", ["hold", "jam", "v0", "all"])
+def test_the_coordination_suite_trains_what_its_zoo_file_holds(task: str) -> None:
+    suite = suite_of("coordination")
+    best = suite.needed_best(ROOT / suite.out, [task])  # the committed studies' one choice for every task
+    (spec,) = [s for s in suite.grid_specs(best, [task]) if s.algo == "demaddpg" and s.label == task and s.seed == 700]
+    zoo = read_zoo_settings("demaddpg", ROOT / "zoo_configs" / "coordination", suite.tasks[task].title)
+    assert zoo is not None and zoo.env_kwargs == {"n_uavs": tasks.N_UAVS}
+    assert _effective("demaddpg", zoo.hyperparams) == _effective("demaddpg", spec.hyperparams)
+    # the published grids' zoo entries keep eq. 15's sum
+    published = read_zoo_settings("demaddpg", ROOT / "zoo_configs", suite.tasks[task].title)
+    assert published is not None and _effective("demaddpg", published.hyperparams)["decomposition"] == "sum"
+
+
 @pytest.mark.parametrize("algo", sorted(CLASSES))
 def test_the_mpe2_suite_trains_the_zoo_entries_and_the_sweeps_winner(algo: str) -> None:
     best = mpe2.best_candidates(ROOT / mpe2.OUT)
