@@ -131,7 +131,8 @@ def test_the_grid_and_its_tables_beside_the_published_grid(tmp_path: Path) -> No
     )  # fmt: skip
     tiny.tune(tmp_path, workers=1, verbose=0)
     tiny.main(["grid", "--out", str(tmp_path)])
-    text, rows = report.grid_tables(tmp_path, tiny, ROOT / report.PUBLISHED)
+    text, rows = report.grid_tables(tmp_path, tiny, ROOT / report.PUBLISHED, figure=tmp_path / "curves.png")
+    assert (tmp_path / "curves.png").stat().st_size > 10_000  # a panel per task
     assert set(rows) == {"hold", "jam", "v0", "all"}
     # the published grid's DE-MADDPG beside the new rows where it ran, the planner's demonstrations and PPO on hold
     learners = {"published", "demaddpg", "demo", "ppo"}

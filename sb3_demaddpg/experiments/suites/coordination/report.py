@@ -22,12 +22,14 @@ from typing import Any
 
 import pandas as pd
 
+from sb3_demaddpg.experiments.reporting.figures import Curve, Panel, plot_curves
 from sb3_demaddpg.experiments.reporting.stats import welch_interval
 from sb3_demaddpg.experiments.run.readers import find_runs, read_evaluations
 from sb3_demaddpg.experiments.run.spec import RunSpec
 from sb3_demaddpg.experiments.suites.coordination.suite import SUITE, TASKS, chosen_candidate
 from sb3_demaddpg.experiments.suites.suite import Suite
 from sb3_demaddpg.experiments.suites.tasks import report as tasks_report
+from sb3_demaddpg.experiments.suites.tasks.report import met
 
 PUBLISHED = Path("results/tasks_learning")
 """The tasks suite's folder: its grid's DE-MADDPG and shared PPO on seeds 500-504, their final episodes and references."""
@@ -116,8 +118,15 @@ def _published(published: Path) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFram
     return evaluations, pd.read_csv(published / "final_episodes.csv"), pd.read_csv(published / "reference_episodes.csv")
 
 
+def _curve(name: str, evaluations: pd.DataFrame, label: str, algo: str) -> Curve | None:
+    """Test success against env steps of one row's runs (None without one)."""
+    runs = evaluations[(evaluations["label"] == label) & (evaluations["algo"] == algo)]
+    values = runs[["steps", "seed", "success_rate"]].rename(columns={"success_rate": "value"})
+    return Curve(name, values) if len(runs) else None
+
+
 def grid_tables(
-    out: Path, suite: Suite = SUITE, published: Path = PUBLISHED
+    out: Path, suite: Suite = SUITE, published: Path = PUBLISHED, figure: Path | None = None
 ) -> tuple[str, dict[str, dict[str, dict[str, Any]]]]:
     """
     The grid's tables, one per task, and their rows by key (``published``, ``demaddpg``, ``demo``, ``ppo`` and the
@@ -126,6 +135,7 @@ def grid_tables(
     :param out: the suite's folder
     :param suite: the suite (the coordination suite, or one with its tasks made smaller)
     :param published: the tasks suite's folder (its grid's rows stand beside the new ones)
+    :param figure: where test success against env steps goes, a panel per task (None: no figure)
     """
     runs = grid_runs(out, suite)
     if not runs:
@@ -140,22 +150,29 @@ def grid_tables(
     finals = tasks_report.final_episodes(out, runs)
     before = _published(published)
     choice = suite.best_candidates(out)[tasks[0]]["demaddpg"]
-    sections, rows_by_task = [], {}
+    sections, rows_by_task, panels = [], {}, []
     for task in tasks:
         planner = tasks_report.episodes_of(references, task, "planner")
         new = (evaluations, finals, planner)
-        rows = [
-            _seeds_row(f"DE-MADDPG, {choice} (seeds 700-704)", "demaddpg", task, "demaddpg", new),
-            _seeds_row(f"DE-MADDPG, {choice}, with the planner's demonstrations", "demo", f"{task}-demo", "demaddpg", new),
-            _seeds_row("shared PPO (seeds 700-704)", "ppo", task, "ppo", new),
+        # (name, key, label, algo, frames) of each learner's row
+        learners = [
+            (f"DE-MADDPG, {choice} (seeds 700-704)", "demaddpg", task, "demaddpg", new),
+            (f"DE-MADDPG, {choice}, with the planner's demonstrations", "demo", f"{task}-demo", "demaddpg", new),
+            ("shared PPO (seeds 700-704)", "ppo", task, "ppo", new),
         ]
         if before is not None and task in tasks_report.tasks_grid.GRID_TASKS:
-            old_planner = tasks_report.episodes_of(before[2], task, "planner")
-            rows.insert(0, _seeds_row("DE-MADDPG, eq. 15's sum (published grid, seeds 500-504)", "published", task,
-                                      "demaddpg", (before[0], before[1], old_planner)))  # fmt: skip
+            old = (before[0], before[1], tasks_report.episodes_of(before[2], task, "planner"))
+            learners.insert(0, ("DE-MADDPG, eq. 15's sum (published grid, seeds 500-504)", "published", task, "demaddpg", old))
+        rows = [_seeds_row(*learner) for learner in learners]
         found = [row for row in rows if row is not None] + tasks_report.reference_rows(task, references)
         rows_by_task[task] = {row["_algo"]: row for row in found}
         sections.append(f"### {suite.tasks[task].title}\n\n{tasks_report.table(found)}")
+        curves = [_curve(name, frames[0], label, algo) for name, _, label, algo, frames in learners]
+        level = pd.DataFrame({"steps": 0, "value": planner["success"].to_numpy(float)})
+        level_curve = Curve("planner", level, {"ls": ":", "color": "grey"}, level=True)
+        panels.append(Panel(suite.tasks[task].title, [c for c in curves if c is not None] + [level_curve]))
+    if figure is not None:
+        plot_curves(panels, figure, "test success rate (100 episodes)", clip=(0.0, 1.0), columns=2)
     return "\n\n".join(sections), rows_by_task
 
 
@@ -177,38 +194,38 @@ def targets(rows: dict[str, dict[str, dict[str, Any]]], any_n: dict[str, Any] | 
 
     hold, ppo = get("hold", "demaddpg"), get("hold", "ppo")
     ok = None if hold is None else hold["_success"] >= 0.95
-    lines.append(f"| hold, pure RL: mean test success >= 0.95 | {_figure(hold, 'success', 3)} | {_met(ok)} |")
+    lines.append(f"| hold, pure RL: mean test success >= 0.95 | {_figure(hold, 'success', 3)} | {met(ok)} |")
     diff = None if hold is None or ppo is None else welch_interval(hold["_seeds"]["success"], ppo["_seeds"]["success"])
     ok = None if diff is None or math.isnan(diff.high) else diff.high >= 0
-    lines.append(f"| hold: Welch 95% interval of DE-MADDPG minus shared PPO not below 0 | {_difference(diff)} | {_met(ok)} |")
+    lines.append(f"| hold: Welch 95% interval of DE-MADDPG minus shared PPO not below 0 | {_difference(diff)} | {met(ok)} |")
     for key, bound, what in (("demaddpg", 1.5, "pure RL"), ("demo", 1.2, "with demonstrations")):
         row = get("all", key)
         ok = None if row is None else row["_success"] >= 0.99 and float(row["_seeds"]["gap"].mean()) <= bound
         lines.append(
             f"| all-UAVs test id, {what}: success >= 0.99 and gap to the planner <= {bound} | "
-            f"{_figure(row, 'success', 3)} / {_figure(row, 'gap', 2)} | {_met(ok)} |"
+            f"{_figure(row, 'success', 3)} / {_figure(row, 'gap', 2)} | {met(ok)} |"
         )
     v0 = get("v0", "demaddpg")
     ok = None if v0 is None else float(v0["_seeds"]["success"].min()) == 1.0
-    lines.append(f"| UAVCluster-v0: success 1.00 on every seed | lowest {_figure_min(v0)} | {_met(ok)} |")
+    lines.append(f"| UAVCluster-v0: success 1.00 on every seed | lowest {_figure_min(v0)} | {met(ok)} |")
     jam, before = get("jam", "demaddpg"), get("jam", "published")
     ok = None if jam is None else jam["_success"] >= 0.90 and float(jam["_seeds"]["gap"].mean()) <= 1.10
     lines.append(
         f"| jamming: mean success >= 0.90 and gap <= 1.10 | {_figure(jam, 'success', 3)} / {_figure(jam, 'gap', 2)} | "
-        f"{_met(ok)} |"
+        f"{met(ok)} |"
     )
     diff = None if jam is None or before is None else welch_interval(jam["_seeds"]["success"], before["_seeds"]["success"])
     ok = None if diff is None or math.isnan(diff.high) else diff.high > -0.05
     lines.append(f"| jamming: Welch 95% interval of new minus the published grid reaches above -0.05 | {_difference(diff)} | "
-                 f"{_met(ok)} |")  # fmt: skip
+                 f"{met(ok)} |")  # fmt: skip
     if any_n is None:
-        lines.append(f"| any-n hold model (n = 4 to 64): >= 0.95 at every n, 3 seeds | - | {_met(None)} |")
+        lines.append(f"| any-n hold model (n = 4 to 64): >= 0.95 at every n, 3 seeds | - | {met(None)} |")
     else:
         worst_n, worst = min(((int(n), v["success"]) for n, v in any_n["n"].items()), key=lambda item: item[1])
         ok = worst >= 0.95 and len(any_n["seeds"]) >= 3
         lines.append(
             f"| any-n hold model (n = 4 to 64): >= 0.95 at every n, 3 seeds | lowest {worst:.3f} (n = {worst_n}, "
-            f"{len(any_n['seeds'])} seeds) | {_met(ok)} |"
+            f"{len(any_n['seeds'])} seeds) | {met(ok)} |"
         )
     return "\n".join(lines)
 
@@ -223,21 +240,17 @@ def _difference(diff: Any) -> str:
     return f"{diff.mean:+.3f} [{diff.low:+.3f}, {diff.high:+.3f}]"
 
 
-def _met(ok: bool | None) -> str:
-    return "not measured" if ok is None else "**met**" if ok else "**not met**"
-
-
 def write(out: Path, figure: Path | None = None, page: Path | None = None) -> str:
     """
     The coordination suite's report stage: the tuning table, then the grid's tables and the targets
     (``<out>/tables.md``).
 
     :param out: the suite's folder
-    :param figure: unused
+    :param figure: the grid's curves (default: ``<out>/curves.png``)
     :param page: unused (its rows go to docs/TASKS_RESULTS.md's notes)
     """
     text = table(out)
-    grid, rows = grid_tables(out)
+    grid, rows = grid_tables(out, figure=out / "curves.png" if figure is None else figure)
     if grid:
         summary = out / "any_n" / "hold" / "summary.json"
         any_n = json.loads(summary.read_text()) if summary.is_file() else None

@@ -453,7 +453,8 @@ def _row_of(rows: Sequence[dict[str, Any]], algo: str) -> dict[str, Any] | None:
     return next((r for r in rows if r["_algo"] == algo), None)
 
 
-def _met(ok: bool | None) -> str:
+def met(ok: bool | None) -> str:
+    """A target's verdict: met, not met, or not measured (None)."""
     return "not measured" if ok is None else "**met**" if ok else "**not met**"
 
 
@@ -474,25 +475,25 @@ def targets(rows: dict[str, list[dict[str, Any]]], any_n: dict[str, dict[str, An
     ok = None if de_jam is None or fly_jam is None else de_jam >= 0.90 and fly_jam <= 0.50
     lines.append(
         f"| jamming: DE-MADDPG >= 0.90 where FlyToNavigator <= 0.50 | "
-        f"{'-' if de_jam is None else f'{de_jam:.3f}'} / {'-' if fly_jam is None else f'{fly_jam:.3f}'} | {_met(ok)} |"
+        f"{'-' if de_jam is None else f'{de_jam:.3f}'} / {'-' if fly_jam is None else f'{fly_jam:.3f}'} | {met(ok)} |"
     )
     de_hold = value("hold", "demaddpg", "_success")
     ok = None if de_hold is None else de_hold >= 0.95
     lines.append(
         f"| hold: DE-MADDPG's survivors connected at the horizon in >= 0.95 of the test episodes | "
-        f"{'-' if de_hold is None else f'{de_hold:.3f}'} | {_met(ok)} |"
+        f"{'-' if de_hold is None else f'{de_hold:.3f}'} | {met(ok)} |"
     )
     for task in ("jam", "hold"):
         summary = any_n.get(task)
         if summary is None:
-            lines.append(f"| any n ({TARGET_TASKS[task]}): one mixed-n model >= 0.95 at n = 4-64 | - | {_met(None)} |")
+            lines.append(f"| any n ({TARGET_TASKS[task]}): one mixed-n model >= 0.95 at n = 4-64 | - | {met(None)} |")
             continue
         worst_n, worst = min(((int(n), v["success"]) for n, v in summary["n"].items()), key=lambda item: item[1])
         seeds = len(summary["seeds"])
         lines.append(
             f"| any n ({TARGET_TASKS[task]}): one mixed-n model >= 0.95 at n = "
             f"{', '.join(str(n) for n in summary['n'])} | lowest {worst:.3f} (n = {worst_n}; {seeds} seed(s), "
-            f"{summary['budget']:,} env steps) | {_met(worst >= 0.95)} |"
+            f"{summary['budget']:,} env steps) | {met(worst >= 0.95)} |"
         )
     for task in rows:
         de, fly = value(task, "demaddpg", "_first_connection"), value(task, "fly_to_navigator", "_first_connection")
@@ -500,21 +501,21 @@ def targets(rows: dict[str, list[dict[str, Any]]], any_n: dict[str, dict[str, An
         fly_text = "never connects" if fly is not None and math.isnan(fly) else "-" if fly is None else f"{fly:.1f}"
         lines.append(
             f"| optimality ({tasks_grid.task_title(task)}): DE-MADDPG's steps to connect below FlyToNavigator's | "
-            f"{'-' if de is None else f'{de:.1f}'} against {fly_text} | {_met(ok)} |"
+            f"{'-' if de is None else f'{de:.1f}'} against {fly_text} | {met(ok)} |"
         )
     de, fly, planner = (value("v0n", a, "_first_connection") for a in ("demaddpg", "fly_to_navigator", "planner"))
     if de is not None and fly is not None and planner is not None:
         midpoint = (fly + planner) / 2
         lines.append(
             f"| optimality with neighbour sensing on UAVCluster-v0: at most the midpoint of FlyToNavigator's and the "
-            f"planner's steps | {de:.1f} against {midpoint:.1f} ({fly:.1f} and {planner:.1f}) | {_met(de <= midpoint)} |"
+            f"planner's steps | {de:.1f} against {midpoint:.1f} ({fly:.1f} and {planner:.1f}) | {met(de <= midpoint)} |"
         )
     for task in ("jam", "hold"):
         de, ppo = value(task, "demaddpg", "_success"), value(task, "ppo", "_success")
         ok = None if de is None or ppo is None else de >= ppo
         lines.append(
             f"| against PPO ({TARGET_TASKS[task]}): DE-MADDPG's final success >= shared PPO's | "
-            f"{'-' if de is None else f'{de:.3f}'} against {'-' if ppo is None else f'{ppo:.3f}'} | {_met(ok)} |"
+            f"{'-' if de is None else f'{de:.3f}'} against {'-' if ppo is None else f'{ppo:.3f}'} | {met(ok)} |"
         )
     return "\n".join(lines)
 
