@@ -254,7 +254,9 @@ def write(out: Path, figure: Path | None = None, page: Path | None = None) -> st
     if grid:
         summary = out / "any_n" / "hold" / "summary.json"
         any_n = json.loads(summary.read_text()) if summary.is_file() else None
-        text += f"\n\n## The grid (seeds 700-704)\n\n{grid}\n\n### Targets\n\n{targets(rows, any_n)}"
+        planned = len(SUITE.grid_specs(SUITE.best_candidates(out)))
+        done = f"{len(grid_runs(out))} of its {planned} runs finished; the tables and targets are of those"
+        text += f"\n\n## The grid (seeds 700-704)\n\n{done}.\n\n{grid}\n\n### Targets\n\n{targets(rows, any_n)}"
     out.mkdir(parents=True, exist_ok=True)
     (out / "tables.md").write_text(text + "\n")
     return text
