@@ -167,7 +167,9 @@ def grid_tables(
         found = [row for row in rows if row is not None] + tasks_report.reference_rows(task, references)
         rows_by_task[task] = {row["_algo"]: row for row in found}
         sections.append(f"### {suite.tasks[task].title}\n\n{tasks_report.table(found)}")
-        curves = [_curve(name, frames[0], label, algo) for name, _, label, algo, frames in learners]
+        short = {"published": "DE-MADDPG, sum (500-504)", "demaddpg": f"DE-MADDPG, {choice}", "demo": "with the planner",
+                 "ppo": "shared PPO"}  # fmt: skip
+        curves = [_curve(short[key], frames[0], label, algo) for _, key, label, algo, frames in learners]
         level = pd.DataFrame({"steps": 0, "value": planner["success"].to_numpy(float)})
         level_curve = Curve("planner", level, {"ls": ":", "color": "grey"}, level=True)
         panels.append(Panel(suite.tasks[task].title, [c for c in curves if c is not None] + [level_curve]))
