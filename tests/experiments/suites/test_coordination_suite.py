@@ -144,6 +144,9 @@ def test_the_grid_and_its_tables_beside_the_published_grid(tmp_path: Path) -> No
     lines = report.targets(rows, None).splitlines()
     assert len(lines) == 2 + 8 and lines[-1].endswith("| not measured |")
     assert all(line.endswith(("**met** |", "**not met** |", "not measured |")) for line in lines[2:])
+    table = report.differences(rows).splitlines()
+    assert "| hold | with the planner's demonstrations minus shared PPO |" in "\n".join(table)
+    assert not any(line.startswith("| jam | shared PPO") for line in table)  # PPO is rerun on hold only
     summary = {"seeds": [700, 701, 702], "n": {"4": {"success": 0.97}, "64": {"success": 0.9}}}
     assert report.targets(rows, summary).splitlines()[-1] == (
         "| any-n hold model (n = 4 to 64): >= 0.95 at every n, 3 seeds | lowest 0.900 (n = 64, 3 seeds) | **not met** |"

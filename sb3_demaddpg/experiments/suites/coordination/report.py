@@ -232,6 +232,25 @@ def targets(rows: dict[str, dict[str, dict[str, Any]]], any_n: dict[str, Any] | 
     return "\n".join(lines)
 
 
+def differences(rows: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """
+    Differences of final success beside the targets: Welch's 95% intervals over seeds of each new row against the
+    published grid's DE-MADDPG and against shared PPO, where both rows are there.
+
+    :param rows: :func:`grid_tables`' rows
+    """
+    lines = ["| task | difference of final success | Welch's 95% interval |", "|---|---|---|"]
+    names = {"demaddpg": "DE-MADDPG, the choice", "demo": "with the planner's demonstrations", "ppo": "shared PPO",
+             "published": "the published grid's DE-MADDPG (eq. 15's sum)"}  # fmt: skip
+    pairs = (("demaddpg", "published"), ("demo", "published"), ("demo", "demaddpg"), ("demo", "ppo"), ("demaddpg", "ppo"))
+    for task, by_key in rows.items():
+        for first, second in pairs:
+            if first in by_key and second in by_key:
+                diff = welch_interval(by_key[first]["_seeds"]["success"], by_key[second]["_seeds"]["success"])
+                lines.append(f"| {task} | {names[first]} minus {names[second]} | {_difference(diff)} |")
+    return "\n".join(lines)
+
+
 def _figure_min(row: dict[str, Any] | None) -> str:
     return "-" if row is None else f"{float(row['_seeds']['success'].min()):.3f}"
 
@@ -259,6 +278,7 @@ def write(out: Path, figure: Path | None = None, page: Path | None = None) -> st
         planned = len(SUITE.grid_specs(SUITE.best_candidates(out)))
         done = f"{len(grid_runs(out))} of its {planned} runs finished; the tables and targets are of those"
         text += f"\n\n## The grid (seeds 700-704)\n\n{done}.\n\n{grid}\n\n### Targets\n\n{targets(rows, any_n)}"
+        text += f"\n\n### Differences\n\n{differences(rows)}"
     out.mkdir(parents=True, exist_ok=True)
     (out / "tables.md").write_text(text + "\n")
     return text
