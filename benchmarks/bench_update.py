@@ -23,12 +23,17 @@ quarter of the agents departed in a random half of the transitions) beside the s
 ``--set-critics`` times the update at the defaults with shared parameters, the MLP critics (``critic_encoder="mlp"``,
 the joint input of 9n values) beside the order-free set critics (``critic_encoder="set"``), interleaved.
 
+``--matd3`` times MATD3's update beside MADDPG's at the defaults, interleaved, on discrete moves and on Box actions
+(``action_mode="cartesian"``); MATD3's mean over consecutive updates includes its delayed actor steps (one in
+``policy_delay``).
+
 ``--profile`` splits the batched update (``train``) into its phases instead: sampling the minibatch, the backward
 passes, gradient clipping, the optimiser steps, the Polyak update, and the rest (the forward passes of every
 network, the targets and losses, the logs), by timing the calls that make them (on a CPU every call is
 synchronous).
 
-Usage: ``python benchmarks/bench_update.py [--quick] [--threads 1] [--batched-only] [--profile] [--masks] [--set-critics]``
+Usage: ``python benchmarks/bench_update.py [--quick] [--threads 1] [--batched-only] [--profile] [--masks] [--set-critics]
+[--matd3]``
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.logger import configure
 
-from sb3_demaddpg import DEMADDPG, MADDPG, make_cluster_vec_env
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, make_cluster_vec_env
 from sb3_demaddpg.common import off_policy
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.layers import BatchedLinear, BatchedMLP
@@ -59,13 +64,16 @@ Algo = MultiAgentOffPolicyAlgorithm
 #: The configuration the per-agent loop writes out (the paper's update)
 PAPER_UPDATE: dict[str, dict[str, Any]] = {
     "MADDPG": {"discrete_gradient": "gumbel"},
+    "MATD3": {"discrete_gradient": "gumbel"},
     "DEMADDPG": {"discrete_gradient": "gumbel", "local_critics": "single"},
 }
 
 
-def make_model(algo: type[Algo], n: int, buffer_transitions: int = 50_000, seed: int = 0, **kwargs: Any) -> Algo:
+def make_model(
+    algo: type[Algo], n: int, buffer_transitions: int = 50_000, seed: int = 0, action_mode: str = "discrete", **kwargs: Any
+) -> Algo:
     """A model on the n-UAV joint view with a replay buffer full of random transitions, and a silent logger."""
-    env = make_cluster_vec_env(1, n_uavs=n, seed=seed)
+    env = make_cluster_vec_env(1, n_uavs=n, seed=seed, action_mode=action_mode)
     model = algo("MlpPolicy", env, buffer_size=buffer_transitions, seed=seed, **kwargs)  # type: ignore[arg-type]
     model.set_logger(configure(None, [""]))
     buffer = model.replay_buffer
@@ -279,7 +287,7 @@ def profile_updates(args: argparse.Namespace) -> None:
     print(f"\n## ms per phase of one update (train(1, B)), mean of {args.repeats * args.updates} updates\n")
     print("| algorithm | n | batch | " + " | ".join(PHASES) + " | forward and rest | total |")
     print("|---|---|---|" + "---|" * (len(PHASES) + 2))
-    for algo in (MADDPG, DEMADDPG):
+    for algo in (MADDPG, MATD3, DEMADDPG):
         for n in args.n_agents:
             model = make_model(algo, n, **({} if args.defaults else PAPER_UPDATE[algo.__name__]))
             for batch_size in args.batch_sizes:
@@ -321,12 +329,25 @@ def side_by_side(args: argparse.Namespace, title: str, variants: dict[str, dict[
     print(f"\n## ms per update at the defaults, {title}, median of {args.repeats} interleaved repeats\n")
     print(f"| algorithm | n | batch | {first} (ms) | {second} (ms) | {second} / {first} |")
     print("|---|---|---|---|---|---|")
-    for algo in (MADDPG, DEMADDPG):
+    for algo in (MADDPG, MATD3, DEMADDPG):
         for n in args.n_agents:
             runs = {name: (batched_update, make_model(algo, n, **kwargs)) for name, kwargs in variants.items()}
             for batch_size in args.batch_sizes:
                 a, b = interleaved_medians(runs, batch_size, args).values()
                 print(f"| {algo.__name__} | {n} | {batch_size} | {a:.2f} | {b:.2f} | {b / a:.2f}x |", flush=True)
+
+
+def matd3_beside_maddpg(args: argparse.Namespace) -> None:
+    """The ``--matd3`` table: MADDPG's and MATD3's updates at the defaults, interleaved, discrete and Box actions."""
+    print(f"\n## ms per update at the defaults, MADDPG and MATD3, median of {args.repeats} interleaved repeats\n")
+    print("| actions | n | batch | MADDPG (ms) | MATD3 (ms) | MATD3 / MADDPG |")
+    print("|---|---|---|---|---|---|")
+    for action_mode in ("discrete", "cartesian"):
+        for n in args.n_agents:
+            runs = {algo.__name__: (batched_update, make_model(algo, n, action_mode=action_mode)) for algo in (MADDPG, MATD3)}
+            for batch_size in args.batch_sizes:
+                a, b = interleaved_medians(runs, batch_size, args).values()
+                print(f"| {action_mode} | {n} | {batch_size} | {a:.2f} | {b:.2f} | {b / a:.2f}x |", flush=True)
 
 
 def main() -> None:
@@ -342,6 +363,7 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true", help="split the batched update into its phases (no loop)")
     parser.add_argument("--masks", action="store_true", help="the update with agents_leave=True beside the one without")
     parser.add_argument("--set-critics", action="store_true", help="shared MLP critics beside shared set critics")
+    parser.add_argument("--matd3", action="store_true", help="MATD3's update beside MADDPG's, discrete and Box actions")
     args = parser.parse_args()
     if args.quick:
         args.n_agents, args.batch_sizes, args.repeats, args.updates = [4, 8], [256], 5, 3
@@ -349,10 +371,13 @@ def main() -> None:
     th.set_num_threads(args.threads)
     cpu = platform.processor() or platform.machine()
     print(f"torch {th.__version__}, {args.threads} thread(s), {cpu}, python {platform.python_version()}")
-    at_defaults = args.defaults or args.masks or args.set_critics
+    at_defaults = args.defaults or args.masks or args.set_critics or args.matd3
     print("update: the defaults" if at_defaults else f"update: {PAPER_UPDATE}")
     if args.profile:
         profile_updates(args)
+        return
+    if args.matd3:
+        matd3_beside_maddpg(args)
         return
     if args.masks:
         side_by_side(args, "with and without agents_leave", {"without masks": {}, "agents_leave=True": {"agents_leave": True}})
@@ -377,7 +402,8 @@ def timing_table(args: argparse.Namespace) -> None:
     ratio_header = " | loop / batched |" if len(variants) > 1 else " |"
     print("| algorithm | n | batch | " + " | ".join(f"{v} (ms)" for v in variants) + ratio_header)
     print("|---|---|---|" + "---|" * (len(variants) + (len(variants) > 1)))
-    for algo in (MADDPG, DEMADDPG):
+    # the loop variant writes out MADDPG's and DE-MADDPG's updates; MATD3 is timed batched only
+    for algo in (MADDPG, DEMADDPG) if len(variants) > 1 else (MADDPG, MATD3, DEMADDPG):
         for n in args.n_agents:
             model = make_model(algo, n, **({} if args.defaults else PAPER_UPDATE[algo.__name__]))
             for batch_size in args.batch_sizes:

@@ -26,11 +26,11 @@ import gymnasium as gym
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_demaddpg import DEMADDPG, MADDPG, pettingzoo_id
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, pettingzoo_id
 from sb3_demaddpg.experiments.reporting.stats import t_interval
 from sb3_demaddpg.pettingzoo.evaluation import evaluate_teams
 
-ALGOS = {"maddpg": (MADDPG, {"reward": "individual"}), "demaddpg": (DEMADDPG, {})}
+ALGOS = {"maddpg": (MADDPG, {"reward": "individual"}), "matd3": (MATD3, {"reward": "individual"}), "demaddpg": (DEMADDPG, {})}
 EVAL_SEED = 1_000_000
 EVAL_EPISODES = 50
 

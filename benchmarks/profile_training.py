@@ -21,9 +21,9 @@ from typing import Any
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_demaddpg import DEMADDPG, MADDPG, pettingzoo_id
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, pettingzoo_id
 
-ALGOS = {"maddpg": MADDPG, "demaddpg": DEMADDPG}
+ALGOS = {"maddpg": MADDPG, "matd3": MATD3, "demaddpg": DEMADDPG}
 PARTS = ("env", "act", "buffer", "update")
 
 

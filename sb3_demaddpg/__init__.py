@@ -1,9 +1,10 @@
-"""DE-MADDPG and MADDPG for Stable-Baselines3."""
+"""DE-MADDPG, MADDPG and MATD3 for Stable-Baselines3."""
 
 import uav_cluster  # noqa: F401  (registers the Gymnasium ids)
 from sb3_demaddpg.cluster import ClusterEvalCallback, ClusterVecEnv, make_cluster_vec_env
 from sb3_demaddpg.demaddpg import DEMADDPG
 from sb3_demaddpg.maddpg import MADDPG
+from sb3_demaddpg.matd3 import MATD3
 from sb3_demaddpg.pettingzoo.ids import pettingzoo_id, register_mpe2_ids, register_pettingzoo_id
 from sb3_demaddpg.pettingzoo.joint_env import PettingZooJointEnv
 from sb3_demaddpg.version import __version__
@@ -11,6 +12,7 @@ from sb3_demaddpg.version import __version__
 __all__ = [
     "DEMADDPG",
     "MADDPG",
+    "MATD3",
     "ClusterEvalCallback",
     "ClusterVecEnv",
     "PettingZooJointEnv",

@@ -1,7 +1,7 @@
 """
-rl-zoo3 for DE-MADDPG and MADDPG: ``python -m sb3_demaddpg.zoo train|enjoy ...`` (or ``sb3-demaddpg train|enjoy ...``).
+rl-zoo3 for DE-MADDPG, MADDPG and MATD3: ``python -m sb3_demaddpg.zoo train|enjoy ...`` (or ``sb3-demaddpg train|enjoy ...``).
 
-It adds ``demaddpg`` and ``maddpg`` to rl-zoo3's algorithm table, Optuna samplers and converters, then hands over to
+It adds ``demaddpg``, ``maddpg`` and ``matd3`` to rl-zoo3's algorithm table, Optuna samplers and converters, then hands over to
 rl-zoo3's own ``train`` / ``enjoy`` entry points, so every rl-zoo3 flag works. What it changes for the UAV-cluster ids
 (any Gymnasium id whose entry point is ``uav_cluster.gym_env:UAVClusterEnv``: ``UAVCluster-v0``,
 ``UAVClusterTest-v0``):
@@ -40,7 +40,7 @@ For every env:
   noise with shape (n_actions,) = (n_agents,), not the joint action's (n_agents, act_dim). Use ``exploration_noise``
   or an ``action_noise`` string such as ``"NormalActionNoise(np.zeros((8, 3)), 0.1 * np.ones((8, 3)))"``.
 - ``critic_learning_rate`` takes rl-zoo3's ``lin_<value>`` schedule strings, like ``learning_rate``.
-- Without ``--conf-file``, ``--algo demaddpg|maddpg`` reads ``zoo_configs/<algo>.yml`` of the repository checkout
+- Without ``--conf-file``, ``--algo demaddpg|maddpg|matd3`` reads ``zoo_configs/<algo>.yml`` of the repository checkout
   (``zoo_configs/mpe2/<algo>.yml`` for an MPE2 scenario's id).
 """
 
@@ -79,7 +79,7 @@ from sb3_demaddpg.pettingzoo.ids import ENTRY_POINT as PETTINGZOO_ENTRY_POINT
 from sb3_demaddpg.pettingzoo.ids import register_pettingzoo_id
 from uav_cluster.gym_env import UAVClusterEnv
 
-ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = joint_algorithms()  # the experiments' registry: demaddpg, maddpg
+ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = joint_algorithms()  # the experiments' registry: demaddpg, maddpg, matd3
 CLUSTER_ENTRY_POINT = "uav_cluster.gym_env:UAVClusterEnv"
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
 COMMANDS = ("train", "enjoy")
@@ -161,6 +161,20 @@ def sample_maddpg_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
     return convert_maddpg_params(_sample_shared(trial))
 
 
+def sample_matd3_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler of MATD3: MADDPG's sweep plus ``policy_delay``.
+
+    :param trial: The Optuna trial
+    :param n_actions: rl-zoo3's action count (unused)
+    :param n_envs: Number of training envs (unused)
+    :param additional_args: rl-zoo3's extra arguments (unused)
+    """
+    sampled = _sample_shared(trial)
+    sampled["policy_delay"] = trial.suggest_categorical("policy_delay", [1, 2, 4])
+    return convert_maddpg_params(sampled)
+
+
 def sample_demaddpg_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
     Optuna sampler of DE-MADDPG: MADDPG's sweep plus ``local_weight``.
@@ -176,10 +190,14 @@ def sample_demaddpg_params(trial: optuna.Trial, n_actions: int, n_envs: int, add
 
 
 def register() -> None:
-    """Add ``demaddpg`` and ``maddpg`` to rl-zoo3's algorithms, samplers and converters (idempotent)."""
+    """Add ``demaddpg``, ``maddpg`` and ``matd3`` to rl-zoo3's algorithms, samplers and converters (idempotent)."""
     ALGOS.update(ZOO_ALGOS)
-    HYPERPARAMS_SAMPLER.update({"demaddpg": sample_demaddpg_params, "maddpg": sample_maddpg_params})
-    HYPERPARAMS_CONVERTER.update({"demaddpg": convert_demaddpg_params, "maddpg": convert_maddpg_params})
+    HYPERPARAMS_SAMPLER.update(
+        {"demaddpg": sample_demaddpg_params, "maddpg": sample_maddpg_params, "matd3": sample_matd3_params}
+    )
+    HYPERPARAMS_CONVERTER.update(
+        {"demaddpg": convert_demaddpg_params, "maddpg": convert_maddpg_params, "matd3": convert_maddpg_params}
+    )
 
 
 register()
@@ -660,7 +678,7 @@ def _enjoy(prog: str, argv: Sequence[str]) -> None:
 
 USAGE = """usage: sb3-demaddpg {train,enjoy} [rl-zoo3 arguments]   (or: python -m sb3_demaddpg.zoo ...)
 
-  train   rl-zoo3's train (rl_zoo3/train.py), with --algo demaddpg|maddpg
+  train   rl-zoo3's train (rl_zoo3/train.py), with --algo demaddpg|maddpg|matd3
   enjoy   rl-zoo3's enjoy (rl_zoo3/enjoy.py)
 
 `sb3-demaddpg train --help` lists rl-zoo3's flags."""
@@ -668,7 +686,7 @@ USAGE = """usage: sb3-demaddpg {train,enjoy} [rl-zoo3 arguments]   (or: python -
 
 def main(argv: Sequence[str] | None = None) -> None:
     """
-    ``sb3-demaddpg train|enjoy ...``: rl-zoo3's entry point of that name, with DE-MADDPG and MADDPG registered.
+    ``sb3-demaddpg train|enjoy ...``: rl-zoo3's entry point of that name, with DE-MADDPG, MADDPG and MATD3 registered.
 
     :param argv: The arguments (default: ``sys.argv[1:]``)
     """

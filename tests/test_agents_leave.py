@@ -10,7 +10,7 @@ from joint_envs import LeavingParallelEnv, fresh_process_json, make_gather_vec_e
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_demaddpg import DEMADDPG, MADDPG, PettingZooJointEnv, make_cluster_vec_env
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, PettingZooJointEnv, make_cluster_vec_env
 from sb3_demaddpg.common.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples, alive_from_infos
 from sb3_demaddpg.common.distributions import onehot_from_logits
 from sb3_demaddpg.experiments import make_shared_ppo_env, shared_policy_vec_env
@@ -184,11 +184,16 @@ def _perturb_departed(data: MultiAgentReplayBufferSamples, seed: int = 1) -> Mul
 
 
 def _losses(model: Any, data: MultiAgentReplayBufferSamples) -> list[tuple[th.Tensor, th.nn.Module]]:
-    if isinstance(model, MADDPG):
+    if isinstance(model, MATD3):  # both twins on their clipped double-Q target
+        target = model._critic_target(data)
+        critic = [(model._td_loss(net, data, target), net) for net in (model.critic, model.critic2)]
+    elif isinstance(model, MADDPG):
         critic = [(model._critic_loss(data), model.critic)]
     else:
-        global_loss, local_loss = model._critic_losses(data)
+        global_loss, global2_loss, local_loss = model._critic_losses(data)
         critic = [(global_loss, model.global_critic), (local_loss, model.local_critic)]
+        if global2_loss is not None:
+            critic.append((global2_loss, model.global_critic2))
     return [*critic, (model._actor_loss(data.observations, data.actions, data.alive), model.actor)]
 
 
@@ -214,6 +219,11 @@ SETTINGS = [
     (MADDPG, "discrete", {"share_parameters": True, "reward": "individual", "policy_kwargs": {"critic_encoder": "set"}}),
     (DEMADDPG, "cartesian", {"policy_kwargs": {"critic_encoder": "set"}}),
     (DEMADDPG, "discrete", {"discrete_gradient": "gumbel", "policy_kwargs": {"critic_encoder": "set"}}),
+    # Twin critics, their targets smoothed
+    (MATD3, "discrete", {}),
+    (MATD3, "cartesian", {"share_parameters": True, "reward": "individual"}),
+    (MATD3, "discrete", {"share_parameters": True, "reward": "individual", "policy_kwargs": {"critic_encoder": "set"}}),
+    (DEMADDPG, "cartesian", {"global_critics": "twin"}),
 ]
 
 
@@ -292,7 +302,7 @@ def test_demaddpg_local_and_global_losses_equal_a_per_sample_reference():
             next_q = model.global_critic_target.q_net.forward_net(next_x[None], 0)[0, 0]
             y = data.global_rewards[b, 0] + (1 - data.dones[b, 0]) * model.gamma * next_q
             global_errors.append((q - y) ** 2)
-        global_loss, local_loss = model._critic_losses(data)
+        global_loss, _, local_loss = model._critic_losses(data)
         th.testing.assert_close(local_loss, local_total, rtol=1e-5, atol=1e-6)
         th.testing.assert_close(global_loss, th.stack(global_errors).mean(), rtol=1e-5, atol=1e-6)
 
@@ -352,7 +362,7 @@ def test_save_and_load_in_a_fresh_process_keep_the_masks(tmp_path: Path):
 # ---------------------------------------------------------------------------------------------- envs of the ecosystem
 
 
-@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG, MATD3])
 def test_algorithms_train_on_knights_archers_zombies(algo):
     env = make_vec_env(lambda: PettingZooJointEnv(kaz_parallel_env(), agents_can_leave=True), n_envs=2, seed=0)
     model = algo("MlpPolicy", env, learning_starts=100, batch_size=64, seed=0)

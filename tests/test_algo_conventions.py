@@ -14,14 +14,14 @@ from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback,
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
-from sb3_demaddpg import DEMADDPG, MADDPG
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3
 from sb3_demaddpg.common.buffers import MultiAgentReplayBuffer
 
 th.set_num_threads(1)
 TESTS_DIR = os.path.dirname(__file__)
 
 
-@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG, MATD3])
 def test_save_load_fresh_process_and_inplace(algo, tmp_path):
     env = make_gather_vec_env(2, discrete=True)
     model = algo("MlpPolicy", env, **FAST).learn(150)
@@ -140,7 +140,7 @@ def test_callbacks_checkpoint_eval_success_and_stop(tmp_path):
     assert any("replay_buffer" in name for name in os.listdir(tmp_path / "ckpt"))
 
 
-@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG, MATD3])
 def test_tensorboard_tags(algo, tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -328,7 +328,7 @@ def test_predict_refuses_an_observation_that_is_not_finite():
         model.policy.predict(obs)
 
 
-@pytest.mark.parametrize("saver, loader", [(DEMADDPG, MADDPG), (MADDPG, DEMADDPG)])
+@pytest.mark.parametrize("saver, loader", [(DEMADDPG, MADDPG), (MADDPG, DEMADDPG), (MADDPG, MATD3), (MATD3, MADDPG)])
 def test_load_names_the_algorithm_a_file_holds(saver, loader, tmp_path):
     env = make_gather_vec_env(1)
     saver("MlpPolicy", env, **FAST).save(tmp_path / "model")

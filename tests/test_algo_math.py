@@ -8,7 +8,7 @@ import torch as th
 from joint_envs import FAST, make_gather_vec_env, own_action_replaced
 from torch.nn import functional as F
 
-from sb3_demaddpg import DEMADDPG, MADDPG
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.distributions import gumbel_max_onehot, gumbel_softmax
 from sb3_demaddpg.common.layers import BatchedMLP, clip_grad_norm_per_net
@@ -69,7 +69,7 @@ def test_gumbel_max_samples_the_softmax_distribution():
 
 
 @pytest.mark.parametrize("discrete", [True, False])
-@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG, MATD3])
 def test_centralised_gradient_reaches_every_actor_and_only_its_own(algo, discrete):
     model = algo("MlpPolicy", make_gather_vec_env(1, discrete=discrete), **FAST)
     n = model.n_agents

@@ -5,7 +5,7 @@ import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
 import uav_cluster
-from sb3_demaddpg import DEMADDPG, MADDPG
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3
 
 th.set_num_threads(1)
 
@@ -18,7 +18,7 @@ def _success_rate(policy, n_episodes: int = 100, seed: int = 0) -> float:
 
 
 @pytest.mark.parametrize("action_mode", ["discrete", "polar", "cartesian"])
-@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG, MATD3])
 def test_uav_env_every_action_mode(algo, action_mode):
     env = make_vec_env("UAVCluster-v0", n_envs=2, seed=0, env_kwargs={**SMALL, "action_mode": action_mode})
     model = algo("MlpPolicy", env, learning_starts=50, batch_size=32, seed=0).learn(150)
@@ -31,10 +31,12 @@ def test_string_env_id():
     assert model.n_envs == 1 and model.n_agents == 8
 
 
-@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG, MATD3])
 def test_learns_to_rebuild_the_network(algo):
     env = make_vec_env("UAVCluster-v0", n_envs=8, seed=0, env_kwargs=SMALL)
-    model = algo("MlpPolicy", env, learning_starts=1_000, batch_size=128, seed=0).learn(16_000)
+    # MATD3's actors update on every 2nd gradient step (policy_delay=2): half as many actor updates per env step
+    steps = 24_000 if algo is MATD3 else 16_000
+    model = algo("MlpPolicy", env, learning_starts=1_000, batch_size=128, seed=0).learn(steps)
     random_rate = _success_rate(uav_cluster.RandomController(env.action_space, seed=0))
     trained_rate = _success_rate(model)
     assert random_rate < 0.4

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sb3_demaddpg import DEMADDPG, MADDPG, make_cluster_vec_env
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, make_cluster_vec_env
 from sb3_demaddpg.cluster import record_demonstrations
 from sb3_demaddpg.common.buffers import MultiAgentReplayBuffer
 from uav_cluster import PrivilegedController
@@ -102,7 +102,7 @@ def test_the_planner_records_its_flight():
     assert np.allclose(demos.actions[:30].sum(axis=-1), 1.0)  # one move per UAV, one-hot
 
 
-@pytest.mark.parametrize("cls", [MADDPG, DEMADDPG])
+@pytest.mark.parametrize("cls", [MADDPG, DEMADDPG, MATD3])
 def test_the_cloning_term_is_the_q_filtered_cross_entropy_on_demonstrations(cls, tmp_path):
     import torch as th
     from stable_baselines3.common.logger import configure

@@ -1,4 +1,4 @@
-"""The generic algorithm package knows no env: no module of common/, maddpg/ or demaddpg/ imports uav_cluster or the
+"""The generic algorithm package knows no env: no module of common/, maddpg/, matd3/ or demaddpg/ imports uav_cluster or the
 UAV glue (sb3_demaddpg.cluster); what it logs of an env's infos is what the env declares."""
 
 import ast
@@ -12,7 +12,7 @@ from sb3_demaddpg import MADDPG
 from sb3_demaddpg.common.utils import declared_episode_flags
 
 ROOT = Path(__file__).resolve().parents[1] / "sb3_demaddpg"
-GENERIC = ("common", "maddpg", "demaddpg")
+GENERIC = ("common", "maddpg", "matd3", "demaddpg")
 ENV_SPECIFIC = ("uav_cluster", "sb3_demaddpg.cluster")
 
 

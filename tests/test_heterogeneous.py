@@ -10,7 +10,7 @@ from joint_envs import MIXED_OBS_DIMS as OBS_DIMS
 from joint_envs import Mixed
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_demaddpg import DEMADDPG, MADDPG, PettingZooJointEnv
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, PettingZooJointEnv
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 
 th.set_num_threads(1)
@@ -255,7 +255,7 @@ def test_the_buffer_stores_padding_as_zeros():
 
 
 @pytest.mark.parametrize("continuous", [False, True])
-@pytest.mark.parametrize("algo", [MADDPG, DEMADDPG])
+@pytest.mark.parametrize("algo", [MADDPG, DEMADDPG, MATD3])
 def test_export_actor_takes_the_agent_own_spaces(algo, continuous):
     model = _model(algo, continuous).learn(40)
     obs = _batch(model).observations.numpy()

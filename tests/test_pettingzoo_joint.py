@@ -12,7 +12,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.env_util import make_vec_env
 
 import uav_cluster
-from sb3_demaddpg import DEMADDPG, MADDPG, PettingZooJointEnv
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, PettingZooJointEnv
 
 th.set_num_threads(1)
 
@@ -88,7 +88,7 @@ def test_simple_spread_joint_view(continuous_actions):
 
 
 @pytest.mark.parametrize("continuous_actions", [False, True])
-@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG])
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG, MATD3])
 def test_algorithms_train_on_simple_spread_and_reload(algo, continuous_actions, tmp_path):
     from mpe2 import simple_spread_v4
 

@@ -9,7 +9,7 @@ import torch as th
 from joint_envs import fresh_process_json, make_gather_vec_env, own_action_replaced
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_demaddpg import DEMADDPG, MADDPG, make_cluster_vec_env
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, make_cluster_vec_env
 from sb3_demaddpg.common.sets import SetCritics, SetLayout, SlotEncoder
 from uav_cluster import evaluate_cluster
 from uav_cluster.tasks import task_config
@@ -123,7 +123,9 @@ def test_set_critic_ignores_agent_order_drops_departed_agents_and_takes_any_n(se
 # ---------------------------------------------------------------------------------------------- models of any n
 
 
-@pytest.mark.parametrize(("algo", "kwargs"), [(DEMADDPG, {}), (MADDPG, {"reward": "individual"})])
+@pytest.mark.parametrize(
+    ("algo", "kwargs"), [(DEMADDPG, {}), (MADDPG, {"reward": "individual"}), (MATD3, {"reward": "individual"})]
+)
 @pytest.mark.parametrize("kind", ["deepsets", "attention"])
 def test_a_shared_set_model_trains_and_predicts_at_any_n(algo, kwargs, kind):
     policy_kwargs = {**ANY_N, "set_encoder": kind}

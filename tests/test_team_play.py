@@ -8,7 +8,7 @@ import torch as th
 from joint_envs import Mixed
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_demaddpg import DEMADDPG, MADDPG, PettingZooJointEnv
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, PettingZooJointEnv
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.pettingzoo.joint_env import ModelOpponent
 from sb3_demaddpg.pettingzoo.teams import scenario_teams
@@ -117,6 +117,21 @@ def test_random_and_model_opponents():
         opponent({"eve_0": np.zeros(4)})
 
 
+@pytest.mark.parametrize("algo", [DEMADDPG, MADDPG, MATD3])
+def test_an_id_takes_a_saved_model_of_each_algorithm_as_opponent(algo, tmp_path):
+    import gymnasium as gym
+
+    model = algo("MlpPolicy", make_vec_env(tag, n_envs=1, seed=0), **FAST).learn(40)
+    model.save(tmp_path / "model.zip")
+    opponents = {"adversaries": {"algo": algo.__name__.lower(), "path": str(tmp_path / "model.zip")}}
+    env = gym.make("PettingZoo/mpe2-simple_tag_v4-v0", max_cycles=10, opponents=opponents).unwrapped
+    obs, _ = env.reset(seed=0)
+    assert obs.shape[0] == 1  # the adversaries are played by the saved model; agent_0 learns
+    env.step(np.array([0]))
+    with pytest.raises(ValueError, match=r"'algo': one of \['demaddpg', 'maddpg', 'matd3'\]"):
+        gym.make("PettingZoo/mpe2-simple_tag_v4-v0", opponents={"adversaries": {"algo": "td3", "path": "x"}})
+
+
 def _team_batch(model, batch: int = 16, seed: int = 0) -> MultiAgentReplayBufferSamples:
     g = th.Generator().manual_seed(seed)
     n, width = model.n_agents, model.observation_space.shape[1]
@@ -154,7 +169,7 @@ def test_demaddpg_one_global_critic_per_team():
     model = DEMADDPG("MlpPolicy", make_vec_env(crypto, n_envs=1), gamma=0.0, local_critic="ddpg", **FAST)
     assert model.global_critic.n_nets == 2 and model.replay_buffer.global_rewards.shape[-1] == 2
     data = _team_batch(model)
-    global_loss, local_loss = model._critic_losses(data)
+    global_loss, _, local_loss = model._critic_losses(data)
     q = model.global_critic(data.observations[None], data.actions[None]).T  # (batch, 2)
     th.testing.assert_close(global_loss, (q - data.global_rewards).pow(2).mean(dim=0).sum())
     q_local = model.local_critic(data.observations, data.actions)[0]
@@ -285,7 +300,7 @@ def test_evaluate_teams_head_to_head_takes_each_team_moves_from_its_own_policy()
         evaluate_teams({"adversaries": one, "agents": crypto_model}, env)
 
 
-@pytest.mark.parametrize("algo", [MADDPG, DEMADDPG])
+@pytest.mark.parametrize("algo", [MADDPG, DEMADDPG, MATD3])
 def test_teams_with_agents_that_leave(algo):
     from joint_envs import LeavingParallelEnv
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import math
 import os
 import re
@@ -25,7 +26,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from sb3_demaddpg import DEMADDPG, MADDPG, ClusterVecEnv, PettingZooJointEnv, make_cluster_vec_env
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, ClusterVecEnv, PettingZooJointEnv, make_cluster_vec_env
 from sb3_demaddpg.cluster.callbacks import ClusterEvalCallback, success_score
 from sb3_demaddpg.pettingzoo.evaluation import VecTeamReturns, evaluate_teams
 from sb3_demaddpg.pettingzoo.teams import TEAMS_FILE
@@ -70,7 +71,7 @@ def _scalars(log_dir: Path) -> dict[str, list[float]]:
     return {tag: [event.value for event in accumulator.Scalars(tag)] for tag in accumulator.Tags()["scalars"]}
 
 
-@pytest.mark.parametrize("algo", ["demaddpg", "maddpg"])
+@pytest.mark.parametrize("algo", ["demaddpg", "maddpg", "matd3"])
 def test_train_and_enjoy(algo: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
     logs, tb = tmp_path / "logs", tmp_path / "tb"
     main(
@@ -152,14 +153,14 @@ def test_every_yaml_entry_builds_its_model(path: Path, env_id: str, tmp_path: Pa
 
 def test_mpe2_entries_carry_the_shipped_team_tables() -> None:
     tables = yaml.safe_load(TEAMS_FILE.read_text())
-    for algo in ("maddpg", "demaddpg"):
+    for algo in ("maddpg", "demaddpg", "matd3"):
         entries = yaml.safe_load((CONFIGS / "mpe2" / f"{algo}.yml").read_text())
         assert sorted(entries) == sorted(f"PettingZoo/mpe2-{scenario}-v0" for scenario in tables)
         for scenario, table in tables.items():
             assert entries[f"PettingZoo/mpe2-{scenario}-v0"]["env_kwargs"]["teams"] == table
 
 
-@pytest.mark.parametrize("algo", ["demaddpg", "maddpg"])
+@pytest.mark.parametrize("algo", ["demaddpg", "maddpg", "matd3"])
 def test_train_and_enjoy_a_pettingzoo_id(algo: str, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     logs, env_id = tmp_path / "logs", "PettingZoo/mpe2-simple_tag_v4-v0"
     main(
@@ -235,6 +236,21 @@ def test_the_two_algorithms_share_their_keys() -> None:
             assert list(shared_de) == list(shared_ma)  # same order: the diff shows only what differs
 
 
+@pytest.mark.parametrize("folder", [CONFIGS, CONFIGS / "mpe2"])
+def test_matd3_configs_are_maddpgs_plus_its_own_keys(folder: Path) -> None:
+    """``diff maddpg.yml matd3.yml`` shows only MATD3's keys: every line of MADDPG's is there, in its order."""
+    own = {"policy_delay", "target_policy_noise", "target_noise_clip"}
+    ma_lines = [line for line in (folder / "maddpg.yml").read_text().splitlines() if not line.startswith("#")]
+    td_lines = [line for line in (folder / "matd3.yml").read_text().splitlines() if not line.startswith("#")]
+    assert [line for line in td_lines if line.strip().split(":")[0] not in own] == ma_lines
+    ma, td = (yaml.safe_load((folder / f"{algo}.yml").read_text()) for algo in ("maddpg", "matd3"))
+    assert ma.keys() == td.keys()
+    for env_id in ma:
+        assert {k: v for k, v in td[env_id].items() if k not in own} == ma[env_id]
+        assert own <= td[env_id].keys()
+    assert own <= set(inspect.signature(MATD3.__init__).parameters)  # MATD3's own constructor keywords
+
+
 @pytest.mark.parametrize("algo", ["demaddpg", "maddpg"])
 def test_paper_budget_is_20000_episodes(algo: str, tmp_path: Path) -> None:
     manager = _manager(tmp_path, algo, CONFIGS / "paper" / f"{algo}.yml")
@@ -294,7 +310,7 @@ def test_action_noise_string_and_bad_vec_env_class(tmp_path: Path) -> None:
     assert isinstance(model.env, DummyVecEnv)
 
 
-@pytest.mark.parametrize("algo", ["demaddpg", "maddpg"])
+@pytest.mark.parametrize("algo", ["demaddpg", "maddpg", "matd3"])
 def test_sampler_and_converter(algo: str) -> None:
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0), direction="maximize")
     env = make_cluster_vec_env(2, seed=0, n_uavs=3)
@@ -303,6 +319,7 @@ def test_sampler_and_converter(algo: str) -> None:
         sampled = HYPERPARAMS_SAMPLER[algo](trial, 3, 2, {})
         assert HYPERPARAMS_CONVERTER[algo](trial.params) == sampled
         assert ("local_weight" in sampled) == (algo == "demaddpg")
+        assert ("policy_delay" in sampled) == (algo == "matd3")
         assert {"learning_rate", "critic_learning_rate", "batch_size", "tau", "gamma", "gumbel_temperature",
                 "train_freq", "gradient_steps", "share_parameters", "policy_kwargs"} <= set(sampled)  # fmt: skip
         model = ALGOS[algo]("MlpPolicy", env, **sampled)

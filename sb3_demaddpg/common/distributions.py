@@ -49,3 +49,26 @@ def gumbel_softmax(logits: th.Tensor, temperature: float = 1.0, hard: bool = Tru
         return soft
     hard_sample = onehot_from_logits(z.detach())
     return hard_sample - soft.detach() + soft
+
+
+def smoothed_target_actions(
+    next_raw: th.Tensor, next_actions: th.Tensor, discrete: bool, noise_std: float, noise_clip: float
+) -> th.Tensor:
+    """
+    TD3's target policy smoothing of the target actor's actions at s' (no gradient).
+
+    Continuous actions get clipped Gaussian noise, ``clip(a' + clip(N(0, noise_std), -noise_clip, noise_clip), -1, 1)``.
+    A discrete action is smoothed by sampling it: a one-hot sample of softmax(logits) (:func:`gumbel_max_onehot`),
+    whatever ``noise_std``.
+
+    :param next_raw: The target actor's logits (or pre-tanh outputs), (batch, n_agents, act_dim)
+    :param next_actions: Its actions, ``to_action(next_raw)``, (batch, n_agents, act_dim)
+    :param discrete: One-hot discrete actions, else continuous in [-1, 1]
+    :param noise_std: Standard deviation of the Gaussian noise (continuous actions)
+    :param noise_clip: Bound of the noise's absolute value (continuous actions)
+    :return: (batch, n_agents, act_dim)
+    """
+    if discrete:
+        return gumbel_max_onehot(next_raw)
+    noise = th.randn_like(next_actions).mul_(noise_std).clamp_(-noise_clip, noise_clip)
+    return (next_actions + noise).clamp(-1.0, 1.0)

@@ -854,12 +854,12 @@ def _check_saved_algorithm(cls: type[MultiAgentOffPolicyAlgorithm], path: str | 
             return  # SB3 reports it
         saved = json.loads(archive.read("data")).get("policy_class", {})
     module = saved.get("__module__", "") if isinstance(saved, dict) else ""
-    init = str(saved.get("__init__", "")) if isinstance(saved, dict) else ""
-    match = re.match(r"<function (\w+)\.__init__", init)
-    if match and module.startswith("sb3_demaddpg.") and (module, match[1]) != (expected.__module__, expected.__name__):
-        holder = match[1].removesuffix("Policy")
+    # The policies of algorithm X live in sb3_demaddpg.<x>.policies (a subclass may inherit its __init__ from another's)
+    match = re.fullmatch(r"sb3_demaddpg\.(\w+)\.policies", module)
+    if match and module != expected.__module__:
+        holder = match[1].upper()
         raise ValueError(
-            f"{path} holds a {holder} model (policy {match[1]}); load it with {holder}.load, not {cls.__name__}.load"
+            f"{path} holds a {holder} model (policy of {module}); load it with {holder}.load, not {cls.__name__}.load"
         )
 
 

@@ -9,7 +9,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
-from sb3_demaddpg.common.distributions import gumbel_max_onehot
+from sb3_demaddpg.common.distributions import smoothed_target_actions
 from sb3_demaddpg.common.losses import (
     agent_td_errors,
     masked_mean,
@@ -33,6 +33,7 @@ else:  # pragma: no cover
 SelfDEMADDPG = TypeVar("SelfDEMADDPG", bound="DEMADDPG")
 
 LocalCritics_ = Literal["single", "twin"]
+GlobalCritics = Literal["single", "twin"]
 LEGACY_LOCAL_CRITIC: dict[str, LocalCritics_] = {"ddpg": "single", "td3": "twin"}
 """The former ``local_critic`` spellings and the ``local_critics`` each means."""
 JointActionMode = Literal["replay", "policy"]
@@ -62,12 +63,15 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
     :param local_weight: Weight of the local critic's term in the actor loss (eq. 15 has 1)
     :param local_critics: ``"single"`` (eq. 17: one local critic per agent) or ``"twin"`` (twin local critics, a
         clipped double-Q target and target policy smoothing, a Gumbel-max sample for discrete actions; no policy delay)
+    :param global_critics: ``"single"`` (eq. 16: one global critic per team) or ``"twin"`` (twin global critics per
+        team with a clipped double-Q target of target-smoothed actions, as the twin local critics; the actors ascend
+        the first)
     :param local_critic: the former spelling of ``local_critics``, deprecated: ``"ddpg"`` is ``"single"`` and
         ``"td3"`` is ``"twin"``; zips, run specs and zoo files that use it keep working
     :param joint_actions: The other agents' actions in agent i's global term of the actor loss: ``"replay"`` (eq. 15)
         or ``"policy"`` (every agent's current policy action, one cheaper pass)
-    :param target_policy_noise: target smoothing noise std (continuous actions, ``local_critics="twin"``)
-    :param target_noise_clip: target smoothing noise clip (continuous actions, ``local_critics="twin"``)
+    :param target_policy_noise: target smoothing noise std (continuous actions, the twin critics' targets)
+    :param target_noise_clip: target smoothing noise clip (continuous actions, the twin critics' targets)
     :param decomposition: How agent i's actor adds its two critics: ``"sum"`` (eq. 15, the paper's:
         ``Q_g + local_weight * Q_i``) or ``"scaled"`` (each critic in units of its own-move spread, a running mean of
         max - min of its values over agent i's own moves: ``Q_g / s_g,i + local_weight * Q_i / s_l,i``, so that which
@@ -81,6 +85,8 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
     policy: DEMADDPGPolicy
     global_critic: CentralCritics | SetCritics
     global_critic_target: CentralCritics | SetCritics
+    global_critic2: CentralCritics | SetCritics
+    global_critic2_target: CentralCritics | SetCritics
     local_critic: LocalCritics
     local_critic_target: LocalCritics
 
@@ -94,6 +100,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         target_policy_noise: float = 0.2,
         target_noise_clip: float = 0.5,
         decomposition: Decomposition = "sum",
+        global_critics: GlobalCritics = "single",
         local_critic: str | None = None,
         _init_setup_model: bool = True,
         **kwargs: Unpack[MultiAgentKwargs],
@@ -102,6 +109,8 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             local_critics = _from_legacy(local_critic, local_critics)
         if local_critics not in ("single", "twin"):
             raise ValueError(f"local_critics must be 'single' or 'twin', got {local_critics!r}")
+        if global_critics not in ("single", "twin"):
+            raise ValueError(f"global_critics must be 'single' or 'twin', got {global_critics!r}")
         if joint_actions not in ("replay", "policy"):
             raise ValueError(f"joint_actions must be 'replay' or 'policy', got {joint_actions!r}")
         check_range("local_weight", local_weight, 0.0, float("inf"))
@@ -115,11 +124,14 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         self.target_policy_noise = target_policy_noise
         self.target_noise_clip = target_noise_clip
         self.decomposition = decomposition
+        self.global_critics = global_critics
         if _init_setup_model:
             self._setup_model()
 
     def _policy_specific_kwargs(self) -> dict[str, Any]:
         kwargs = {**super()._policy_specific_kwargs(), "n_local_critics": 2 if self.local_critics == "twin" else 1}
+        if self.global_critics == "twin":
+            kwargs["n_global_critics"] = 2
         if self.n_teams > 1:  # one global critic per team
             kwargs["n_teams"] = self.n_teams
         if self.decomposition == "scaled":  # the running own-move spreads live with the networks
@@ -147,22 +159,20 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
         super()._create_aliases()
         self.global_critic = self.policy.global_critic
         self.global_critic_target = self.policy.global_critic_target
+        if self.global_critics == "twin":
+            self.global_critic2 = self.policy.global_critic2
+            self.global_critic2_target = self.policy.global_critic2_target
         self.local_critic = self.policy.local_critic
         self.local_critic_target = self.policy.local_critic_target
 
     def _smoothed_target_actions(self, next_raw: th.Tensor, next_actions: th.Tensor) -> th.Tensor:
         """
-        TD3's target policy smoothing for the local critics; (batch, n, act_dim).
+        TD3's target policy smoothing for the twin critics; (batch, n, act_dim).
 
         :param next_raw: The target actor's logits (or pre-tanh outputs) at s'
         :param next_actions: Its actions at s' (``to_action(next_raw)``)
         """
-        if self.discrete:
-            return gumbel_max_onehot(next_raw)
-        noise = (
-            th.randn_like(next_actions).mul_(self.target_policy_noise).clamp_(-self.target_noise_clip, self.target_noise_clip)
-        )
-        return (next_actions + noise).clamp(-1.0, 1.0)
+        return smoothed_target_actions(next_raw, next_actions, self.discrete, self.target_policy_noise, self.target_noise_clip)
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
@@ -172,10 +182,13 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             self._n_updates += 1
             # Alg. 1 l. 9 and 15: one minibatch (s, a, r_l, r_g, s') serves the global critic, local critics and actors
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            global_loss, local_loss = self._critic_losses(data)
+            global_loss, global2_loss, local_loss = self._critic_losses(data)
 
-            # eq. (16), Alg. 1 l. 11: global critic (one per team)
+            # eq. (16), Alg. 1 l. 11: global critic (one per team), and its twin
             self._optimize(global_loss, self.global_critic, self.global_critic.n_nets)
+            if global2_loss is not None:
+                self._optimize(global2_loss, self.global_critic2, self.global_critic2.n_nets)
+                global_loss = global_loss + global2_loss  # logged summed over twins, as the local critics' loss
             # eq. (17), Alg. 1 l. 17: all agents' local critics (and twins) at once
             self._optimize(local_loss, self.local_critic, self.local_critic.n_nets)
 
@@ -184,13 +197,7 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             self._optimize(actor_loss, self.actor, self.actor.n_nets)
 
             # Alg. 1 l. 12 and 20: soft update of all targets
-            self._polyak(
-                [
-                    (self.global_critic, self.global_critic_target),
-                    (self.local_critic, self.local_critic_target),
-                    (self.actor, self.actor_target),
-                ]
-            )
+            self._polyak(self._target_pairs())
             global_losses.append(global_loss.detach())
             local_losses.append(local_loss.detach())
             actor_losses.append(actor_loss.detach())
@@ -206,12 +213,19 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             self.logger.record("train/global_spread", global_spread)
             self.logger.record("train/local_spread", local_spread)
 
-    def _critic_losses(self, data: MultiAgentReplayBufferSamples) -> tuple[th.Tensor, th.Tensor]:
+    def _target_pairs(self) -> list[tuple[th.nn.Module, th.nn.Module]]:
+        """Every (online, target) pair, for the soft update."""
+        pairs = [(self.global_critic, self.global_critic_target)]
+        if self.global_critics == "twin":
+            pairs.append((self.global_critic2, self.global_critic2_target))
+        return [*pairs, (self.local_critic, self.local_critic_target), (self.actor, self.actor_target)]
+
+    def _critic_losses(self, data: MultiAgentReplayBufferSamples) -> tuple[th.Tensor, th.Tensor | None, th.Tensor]:
         """
-        The global critic's loss (eq. 16) and the local critics' loss (eq. 17, summed or averaged over agents and
-        summed over twins). Where agents leave, the global critic sees every sample (the team's reward goes on), and
-        agent i's local critics learn from the samples in which it is in the episode at s, bootstrapping only where
-        it still is at s'.
+        The global critic's loss (eq. 16), its twin's (None without one) and the local critics' loss (eq. 17, summed
+        or averaged over agents and summed over twins). Where agents leave, the global critic sees every sample (the
+        team's reward goes on), and agent i's local critics learn from the samples in which it is in the episode at
+        s, bootstrapping only where it still is at s'.
         """
         obs, actions, next_obs = data.observations, data.actions, data.next_observations  # (batch, n, .)
         not_done = 1.0 - data.dones  # (batch, 1)
@@ -222,24 +236,32 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             # the target actor runs once: its logits serve both the actions and the twins' smoothed actions
             next_raw = self.actor_target.raw(next_obs)
             next_actions = self.actor_target.to_action(next_raw)  # (batch, n, act_dim)
-            # eq. (16), Alg. 1 l. 10: y_g = r_g + gamma * Q_psi'(s', a'_1..a'_n)
-            critic_next_obs, critic_next_actions = self._critic_view(next_obs, next_actions, data.next_alive)
+            smoothed = next_actions  # one smoothed sample serves every twin's target
+            if self.local_critics == "twin" or self.global_critics == "twin":
+                smoothed = self._smoothed_target_actions(next_raw, next_actions)
+            # eq. (16), Alg. 1 l. 10: y_g = r_g + gamma * Q_psi'(s', a'_1..a'_n) (min over twins)
+            global_next_actions = smoothed if self.global_critics == "twin" else next_actions
+            critic_next_obs, critic_next_actions = self._critic_view(next_obs, global_next_actions, data.next_alive)
             # (batch, n_teams): team T's critic on team T's global reward
             next_q_global = self.global_critic_target(critic_next_obs[None], critic_next_actions[None]).T
+            if self.global_critics == "twin":
+                twin_next = self.global_critic2_target(critic_next_obs[None], critic_next_actions[None]).T
+                next_q_global = th.minimum(next_q_global, twin_next)
             target_global = td_target(data.global_rewards, not_done, self._discounts(data), next_q_global)
-            # eq. (17), Alg. 1 l. 16: y_l = r_l^i + gamma * Q_phi'_i(o'_i, pi'_i(o'_i)) (min over twins for td3)
-            local_next_actions = next_actions
-            if self.local_critics == "twin":
-                local_next_actions = self._smoothed_target_actions(next_raw, next_actions)
+            # eq. (17), Alg. 1 l. 16: y_l = r_l^i + gamma * Q_phi'_i(o'_i, pi'_i(o'_i)) (min over twins)
+            local_next_actions = smoothed if self.local_critics == "twin" else next_actions
             next_q_local = self.local_critic_target(next_obs, local_next_actions).min(dim=0).values  # (batch, n)
             target_local = td_target(data.local_rewards, local_not_done, self._discounts(data), next_q_local)
 
         critic_obs, critic_actions = self._critic_view(obs, actions, data.alive)
         q_global = self.global_critic(critic_obs[None], critic_actions[None]).T  # (batch, n_teams)
         global_loss = team_td_loss(q_global, target_global)  # summed over teams
+        global2_loss = None
+        if self.global_critics == "twin":
+            global2_loss = team_td_loss(self.global_critic2(critic_obs[None], critic_actions[None]).T, target_global)
         q_local = self.local_critic(obs, actions)  # (n_critics, batch, n)
         local_loss = self._agent_reduce(agent_td_errors(q_local, target_local, data.alive))
-        return global_loss, local_loss
+        return global_loss, global2_loss, local_loss
 
     def _relaxed_actor_loss(self, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None = None) -> th.Tensor:
         """Eq. (15) through relaxed policy actions (Gumbel-softmax or tanh), summed (or averaged) over agents."""
@@ -318,12 +340,15 @@ class DEMADDPG(MultiAgentOffPolicyAlgorithm):
             *super()._excluded_save_params(),
             "global_critic",
             "global_critic_target",
+            "global_critic2",
+            "global_critic2_target",
             "local_critic",
             "local_critic_target",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "actor.optimizer", "global_critic.optimizer", "local_critic.optimizer"], []
+        twin = ["global_critic2.optimizer"] if self.global_critics == "twin" else []
+        return ["policy", "actor.optimizer", "global_critic.optimizer", *twin, "local_critic.optimizer"], []
 
 
 def _check_decomposition(decomposition: str, local_weight: float) -> None:

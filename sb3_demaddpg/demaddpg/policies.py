@@ -30,6 +30,8 @@ class DEMADDPGPolicy(MultiAgentPolicy):
     :param optimizer_kwargs: Extra optimizer arguments
     :param share_parameters: One actor and one local critic for all agents (the global critic is one network anyway)
     :param n_local_critics: Local critics per agent (2 for TD3's clipped double-Q)
+    :param n_global_critics: Global critics per team (2: twins, ``global_critic2`` and its target beside
+        ``global_critic``)
     :param n_teams: Global critics, one per team of agents, stacked (the algorithm sets it from the env's teams)
     :param critic_spreads: Keep the running own-move spreads of the global and the local critics, a (2, n_agents)
         buffer ``critic_spreads`` saved with the networks (the algorithm sets it for ``decomposition="scaled"``)
@@ -45,6 +47,8 @@ class DEMADDPGPolicy(MultiAgentPolicy):
 
     global_critic: CentralCritics | SetCritics
     global_critic_target: CentralCritics | SetCritics
+    global_critic2: CentralCritics | SetCritics
+    global_critic2_target: CentralCritics | SetCritics
     local_critic: LocalCritics
     local_critic_target: LocalCritics
     critic_spreads: th.Tensor
@@ -56,10 +60,14 @@ class DEMADDPGPolicy(MultiAgentPolicy):
         lr_schedule: Schedule,
         n_local_critics: int = 1,
         n_teams: int = 1,
+        n_global_critics: int = 1,
         critic_spreads: bool = False,
         **kwargs: Unpack[MultiAgentPolicyKwargs],
     ):
         self.n_local_critics = n_local_critics
+        if n_global_critics not in (1, 2):
+            raise ValueError(f"n_global_critics must be 1 or 2 (twins), got {n_global_critics!r}")
+        self.n_global_critics = n_global_critics
         if not isinstance(n_teams, int) or n_teams < 1:
             raise ValueError(f"n_teams must be an int >= 1, got {n_teams!r}")
         if n_teams > 1 and kwargs.get("critic_encoder", "mlp") == "set":
@@ -101,17 +109,25 @@ class DEMADDPGPolicy(MultiAgentPolicy):
         self.global_critic_target = self.make_global_critic()
         self.local_critic = self.make_local_critic()
         self.local_critic_target = self.make_local_critic()
-        for online, target in ((self.global_critic, self.global_critic_target), (self.local_critic, self.local_critic_target)):
+        pairs = [(self.global_critic, self.global_critic_target), (self.local_critic, self.local_critic_target)]
+        if self.n_global_critics == 2:  # built after the others, so a model without twins starts as before
+            self.global_critic2 = self.make_global_critic()
+            self.global_critic2_target = self.make_global_critic()
+            pairs.append((self.global_critic2, self.global_critic2_target))
+        for online, target in pairs:
             target.load_state_dict(online.state_dict())
             target.requires_grad_(False)
             online.optimizer = self.make_optimizer(online, lr_schedule(1))
 
     def critic_optimizers(self) -> list[th.optim.Optimizer]:
-        return [self.global_critic.optimizer, self.local_critic.optimizer]
+        twin = [self.global_critic2.optimizer] if self.n_global_critics == 2 else []
+        return [self.global_critic.optimizer, *twin, self.local_critic.optimizer]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(n_local_critics=self.n_local_critics, n_teams=self.n_teams)
+        if self.n_global_critics == 2:
+            data["n_global_critics"] = 2
         if self.keeps_spreads:
             data["critic_spreads"] = True
         return data

@@ -6,6 +6,7 @@ from typing import Any, ClassVar, Literal, TypeVar
 import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from torch import nn
 
 from sb3_demaddpg.common.buffers import MultiAgentReplayBufferSamples
 from sb3_demaddpg.common.losses import agent_td_errors, masked_mean, td_target
@@ -75,6 +76,11 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
         self.critic = self.policy.critic
         self.critic_target = self.policy.critic_target
 
+    @property
+    def _actor_delay(self) -> int:
+        """Gradient steps per update of the actors and the targets (MATD3's ``policy_delay``); 1: every step."""
+        return 1
+
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rates()
@@ -85,31 +91,39 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
 
             # eq. (14): L(theta_i) = E[(Q_i(s, a_1..a_n) - y_i)^2], all agents' critics at once
-            critic_loss = self._critic_loss(data)
-            self._optimize(critic_loss, self.critic, self.critic.n_nets)
+            critic_losses.append(self._update_critics(data))
 
-            # eq. (13): -Q_i(s, a_1..pi_i(o_i)..a_n), the others' actions replayed
-            actor_loss = self._actor_loss(data.observations, data.actions, data.alive)
-            self._optimize(actor_loss, self.actor, self.actor.n_nets)
-
-            # Soft update of all targets
-            self._polyak([(self.critic, self.critic_target), (self.actor, self.actor_target)])
-            critic_losses.append(critic_loss.detach())
-            actor_losses.append(actor_loss.detach())
+            if self._n_updates % self._actor_delay == 0:  # counted in gradient steps, as SB3's TD3
+                # eq. (13): -Q_i(s, a_1..pi_i(o_i)..a_n), the others' actions replayed
+                actor_loss = self._actor_loss(data.observations, data.actions, data.alive)
+                self._optimize(actor_loss, self.actor, self.actor.n_nets)
+                # Soft update of all targets
+                self._polyak(self._target_pairs())
+                actor_losses.append(actor_loss.detach())
 
         # One host sync per call, not one per loss and step
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
+        if actor_losses:
+            self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self._record_cloning()
         self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
 
-    def _critic_loss(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
+    def _update_critics(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
+        """One gradient step of every critic on ``data``; the loss, detached."""
+        critic_loss = self._critic_loss(data)
+        self._optimize(critic_loss, self.critic, self.critic.n_nets)
+        return critic_loss.detach()
+
+    def _target_pairs(self) -> list[tuple[nn.Module, nn.Module]]:
+        """Every (online, target) pair, for the soft update."""
+        return [(self.critic, self.critic_target), (self.actor, self.actor_target)]
+
+    def _critic_rewards(self, data: MultiAgentReplayBufferSamples) -> tuple[th.Tensor, th.Tensor]:
         """
-        Eq. (14) for every agent's critic, summed (or averaged) over agents. Where agents leave, critic i learns from
-        the samples in which agent i is in the episode at s, and bootstraps only where it still is at s'.
+        What critic i learns, (batch, n): its reward and its bootstrap mask. Where agents leave, critic i bootstraps
+        only where agent i is still in the episode at s'.
         """
         n = self.n_agents
-        obs, actions, next_obs = data.observations, data.actions, data.next_observations  # (batch, n, .)
         not_done = 1.0 - data.dones  # (batch, 1)
         if data.next_alive is not None:
             not_done = not_done * data.next_alive  # (batch, n): done_i = 1 in the transition agent i leaves in
@@ -119,17 +133,39 @@ class MADDPG(MultiAgentOffPolicyAlgorithm):
             rewards = self._for_each_agent(self._team_totals(data.local_rewards, data.global_rewards))
         else:  # (batch, n): r_i = local_i + the global reward of agent i's team
             rewards = data.local_rewards + self._for_each_agent(data.global_rewards)
+        return rewards, not_done
 
-        with th.no_grad():
-            # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions
-            next_actions = self.actor_target(next_obs)  # (batch, n, act_dim)
-            next_obs, next_actions = self._critic_view(next_obs, next_actions, data.next_alive)
-            # eq. (14): y_i = r_i + gamma * Q'_i(s', a'_1..a'_n)
-            next_q = self.critic_target(next_obs[None], self._for_every_critic(next_actions)).T  # (batch, n)
-            target_q = td_target(rewards, not_done, self._discounts(data), next_q)
+    @th.no_grad()
+    def _next_values(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
+        """Q'_i(s', a'_1..a'_n) of every critic's target, a'_j = pi'_j(o'_j): (batch, n)."""
+        # a'_i = pi'_i(o'_i); one-hot argmax of the target logits for discrete actions
+        next_actions = self.actor_target(data.next_observations)  # (batch, n, act_dim)
+        return self._values(self.critic_target, data.next_observations, next_actions, data.next_alive)
 
-        obs, actions = self._critic_view(obs, actions, data.alive)
-        current_q = self.critic(obs[None], self._for_every_critic(actions)).T  # (batch, n)
+    def _values(
+        self, critic: CentralCritics | SetCritics, obs: th.Tensor, actions: th.Tensor, alive: th.Tensor | None
+    ) -> th.Tensor:
+        """Critic i's value of the joint action, for every agent i: (batch, n)."""
+        obs, actions = self._critic_view(obs, actions, alive)
+        return critic(obs[None], self._for_every_critic(actions)).T
+
+    def _critic_loss(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
+        """
+        Eq. (14) for every agent's critic, summed (or averaged) over agents. Where agents leave, critic i learns from
+        the samples in which agent i is in the episode at s, and bootstraps only where it still is at s'.
+        """
+        return self._td_loss(self.critic, data, self._critic_target(data))
+
+    def _critic_target(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
+        """Eq. (14)'s target of every critic, y_i = r_i + gamma * Q'_i(s', a'_1..a'_n): (batch, n), no gradient."""
+        rewards, not_done = self._critic_rewards(data)
+        return td_target(rewards, not_done, self._discounts(data), self._next_values(data))
+
+    def _td_loss(
+        self, critic: CentralCritics | SetCritics, data: MultiAgentReplayBufferSamples, target_q: th.Tensor
+    ) -> th.Tensor:
+        """Eq. (14)'s squared TD errors of ``critic`` against ``target_q`` (batch, n), summed (or averaged) over agents."""
+        current_q = self._values(critic, data.observations, data.actions, data.alive)  # (batch, n)
         return self._agent_reduce(agent_td_errors(current_q, target_q, data.alive))
 
     def _for_every_critic(self, actions: th.Tensor) -> th.Tensor:

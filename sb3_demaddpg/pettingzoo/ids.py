@@ -78,10 +78,12 @@ def mpe2_team_table(module: str) -> dict[str, list[str]] | None:
 def _opponent(team: str, spec: Any) -> Opponent:
     """An opponent as a YAML config gives it: ``"random"``, or ``{"algo": ..., "path": ...}`` of a saved model."""
     if isinstance(spec, Mapping):
+        from sb3_demaddpg.common.off_policy import MultiAgentOffPolicyAlgorithm
         from sb3_demaddpg.demaddpg import DEMADDPG
         from sb3_demaddpg.maddpg import MADDPG
+        from sb3_demaddpg.matd3 import MATD3
 
-        algorithms: dict[str, type[DEMADDPG] | type[MADDPG]] = {"demaddpg": DEMADDPG, "maddpg": MADDPG}
+        algorithms: dict[str, type[MultiAgentOffPolicyAlgorithm]] = {"demaddpg": DEMADDPG, "maddpg": MADDPG, "matd3": MATD3}
         if set(spec) != {"algo", "path"} or spec["algo"] not in algorithms:
             raise ValueError(
                 f"opponents[{team!r}] as a mapping must be {{'algo': one of {sorted(algorithms)}, 'path': the model file}}, "

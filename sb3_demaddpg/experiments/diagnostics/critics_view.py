@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_demaddpg import DEMADDPG, MADDPG
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3
 from sb3_demaddpg.experiments.reporting.stats import t_interval
 from sb3_demaddpg.experiments.run.runner import EVAL_SEED
 from uav_cluster import ClusterSim
@@ -71,7 +71,8 @@ FIGURES = (
 def load(path: Path) -> tuple[DEMADDPG | MADDPG, dict[str, Any]]:
     """The model and its run's ``spec.json`` (for the task's fields)."""
     spec = json.loads((path.parent / "spec.json").read_text())
-    model = (DEMADDPG if spec["algo"] == "demaddpg" else MADDPG).load(path, device="cpu")
+    algorithms: dict[str, type[DEMADDPG] | type[MADDPG]] = {"demaddpg": DEMADDPG, "maddpg": MADDPG, "matd3": MATD3}
+    model = algorithms[spec["algo"]].load(path, device="cpu")
     return model, spec
 
 

@@ -23,19 +23,19 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-from sb3_demaddpg import DEMADDPG, MADDPG
+from sb3_demaddpg import DEMADDPG, MADDPG, MATD3
 from uav_cluster import ClusterConfig, ClusterSim, evaluate_cluster
 from uav_cluster.sim import DISCRETE_DIRECTIONS
 
 
 def load_model(path: Path) -> DEMADDPG | MADDPG:
-    """The DEMADDPG or MADDPG model saved at ``path``, on the CPU."""
-    for algo in (DEMADDPG, MADDPG):
+    """The DEMADDPG, MADDPG or MATD3 model saved at ``path``, on the CPU (a MATD3 model is valued by its first critics)."""
+    for algo in (DEMADDPG, MADDPG, MATD3):
         try:
             return algo.load(path, device="cpu")
         except (TypeError, KeyError, ValueError, AttributeError):
             continue
-    raise ValueError(f"{path} is neither a DEMADDPG nor a MADDPG model")
+    raise ValueError(f"{path} is not a DEMADDPG, MADDPG or MATD3 model")
 
 
 def _category_values(model: DEMADDPG | MADDPG, obs: th.Tensor, greedy: th.Tensor) -> th.Tensor:

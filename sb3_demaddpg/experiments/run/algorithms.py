@@ -2,6 +2,7 @@
 
 - ``"demaddpg"``: :class:`~sb3_demaddpg.DEMADDPG` on the joint view, evaluated as is;
 - ``"maddpg"``: :class:`~sb3_demaddpg.MADDPG`, the same way;
+- ``"matd3"``: :class:`~sb3_demaddpg.MATD3`, the same way;
 - ``"ppo"``: independent PPO with parameter sharing: SB3 PPO, one network for every agent, on SuperSuit's per-agent
   VecEnv (the ``"shared"`` view of :mod:`~sb3_demaddpg.experiments.run.targets`);
 - ``"fly_to_navigator"``, ``"random"``: the scripted :class:`~uav_cluster.FlyToNavigator` and
@@ -34,6 +35,7 @@ from sb3_demaddpg.demaddpg import DEMADDPG
 from sb3_demaddpg.experiments.run.configs import build_hyperparams
 from sb3_demaddpg.experiments.run.targets import View
 from sb3_demaddpg.maddpg import MADDPG
+from sb3_demaddpg.matd3 import MATD3
 from uav_cluster import FlyToNavigator, RandomController
 from uav_cluster.evaluation import Predictor
 
@@ -193,6 +195,14 @@ class MADDPGAdapter(JointAdapter):
     algorithm_class = MADDPG
 
 
+class MATD3Adapter(JointAdapter):
+    """:class:`~sb3_demaddpg.MATD3` with its defaults."""
+
+    name = "matd3"
+    display_name = "MATD3"
+    algorithm_class = MATD3
+
+
 class SharedPPOAdapter(SB3Adapter):
     """
     Independent PPO with parameter sharing: SB3 PPO on every UAV's own observation and reward (its local reward plus
@@ -294,5 +304,12 @@ def get_algorithm(name: str) -> AlgorithmAdapter:
         raise ValueError(f"unknown algorithm {name!r}; known: {sorted(ALGORITHMS)}") from None
 
 
-for _adapter in (DEMADDPGAdapter(), MADDPGAdapter(), SharedPPOAdapter(), FlyToNavigatorAdapter(), RandomAdapter()):
+for _adapter in (
+    DEMADDPGAdapter(),
+    MADDPGAdapter(),
+    MATD3Adapter(),
+    SharedPPOAdapter(),
+    FlyToNavigatorAdapter(),
+    RandomAdapter(),
+):
     register_algorithm(_adapter)
