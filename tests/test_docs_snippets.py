@@ -207,7 +207,7 @@ def printed_commands() -> dict[tuple[str, str], set[str]]:
                 kind, what, rest = match["kind"], match["what"], match["rest"]
                 if not _WHAT[kind].fullmatch(what):
                     continue
-                subcommand = re.match(r"\s+([a-z]+)(?=\s|$)", rest)
+                subcommand = re.match(r"\s+([a-z][a-z0-9_]*)(?=\s|$)", rest)
                 if kind == "python -m" and subcommand:
                     what, rest = f"{what} {subcommand[1]}", rest[subcommand.end() :]
                 options = set(re.findall(r"(?<![\w-])--[a-z][\w-]*", rest))
