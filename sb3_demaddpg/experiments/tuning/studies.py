@@ -154,6 +154,9 @@ def open_study(
         if METRIC_ATTR not in existing.user_attrs:
             study.set_user_attr(METRIC_ATTR, metric)
         return study
-    study = optuna.create_study(study_name=study_name, storage=storage, direction=direction, **kwargs)
+    try:
+        study = optuna.create_study(study_name=study_name, storage=storage, direction=direction, **kwargs)
+    except optuna.exceptions.DuplicatedStudyError:  # another worker created it between the look above and here
+        return open_study(storage, study_name, metric, direction, **kwargs)
     study.set_user_attr(METRIC_ATTR, metric)
     return study

@@ -80,6 +80,25 @@ def test_storages_and_the_refusal_of_a_study_with_another_direction_or_metric(tm
         open_study(url, "older", "success_score", direction="minimize")
 
 
+def test_a_study_another_worker_creates_between_the_look_and_the_create_is_loaded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    storage = optuna_storage(str(tmp_path / "race.log"))
+    first = open_study(storage, "s", "success_score")  # the other worker's, made first
+    first.enqueue_trial({"x": 1.0})
+    real = optuna.get_all_study_summaries
+    looks = []
+
+    def before_it_exists(*args, **kwargs):  # this worker looked before the other one created the study
+        looks.append(1)
+        return [] if len(looks) == 1 else real(*args, **kwargs)
+
+    monkeypatch.setattr(optuna, "get_all_study_summaries", before_it_exists)
+    study = open_study(storage, "s", "success_score")
+    assert len(looks) == 2 and study.user_attrs[METRIC_ATTR] == "success_score"
+    assert len(study.get_trials(deepcopy=False)) == 1  # the same study, with the other worker's trial
+
+
 def test_a_sqlite_transaction_holds_the_write_lock_from_its_first_read_also_unpickled(tmp_path: Path) -> None:
     path = tmp_path / "sweep.db"
     storage = optuna_storage(f"sqlite:///{path}")

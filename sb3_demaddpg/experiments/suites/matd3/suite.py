@@ -12,7 +12,7 @@ the published ones:
   MADDPG with its zoo entry (``zoo_configs/mpe2/maddpg.yml``, the shared defaults) on seeds :data:`MPE2_SEEDS`
   (801-805), 300,000 env steps, 100 test episodes every 25,000 steps.
 
-The runs (:func:`grid`), in the order they are made:
+The runs (:func:`grid`, made task by task, :data:`ORDER`):
 
 1. MATD3 on the six tasks: MADDPG's settings there plus MATD3's own defaults (``policy_delay=2``,
    ``target_policy_noise=0.2``, ``target_noise_clip=0.5``; ``zoo_configs/mpe2/matd3.yml`` on MPE2), label as the
@@ -60,6 +60,8 @@ TWIN_TASKS = ("hold", "simple_reference_v3")
 """The tasks of DE-MADDPG with twin global critics."""
 RERUNS: tuple[tuple[str, str], ...] = (("simple_push_v3", "maddpg"), ("hold", "maddpg"))
 """The published grid runs made again (task, algorithm), for the head to head and the over-estimation's reference."""
+ORDER = ("jam", "hold", "simple_push_v3", "simple_reference_v3", "simple_spread_v4", "simple_speaker_listener_v4")
+"""The order the tasks' runs are made in."""
 MAX_TRAINING_RUNS = 50
 OUT = Path("results/matd3")
 LEARNERS = ("matd3", "demaddpg", "maddpg")
@@ -121,20 +123,21 @@ def seeds_of(task: str) -> tuple[int, ...]:
 
 def grid(suite: Suite, tasks: Sequence[str], best: Mapping[str, Mapping[str, str]]) -> list[RunSpec]:
     """
-    The suite's runs (module docstring), in the order they are made: MATD3, the twin global critics, the reruns.
+    The suite's runs (module docstring), task by task in the order :data:`ORDER` gives them: on each task MATD3, then
+    the twin global critics, then the reruns, so that the runs compared with each other finish close together (the
+    over-estimation and the head to head need their models, which are not committed).
 
     :param suite: the MATD3 suite (or one with its tasks made smaller)
     :param tasks: the tasks
     :param best: unused (nothing is tuned)
     """
-    specs = [spec_of(suite, "matd3", task, seed, {}) for task in tasks for seed in seeds_of(task)]
-    specs += [
-        spec_of(suite, "demaddpg", task, seed, TWIN_GLOBAL, f"{grid_label(task)}-twin_global")
-        for task in tasks
-        if task in TWIN_TASKS
-        for seed in seeds_of(task)
-    ]
-    specs += [spec_of(suite, algo, task, seed, {}) for task, algo in RERUNS if task in tasks for seed in seeds_of(task)]
+    specs = []
+    for task in sorted(tasks, key=lambda t: ORDER.index(t) if t in ORDER else len(ORDER)):
+        seeds = seeds_of(task)
+        specs += [spec_of(suite, "matd3", task, seed, {}) for seed in seeds]
+        if task in TWIN_TASKS:
+            specs += [spec_of(suite, "demaddpg", task, seed, TWIN_GLOBAL, f"{grid_label(task)}-twin_global") for seed in seeds]
+        specs += [spec_of(suite, algo, task, seed, {}) for rerun, algo in RERUNS if rerun == task for seed in seeds]
     return specs
 
 
