@@ -108,3 +108,14 @@ def test_with_gamma_0_the_return_collected_is_the_first_steps_reward() -> None:
         value = model._values(model.critic, obs_t, model.actor(obs_t), th.ones(6, model.n_agents)).mean()
     assert figures["value"] == pytest.approx(float(value), rel=1e-5)
     assert figures["gap"] == pytest.approx(figures["value"] - figures["return"], rel=1e-5, abs=1e-5)
+
+
+def test_the_overestimation_table_puts_each_run_under_its_own_task(tmp_path: Path) -> None:
+    for task, value in (("jam", 3.0), ("hold", 5.0)):  # both UAV tasks' runs live in folders named n8
+        for seed in matd3.UAV_SEEDS[:2]:
+            run_dir = _copy_published(matd3.spec_of(matd3.SUITE, "maddpg", task, seed, {}), tmp_path)
+            figures = {"episodes": 2, "value": value + seed - 500, "return": 1.0, "gap": value + seed - 501}
+            (run_dir / "overestimation.json").write_text(json.dumps(figures))
+    table = report.overestimation_table(tmp_path, list(matd3.UAV_TASKS))
+    assert "| UAVClusterJam-v0 | MADDPG | 2 | 3.50 [-2.85, 9.85] | 1.00 [1.00, 1.00] | 2.50 [-3.85, 8.85] |" in table
+    assert "| UAVClusterHold-v0 | MADDPG | 2 | 5.50 [-0.85, 11.85] | 1.00 [1.00, 1.00] | 4.50 [-1.85, 10.85] |" in table

@@ -128,8 +128,11 @@ def overestimation_table(out: Path, tasks: Sequence[str]) -> str:
     rows = []
     for task in tasks:
         groups: dict[str, list[dict[str, float]]] = {}
-        for path in sorted(out.glob(f"runs/*/*/{_folder(task)}/seed*/{OVERESTIMATION}")):
+        the = matd3.SUITE.tasks[task]
+        for path in sorted(out.glob(f"runs/*/*/*/seed*/{OVERESTIMATION}")):
             spec = RunSpec.from_dict(json.loads((path.parent / "spec.json").read_text()))
+            if spec.env_id != the.env_id or spec.env_kwargs != dict(the.env_kwargs):
+                continue  # another task's run
             name = NAMES[spec.algo] + (" (twin global critics)" if spec.hyperparams.get("global_critics") == "twin" else "")
             groups.setdefault(name, []).append(json.loads(path.read_text()))
         for name, figures in groups.items():
@@ -138,11 +141,6 @@ def overestimation_table(out: Path, tasks: Sequence[str]) -> str:
             rows.append([matd3.SUITE.tasks[task].title, name, str(len(figures)), _fmt(value, 2), _fmt(ret, 2), _fmt(gap, 2)])
     header = ["task", "method", "runs", "critic's value of s_0", "return collected", "value minus return"]
     return _markdown(header, rows)
-
-
-def _folder(task: str) -> str:
-    spec = matd3.spec_of(matd3.SUITE, "matd3", task, matd3.seeds_of(task)[0], {})
-    return spec.run_dir(Path("x")).parent.name
 
 
 def head_to_head_table(out: Path) -> str:
