@@ -77,7 +77,7 @@ def test_the_rerun_table_says_equal_only_where_every_column_but_the_clocks_is(tm
             writer.writerows(rows)
     table = report.rerun_table(tmp_path, [task])
     assert f"| {task} | MADDPG | 801 | equal |" in table
-    assert f"| {task} | MADDPG | 802 | differs: mean_return |" in table
+    assert f"| {task} | MADDPG | 802 | differs from 300000 env steps: mean_return |" in table
     assert f"| {task} | MADDPG | 803 | not run yet |" in table
 
 
@@ -88,9 +88,10 @@ def test_the_comparison_is_welchs_interval_of_the_new_rows_against_the_published
         shutil.copytree(
             ROOT / report.published_dir(matd3.spec_of(matd3.SUITE, "maddpg", task, seed, {})), spec.run_dir(tmp_path / "runs")
         )
-    (row, twin) = report.comparison_rows(tmp_path, task)
+    (row, against_reruns, twin) = report.comparison_rows(tmp_path, task)
     assert row[1] == "MATD3" and row[2] == "5 of 5" and row[3] == row[4].removeprefix("MADDPG ")
     assert row[5].startswith("0.000 [") and row[6] == "no"
+    assert against_reruns[4] == "MADDPG rerun here -" and against_reruns[6] == "-"  # no rerun in this folder
     assert twin[1] == "DE-MADDPG (twin global critics)" and twin[2] == "0 of 5" and twin[6] == "-"
 
 

@@ -71,7 +71,7 @@ def _values(runs: Sequence[Path], task: str) -> list[float]:
 def comparison_rows(out: Path, task: str) -> list[list[str]]:
     """
     The rows of one task: each new method's final figure beside the published one it is measured against, and the
-    difference.
+    difference; where the suite reran the published method, MATD3 against the reruns too (made on this machine).
 
     :param out: the suite's folder
     :param task: a task's short name
@@ -79,48 +79,65 @@ def comparison_rows(out: Path, task: str) -> list[list[str]]:
     digits = 3 if task in matd3.UAV_TASKS else 1
     seeds = matd3.seeds_of(task)
     suite = matd3.SUITE
-    pairs: list[tuple[str, dict[str, Any], str | None, str]] = [
-        ("matd3", {}, None, "maddpg")
-    ]  # the new row's algorithm, overrides, label, and the published algorithm
+    # the new row's algorithm, overrides and label; the algorithm it is measured against, and whether its reruns
+    pairs: list[tuple[str, dict[str, Any], str | None, str, bool]] = [("matd3", {}, None, "maddpg", False)]
+    if (task, "maddpg") in matd3.RERUNS:
+        pairs.append(("matd3", {}, None, "maddpg", True))
     if task in matd3.TWIN_TASKS:
-        pairs.append(("demaddpg", matd3.TWIN_GLOBAL, f"{matd3.grid_label(task)}-twin_global", "demaddpg"))
+        pairs.append(("demaddpg", matd3.TWIN_GLOBAL, f"{matd3.grid_label(task)}-twin_global", "demaddpg", False))
     rows = []
-    for algo, overrides, label, versus in pairs:
+    for algo, overrides, label, versus, reruns in pairs:
         new = [matd3.spec_of(suite, algo, task, seed, overrides, label).run_dir(out / "runs") for seed in seeds]
-        old = [published_dir(matd3.spec_of(suite, versus, task, seed, {})) for seed in seeds]
+        against = [matd3.spec_of(suite, versus, task, seed, {}) for seed in seeds]
+        old = [spec.run_dir(out / "runs") if reruns else published_dir(spec) for spec in against]
         mine, theirs = _values(new, task), _values(old, task)
         difference = welch_interval(mine, theirs)
         helps = "-" if not np.isfinite(difference.low) else ("yes" if difference.low > 0 else "no")
         name = NAMES[algo] + (" (twin global critics)" if overrides else "")
+        reference = f"{NAMES[versus]}{' rerun here' if reruns else ''} {_fmt(t_interval(theirs), digits)}"
         rows.append(
-            [suite.tasks[task].title, name, f"{len(mine)} of {len(seeds)}", _fmt(t_interval(mine), digits),
-             f"{NAMES[versus]} {_fmt(t_interval(theirs), digits)}", _fmt(difference, digits), helps]
+            [suite.tasks[task].title, name, f"{len(mine)} of {len(seeds)}", _fmt(t_interval(mine), digits), reference,
+             _fmt(difference, digits), helps]
         )  # fmt: skip
     return rows
 
 
 def comparison_table(out: Path, tasks: Sequence[str]) -> str:
     """The comparison rows of ``tasks`` as one markdown table (:func:`comparison_rows`)."""
-    header = ["task", "method", "seeds", "final", "published", "new minus published (Welch 95%)", "helps"]
+    header = ["task", "method", "seeds", "final", "measured against", "new minus that (Welch 95%)", "helps"]
     rows = [row for task in tasks for row in comparison_rows(out, task)]
     return _markdown(header, rows)
 
 
 def rerun_table(out: Path, tasks: Sequence[str]) -> str:
-    """Each rerun seed of ``tasks`` against the published run: equal in every column but the clocks, or what differs."""
+    """
+    Each rerun seed of ``tasks`` against the published run: equal in every column but the clocks, or the first
+    evaluation that differs and the columns that do; the final figures of both, and over the seeds.
+    """
     rows = []
     for task, algo in (rerun for rerun in matd3.RERUNS if rerun[0] in tasks):
+        title, digits, finals = matd3.SUITE.tasks[task].title, 3 if task in matd3.UAV_TASKS else 1, ([], [])
         for seed in matd3.seeds_of(task):
             spec = matd3.spec_of(matd3.SUITE, algo, task, seed, {})
             mine, theirs = spec.run_dir(out / "runs"), published_dir(spec)
             if not _finished(mine):
-                rows.append([matd3.SUITE.tasks[task].title, NAMES[algo], str(seed), "not run yet"])
+                rows.append([title, NAMES[algo], str(seed), "not run yet", "", ""])
                 continue
             a, b = read_rows(mine / "evaluations.csv"), read_rows(theirs / "evaluations.csv")
-            differing = sorted({k for x, y in zip(a, b) for k in x if k not in CLOCKS and x[k] != y.get(k)})
-            verdict = "equal" if len(a) == len(b) and not differing else f"differs: {', '.join(differing) or 'rows'}"
-            rows.append([matd3.SUITE.tasks[task].title, NAMES[algo], str(seed), verdict])
-    return _markdown(["task", "method", "seed", "evaluations against the published run"], rows)
+            differing = [(x["steps"], k) for x, y in zip(a, b) for k in x if k not in CLOCKS and x[k] != y.get(k)]
+            if len(a) == len(b) and not differing:
+                verdict = "equal"
+            else:
+                first = differing[0][0] if differing else "-"
+                verdict = f"differs from {first} env steps: {', '.join(sorted({k for _, k in differing})) or 'rows'}"
+            finals[0].append(final_value(mine, task))
+            finals[1].append(final_value(theirs, task))
+            rows.append([title, NAMES[algo], str(seed), verdict, f"{finals[0][-1]:.{digits}f}", f"{finals[1][-1]:.{digits}f}"])
+        if finals[0]:
+            rerun, published = (_fmt(t_interval(values), digits) for values in finals)
+            rows.append([title, NAMES[algo], f"{len(finals[0])} seeds", "", rerun, published])
+    header = ["task", "method", "seed", "evaluations against the published run", "final, rerun", "final, published"]
+    return _markdown(header, rows)
 
 
 def overestimation_table(out: Path, tasks: Sequence[str]) -> str:
