@@ -120,3 +120,17 @@ def test_the_overestimation_table_puts_each_run_under_its_own_task(tmp_path: Pat
     table = report.overestimation_table(tmp_path, list(matd3.UAV_TASKS))
     assert "| UAVClusterJam-v0 | MADDPG | 2 | 3.50 [-2.85, 9.85] | 1.00 [1.00, 1.00] | 2.50 [-3.85, 8.85] |" in table
     assert "| UAVClusterHold-v0 | MADDPG | 2 | 5.50 [-0.85, 11.85] | 1.00 [1.00, 1.00] | 4.50 [-1.85, 10.85] |" in table
+
+
+def test_the_head_to_head_differences_compare_one_teams_players_against_one_opponent() -> None:
+    rows = []
+    for seed, shift in ((801, 0.0), (802, 0.2), (803, 0.4)):
+        for adversaries, agents, returns in (("maddpg", "maddpg", (-2.0, -9.0)), ("maddpg", "matd3", (-2.5, -8.0))):
+            assignment = f"adversaries={adversaries} agents={agents}"
+            for team, method, value in (("adversaries", adversaries, returns[0]), ("agents", agents, returns[1])):
+                rows.append({"seed": str(seed), "assignment": assignment, "team": team, "method": method,
+                             "mean_return": str(value + shift)})  # fmt: skip
+    table = report._head_to_head_differences(rows)
+    # MATD3's agents against MADDPG's adversaries: +1.0 on every seed (sd 0.2 on both sides, 3 seeds: t(4) = 2.776)
+    assert "| agents | MADDPG | 1.00 [0.55, 1.45] | yes |" in table
+    assert "| adversaries | MADDPG | - | - |" in table  # MATD3 never played the adversaries here

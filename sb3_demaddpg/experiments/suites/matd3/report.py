@@ -14,7 +14,7 @@ Usage: ``python -m sb3_demaddpg.experiments.suites matd3 report`` (writes ``resu
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -116,7 +116,8 @@ def rerun_table(out: Path, tasks: Sequence[str]) -> str:
     """
     rows = []
     for task, algo in (rerun for rerun in matd3.RERUNS if rerun[0] in tasks):
-        title, digits, finals = matd3.SUITE.tasks[task].title, 3 if task in matd3.UAV_TASKS else 1, ([], [])
+        title, digits = matd3.SUITE.tasks[task].title, 3 if task in matd3.UAV_TASKS else 1
+        finals: tuple[list[float], list[float]] = ([], [])
         for seed in matd3.seeds_of(task):
             spec = matd3.spec_of(matd3.SUITE, algo, task, seed, {})
             mine, theirs = spec.run_dir(out / "runs"), published_dir(spec)
@@ -173,7 +174,24 @@ def head_to_head_table(out: Path) -> str:
         [assignment, team, str(len(values)), _fmt(t_interval(values), 2)]
         for (assignment, team), values in sorted(by_assignment.items())
     ]
-    return _markdown(["assignment (who plays each team)", "team", "seeds", "team's return"], table)
+    text = _markdown(["assignment (who plays each team)", "team", "seeds", "team's return"], table)
+    return f"{text}\n\n{_head_to_head_differences(rows)}"
+
+
+def _head_to_head_differences(rows: Sequence[Mapping[str, str]]) -> str:
+    """Each team's return with MATD3 playing it minus with MADDPG, against each opponent (Welch over the seeds)."""
+    returns: dict[tuple[str, str, str], list[float]] = {}  # (team, its method, the other team's method)
+    for row in rows:
+        methods = dict(part.split("=") for part in row["assignment"].split())
+        (opponent,) = [method for team, method in methods.items() if team != row["team"]]
+        returns.setdefault((row["team"], row["method"], opponent), []).append(float(row["mean_return"]))
+    table = []
+    for team, opponent in sorted({(team, opponent) for team, _, opponent in returns}):
+        difference = welch_interval(returns.get((team, "matd3", opponent), []), returns.get((team, "maddpg", opponent), []))
+        helps = "-" if not np.isfinite(difference.low) else ("yes" if difference.low > 0 else "no")
+        table.append([team, NAMES[opponent], _fmt(difference, 2), helps])
+    header = ["team", "against", "its return, MATD3 playing it minus MADDPG (Welch 95%)", "helps"]
+    return _markdown(header, table)
 
 
 def _markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
