@@ -210,7 +210,7 @@ def uav_report(out: Path) -> str:
     """The UAV tasks' tables."""
     settings = ", ".join(f"`{k}={v}`" for k, v in matd3.MATD3_DEFAULTS.items())
     return (
-        "### MATD3 and twin global critics (seeds 500-504)\n\n"
+        "## MATD3 and twin global critics (seeds 500-504)\n\n"
         f"{status(out)}. Settings: the tasks grid's `sets,tf1` for every method; MATD3's own keys {settings}; DE-MADDPG "
         'with `global_critics="twin"` otherwise as in the grid. Final test success at 200,000 env steps on the grid\'s '
         "test episodes. Made with `python -m sb3_demaddpg.experiments.suites matd3 grid --workers 2` and "
@@ -228,7 +228,7 @@ def mpe2_report(out: Path) -> str:
     """The MPE2 scenarios' tables."""
     settings = ", ".join(f"`{k}={v}`" for k, v in matd3.MATD3_DEFAULTS.items())
     return (
-        "### MATD3 and twin global critics (seeds 801-805)\n\n"
+        "## MATD3 and twin global critics (seeds 801-805)\n\n"
         f"{status(out)}. Settings: `zoo_configs/mpe2/matd3.yml`, MADDPG's entry plus MATD3's own keys {settings}; "
         'DE-MADDPG with `global_critics="twin"` otherwise as in the grid. The learning teams\' summed return at '
         "300,000 env steps on the grid's test episodes (simple_push: both teams, in self-play). Made with "
