@@ -156,7 +156,8 @@ def test_team_episode_tracker_sums_every_agents_rewards():
 def test_pettingzoo_specs_refuse_what_they_cannot_run():
     with pytest.raises(ValueError, match=r"env_id must be a PettingZoo id .* got 'CartPole-v1'"):
         spec(env_id="CartPole-v1")
-    with pytest.raises(ValueError, match=r"'fly_to_navigator' runs on the UAV cluster only.*\['demaddpg', 'maddpg', 'matd3', 'ppo'"):
+    players = r"\['demaddpg', 'maddpg', 'matd3', 'ppo'"
+    with pytest.raises(ValueError, match=r"'fly_to_navigator' runs on the UAV cluster only.*" + players):
         spec("fly_to_navigator", budget=0, n_envs=None)
     with pytest.raises(TypeError, match="n_uavs"):
         RunSpec("maddpg", seed=0, budget=8, eval_interval=8, env_kwargs={"n_uavs": 4}, env_id=TAG)
