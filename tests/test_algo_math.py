@@ -139,6 +139,11 @@ def _sgd(layers, loss, lr):
     return [(flat[2 * k].requires_grad_(), flat[2 * k + 1].requires_grad_()) for k in range(len(layers))]
 
 
+def _polyak(target, online, tau: float):
+    """The soft update of written-out layers: (1 - tau) * target + tau * online, weight and bias."""
+    return [((1 - tau) * wt + tau * w, (1 - tau) * bt + tau * b) for (wt, bt), (w, b) in zip(target, online)]
+
+
 def _assert_layers(module, layers):
     linears = [m for m in module.net if hasattr(m, "weight")]
     for m, (w, b) in zip(linears, layers):
@@ -203,16 +208,13 @@ def test_one_demaddpg_update_equals_reference_of_eq_15_to_17(local_weight):
         actor_loss = actor_loss - (q_g + local_weight * q_l) + reg * (raw**2).mean()
     actor_new = _sgd(actor, actor_loss, lr)
 
-    def polyak(target, online):
-        return [((1 - tau) * wt + tau * w, (1 - tau) * bt + tau * b) for (wt, bt), (w, b) in zip(target, online)]
-
     model.train(gradient_steps=1, batch_size=B)
     _assert_layers(p.global_critic.q_net, glob_new)
     _assert_layers(p.local_critic.q_net, loc_new)
     _assert_layers(p.actor.mu, actor_new)
-    _assert_layers(p.global_critic_target.q_net, polyak(glob_t, glob_new))
-    _assert_layers(p.local_critic_target.q_net, polyak(loc_t, loc_new))
-    _assert_layers(p.actor_target.mu, polyak(actor_t, actor_new))
+    _assert_layers(p.global_critic_target.q_net, _polyak(glob_t, glob_new, tau))
+    _assert_layers(p.local_critic_target.q_net, _polyak(loc_t, loc_new, tau))
+    _assert_layers(p.actor_target.mu, _polyak(actor_t, actor_new, tau))
 
 
 def test_local_weight_zero_leaves_only_the_global_term():

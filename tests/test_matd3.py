@@ -9,7 +9,7 @@ import pytest
 import torch as th
 from joint_envs import FAST, make_gather_vec_env
 from stable_baselines3.common.logger import configure
-from test_algo_math import _assert_layers, _fixed_batch, _layers, _mlp, _sgd
+from test_algo_math import _assert_layers, _fixed_batch, _layers, _mlp, _polyak, _sgd
 
 from sb3_demaddpg import DEMADDPG, MADDPG, MATD3, make_cluster_vec_env
 from sb3_demaddpg.common.distributions import gumbel_max_onehot
@@ -80,17 +80,14 @@ def test_one_matd3_update_equals_reference_of_twin_critics_clipped_double_q_and_
         actor_loss = actor_loss - q(q1_new, s, joint, i).mean() + reg * (raw**2).mean()
     actor_new = _sgd(actor, actor_loss, lr)
 
-    def polyak(target, online):
-        return [((1 - tau) * wt + tau * w, (1 - tau) * bt + tau * b) for (wt, bt), (w, b) in zip(target, online)]
-
     th.manual_seed(7)
     model.train(gradient_steps=1, batch_size=B)
     _assert_layers(p.critic.q_net, q1_new)
     _assert_layers(p.critic2.q_net, q2_new)
     _assert_layers(p.actor.mu, actor_new)
-    _assert_layers(p.critic_target.q_net, polyak(q1_t, q1_new))
-    _assert_layers(p.critic2_target.q_net, polyak(q2_t, q2_new))
-    _assert_layers(p.actor_target.mu, polyak(actor_t, actor_new))
+    _assert_layers(p.critic_target.q_net, _polyak(q1_t, q1_new, tau))
+    _assert_layers(p.critic2_target.q_net, _polyak(q2_t, q2_new, tau))
+    _assert_layers(p.actor_target.mu, _polyak(actor_t, actor_new, tau))
 
 
 def test_on_the_off_steps_the_actors_and_every_target_stay_unchanged():

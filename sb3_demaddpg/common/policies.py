@@ -1,6 +1,7 @@
 """The policy base of MADDPG and DE-MADDPG: it builds the agent-batched networks of :mod:`~sb3_demaddpg.common.networks`."""
 
-from typing import Any, TypedDict
+from collections.abc import Callable
+from typing import Any, TypedDict, TypeVar
 
 import numpy as np
 import torch as th
@@ -38,6 +39,8 @@ __all__ = [
 
 # Paper, section 5.2: actor and global critic two hidden layers of 64, local critic one of 64, ReLU
 DEFAULT_NET_ARCH: dict[str, list[int]] = {"pi": [64, 64], "qf": [64, 64], "local_qf": [64]}
+
+Net = TypeVar("Net", bound=nn.Module)
 
 
 class MultiAgentPolicyKwargs(TypedDict, total=False):
@@ -274,12 +277,23 @@ class MultiAgentPolicy(BasePolicy):
             module.__dict__["training"] = mode  # what nn.Module.train does, without __setattr__'s checks
 
     def _build(self, lr_schedule: Schedule) -> None:
-        self.actor = self.make_actor()
-        self.actor_target = self.make_actor()
-        self.actor_target.load_state_dict(self.actor.state_dict())
-        self.actor_target.requires_grad_(False)
-        self.actor.optimizer = self.make_optimizer(self.actor, lr_schedule(1))
+        self.actor, self.actor_target = self.trained_pair(self.make_actor, lr_schedule(1))
         self._build_critics(lr_schedule)
+
+    def trained_pair(self, make: Callable[[], Net], lr: float) -> tuple[Net, Net]:
+        """
+        A network with its optimiser, and its target: a second one built the same way, holding the first's weights,
+        without gradients.
+
+        :param make: builds one network (each call draws its own initial weights)
+        :param lr: the optimiser's learning rate
+        """
+        online, target = make(), make()
+        target.load_state_dict(online.state_dict())
+        target.requires_grad_(False)
+        # nn.Module's __setattr__ is typed for tensors and modules; every network class declares its ``optimizer``
+        online.optimizer = self.make_optimizer(online, lr)  # type: ignore[assignment]
+        return online, target
 
     def _build_critics(self, lr_schedule: Schedule) -> None:
         raise NotImplementedError

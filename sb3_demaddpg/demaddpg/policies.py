@@ -105,19 +105,11 @@ class DEMADDPGPolicy(MultiAgentPolicy):
         ).to(self.device)
 
     def _build_critics(self, lr_schedule: Schedule) -> None:
-        self.global_critic = self.make_global_critic()
-        self.global_critic_target = self.make_global_critic()
-        self.local_critic = self.make_local_critic()
-        self.local_critic_target = self.make_local_critic()
-        pairs = [(self.global_critic, self.global_critic_target), (self.local_critic, self.local_critic_target)]
+        lr = lr_schedule(1)
+        self.global_critic, self.global_critic_target = self.trained_pair(self.make_global_critic, lr)
+        self.local_critic, self.local_critic_target = self.trained_pair(self.make_local_critic, lr)
         if self.n_global_critics == 2:  # built after the others, so a model without twins starts as before
-            self.global_critic2 = self.make_global_critic()
-            self.global_critic2_target = self.make_global_critic()
-            pairs.append((self.global_critic2, self.global_critic2_target))
-        for online, target in pairs:
-            target.load_state_dict(online.state_dict())
-            target.requires_grad_(False)
-            online.optimizer = self.make_optimizer(online, lr_schedule(1))
+            self.global_critic2, self.global_critic2_target = self.trained_pair(self.make_global_critic, lr)
 
     def critic_optimizers(self) -> list[th.optim.Optimizer]:
         twin = [self.global_critic2.optimizer] if self.n_global_critics == 2 else []

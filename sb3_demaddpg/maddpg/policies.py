@@ -70,11 +70,7 @@ class MADDPGPolicy(MultiAgentPolicy):
         ).to(self.device)
 
     def _build_critics(self, lr_schedule: Schedule) -> None:
-        self.critic = self.make_critic()
-        self.critic_target = self.make_critic()
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
-        self.critic.optimizer = self.make_optimizer(self.critic, lr_schedule(1))
+        self.critic, self.critic_target = self.trained_pair(self.make_critic, lr_schedule(1))
 
     def critic_optimizers(self) -> list[th.optim.Optimizer]:
         return [self.critic.optimizer]

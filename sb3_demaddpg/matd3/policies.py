@@ -21,11 +21,7 @@ class MATD3Policy(MADDPGPolicy):
 
     def _build_critics(self, lr_schedule: Schedule) -> None:
         super()._build_critics(lr_schedule)
-        self.critic2 = self.make_critic()
-        self.critic2_target = self.make_critic()
-        self.critic2_target.load_state_dict(self.critic2.state_dict())
-        self.critic2_target.requires_grad_(False)
-        self.critic2.optimizer = self.make_optimizer(self.critic2, lr_schedule(1))
+        self.critic2, self.critic2_target = self.trained_pair(self.make_critic, lr_schedule(1))
 
     def critic_optimizers(self) -> list[th.optim.Optimizer]:
         return [self.critic.optimizer, self.critic2.optimizer]

@@ -42,7 +42,7 @@ SEED = 3_000_000
 FILE = "overestimation.json"
 
 
-def _critic_and_rewards(model: MultiAgentOffPolicyAlgorithm, data: MultiAgentReplayBufferSamples) -> th.Tensor:
+def _measured_rewards(model: MultiAgentOffPolicyAlgorithm, data: MultiAgentReplayBufferSamples) -> th.Tensor:
     """The rewards of one step the measured critic learns: (n_envs, n) for MADDPG / MATD3, (n_envs, n_teams) for DE-MADDPG."""
     if isinstance(model, MADDPG):
         return model._critic_rewards(data)[0]
@@ -102,7 +102,7 @@ def measure(
     while not ended.all():
         actions, _ = model.predict(obs, deterministic=True)  # type: ignore[arg-type]
         obs, rewards, dones, infos = env.step(actions)
-        step = _critic_and_rewards(model, _step_data(model, rewards, infos)).numpy()
+        step = _measured_rewards(model, _step_data(model, rewards, infos)).numpy()
         total += discount * step * live
         discount *= model.gamma
         for i in np.flatnonzero(dones & ~ended):

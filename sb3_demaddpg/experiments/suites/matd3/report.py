@@ -206,15 +206,20 @@ def status(out: Path) -> str:
     return f"{done} of {len(specs)} runs finished"
 
 
+MATD3_KEYS = ", ".join(f"`{k}={v}`" for k, v in matd3.MATD3_DEFAULTS.items())
+MADE_WITH = (
+    "Made with `python -m sb3_demaddpg.experiments.suites matd3 grid --workers 2` and "
+    "`python -m sb3_demaddpg.experiments.suites matd3 report`."
+)
+
+
 def uav_report(out: Path) -> str:
     """The UAV tasks' tables."""
-    settings = ", ".join(f"`{k}={v}`" for k, v in matd3.MATD3_DEFAULTS.items())
     return (
         "## MATD3 and twin global critics (seeds 500-504)\n\n"
-        f"{status(out)}. Settings: the tasks grid's `sets,tf1` for every method; MATD3's own keys {settings}; DE-MADDPG "
-        'with `global_critics="twin"` otherwise as in the grid. Final test success at 200,000 env steps on the grid\'s '
-        "test episodes. Made with `python -m sb3_demaddpg.experiments.suites matd3 grid --workers 2` and "
-        "`python -m sb3_demaddpg.experiments.suites matd3 report`.\n\n"
+        f"{status(out)}. Settings: the tasks grid's `sets,tf1` for every method; MATD3's own keys {MATD3_KEYS}; "
+        'DE-MADDPG with `global_critics="twin"` otherwise as in the grid. Final test success at 200,000 env steps on '
+        f"the grid's test episodes. {MADE_WITH}\n\n"
         f"{comparison_table(out, matd3.UAV_TASKS)}\n\n"
         "The critics' over-estimation (`python -m sb3_demaddpg.experiments.suites.matd3.overestimation`: the critic the "
         "actors ascend, at 100 start states of the training env, against the discounted return collected from them; "
@@ -226,14 +231,11 @@ def uav_report(out: Path) -> str:
 
 def mpe2_report(out: Path) -> str:
     """The MPE2 scenarios' tables."""
-    settings = ", ".join(f"`{k}={v}`" for k, v in matd3.MATD3_DEFAULTS.items())
     return (
         "## MATD3 and twin global critics (seeds 801-805)\n\n"
-        f"{status(out)}. Settings: `zoo_configs/mpe2/matd3.yml`, MADDPG's entry plus MATD3's own keys {settings}; "
+        f"{status(out)}. Settings: `zoo_configs/mpe2/matd3.yml`, MADDPG's entry plus MATD3's own keys {MATD3_KEYS}; "
         'DE-MADDPG with `global_critics="twin"` otherwise as in the grid. The learning teams\' summed return at '
-        "300,000 env steps on the grid's test episodes (simple_push: both teams, in self-play). Made with "
-        "`python -m sb3_demaddpg.experiments.suites matd3 grid --workers 2` and "
-        "`python -m sb3_demaddpg.experiments.suites matd3 report`.\n\n"
+        f"300,000 env steps on the grid's test episodes (simple_push: both teams, in self-play). {MADE_WITH}\n\n"
         f"{comparison_table(out, matd3.MPE2_SCENARIOS)}\n\n"
         "simple_push head to head, MATD3 against MADDPG (the reruns' models, which the grid did not keep):\n\n"
         f"{head_to_head_table(out)}\n\n"
